@@ -1,0 +1,19 @@
+//! Numeric primitives of fivebar, generic over `f32` (training) and `f64`
+//! (gradient checks): no model knowledge lives here.
+//!
+//! Legend: B batch, T time steps, C channels, H hidden units, K kernel width.
+//! All matrices are row-major slices with an explicit row stride.
+//!
+//! - [`gemm`]: the one place that calls faer.
+//! - [`activation`]: sigmoid, tanh, ReLU forward and backward.
+//! - [`lstm_cell`]: the fused point-wise part of one LSTM time step.
+//! - [`reduce`]: per-channel sums (BatchNorm) and norms (gradient clipping).
+
+pub mod activation;
+pub mod gemm;
+pub mod lstm_cell;
+pub mod real;
+pub mod reduce;
+
+pub use gemm::{gemm, Mat, MatMut, Op};
+pub use real::Real;

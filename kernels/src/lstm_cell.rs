@@ -1,0 +1,137 @@
+//! The fused point-wise part of one LSTM time step, for one batch row.
+//!
+//! Gate order is PyTorch's: `i, f, g, o`, each `H` wide, so a gate row is `4H`.
+//! The caller adds the input projection, the recurrent projection and both
+//! biases into the gate row before calling [`forward`].
+
+use crate::activation::sigmoid;
+use crate::Real;
+
+/// One step for one row. On entry `gates` (4H) holds the pre-activations; on exit
+/// the activations `i, f, g, o` (what backward needs). Overwrites `c` (H),
+/// `tanh_c` (H) and `h` (H):
+/// `c = f * c_prev + i * g`, `h = o * tanh(c)`.
+pub fn forward<T: Real>(gates: &mut [T], c_prev: &[T], c: &mut [T], tanh_c: &mut [T], h: &mut [T]) {
+    let hd = c.len();
+    assert!(
+        gates.len() == 4 * hd && c_prev.len() == hd && tanh_c.len() == hd && h.len() == hd,
+        "lstm_cell::forward: gates must be 4H and states H"
+    );
+    let (gi, rest) = gates.split_at_mut(hd);
+    let (gf, rest) = rest.split_at_mut(hd);
+    let (gg, go) = rest.split_at_mut(hd);
+    for j in 0..hd {
+        let i = sigmoid(gi[j]);
+        let f = sigmoid(gf[j]);
+        let g = gg[j].tanh();
+        let o = sigmoid(go[j]);
+        gi[j] = i;
+        gf[j] = f;
+        gg[j] = g;
+        go[j] = o;
+        let cj = f * c_prev[j] + i * g;
+        let tc = cj.tanh();
+        c[j] = cj;
+        tanh_c[j] = tc;
+        h[j] = o * tc;
+    }
+}
+
+/// Backward of [`forward`] for one row.
+///
+/// `gates` (4H): the activations saved by forward; `dh` (H): the whole gradient
+/// reaching `h` (from the output and from step t+1); `dc` (H): on entry the
+/// gradient reaching `c` from step t+1, on exit the gradient for `c_prev`.
+/// Overwrites `d_pre` (4H) with the gradient of the gate pre-activations.
+///
+/// Derivation from forward: `h = o tanh(c)` gives `dc += dh o (1 - tanh(c)^2)` and
+/// `do = dh tanh(c)`; `c = f c_prev + i g` gives `di = dc g`, `df = dc c_prev`,
+/// `dg = dc i`, `dc_prev = dc f`; then through sigmoid (`s (1 - s)`) and tanh
+/// (`1 - g^2`).
+pub fn backward<T: Real>(
+    gates: &[T],
+    c_prev: &[T],
+    tanh_c: &[T],
+    dh: &[T],
+    dc: &mut [T],
+    d_pre: &mut [T],
+) {
+    let hd = dh.len();
+    assert!(
+        gates.len() == 4 * hd
+            && c_prev.len() == hd
+            && tanh_c.len() == hd
+            && dc.len() == hd
+            && d_pre.len() == 4 * hd,
+        "lstm_cell::backward: gates must be 4H and states H"
+    );
+    let (di, rest) = d_pre.split_at_mut(hd);
+    let (df, rest) = rest.split_at_mut(hd);
+    let (dg, dout) = rest.split_at_mut(hd);
+    for j in 0..hd {
+        let i = gates[j];
+        let f = gates[hd + j];
+        let g = gates[2 * hd + j];
+        let o = gates[3 * hd + j];
+        let tc = tanh_c[j];
+        let dct = dc[j] + dh[j] * o * (T::ONE - tc * tc);
+        dout[j] = dh[j] * tc * o * (T::ONE - o);
+        di[j] = dct * g * i * (T::ONE - i);
+        df[j] = dct * c_prev[j] * f * (T::ONE - f);
+        dg[j] = dct * i * (T::ONE - g * g);
+        dc[j] = dct * f;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Scalar loss L = sum(w_h * h) + sum(w_c * c) through one cell, in f64.
+    fn loss(pre: &[f64], c_prev: &[f64], wh: &[f64], wc: &[f64]) -> f64 {
+        let hd = c_prev.len();
+        let mut g = pre.to_vec();
+        let (mut c, mut tc, mut h) = (vec![0.0; hd], vec![0.0; hd], vec![0.0; hd]);
+        forward(&mut g, c_prev, &mut c, &mut tc, &mut h);
+        h.iter().zip(wh).map(|(a, b)| a * b).sum::<f64>()
+            + c.iter().zip(wc).map(|(a, b)| a * b).sum::<f64>()
+    }
+
+    #[test]
+    fn backward_matches_central_differences() {
+        let hd = 3;
+        let pre: Vec<f64> = (0..4 * hd).map(|i| (i as f64 * 0.37).sin()).collect();
+        let c_prev: Vec<f64> = (0..hd).map(|i| (i as f64 * 1.3).cos()).collect();
+        let wh = [0.3, -0.7, 1.1];
+        let wc = [-0.2, 0.5, 0.9];
+        let mut g = pre.clone();
+        let (mut c, mut tc, mut h) = (vec![0.0; hd], vec![0.0; hd], vec![0.0; hd]);
+        forward(&mut g, &c_prev, &mut c, &mut tc, &mut h);
+        let mut dc = wc.to_vec();
+        let mut d_pre = vec![0.0; 4 * hd];
+        backward(&g, &c_prev, &tc, &wh, &mut dc, &mut d_pre);
+        let eps = 1e-6;
+        for k in 0..4 * hd {
+            let (mut p, mut m) = (pre.clone(), pre.clone());
+            p[k] += eps;
+            m[k] -= eps;
+            let fd = (loss(&p, &c_prev, &wh, &wc) - loss(&m, &c_prev, &wh, &wc)) / (2.0 * eps);
+            assert!(
+                (fd - d_pre[k]).abs() < 1e-9,
+                "gate {k}: fd {fd} vs {}",
+                d_pre[k]
+            );
+        }
+        for k in 0..hd {
+            let (mut p, mut m) = (c_prev.clone(), c_prev.clone());
+            p[k] += eps;
+            m[k] -= eps;
+            let fd = (loss(&pre, &p, &wh, &wc) - loss(&pre, &m, &wh, &wc)) / (2.0 * eps);
+            assert!(
+                (fd - dc[k]).abs() < 1e-9,
+                "c_prev {k}: fd {fd} vs {}",
+                dc[k]
+            );
+        }
+    }
+}

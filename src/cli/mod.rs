@@ -1,0 +1,32 @@
+//! The `fivebar` command line. Thin: parsing and printing; the work is in the
+//! library.
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser, Debug)]
+#[command(name = "fivebar", version, about = "Absolute position of a five-bar robot from force and relative-encoder time series (CNN-BiLSTM), exact kinematics, and a physics simulator of the experiment")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {}
+
+/// Parses the command line, runs the command, prints any error with its causes,
+/// and returns a non-zero exit code on failure.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli.command) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(command: Command) -> anyhow::Result<()> {
+    match command {}
+}

@@ -1,0 +1,4 @@
+//! Trials (simulated or a real robot's CSV logs) and everything between a raw
+//! trial and a batch of model inputs.
+
+pub mod trial;

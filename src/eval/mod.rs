@@ -1,0 +1,1 @@
+//! Evaluation: RMSE, the paper's tables, reports and figures.

@@ -1,0 +1,32 @@
+//! fivebar: absolute position of a five-bar (2-DOF planar delta) robot from force
+//! and relative-encoder time series, after Baek (2026), Sensors 26(2), 470.
+//!
+//! Legend used throughout: B batch, T time steps, C channels, H hidden units,
+//! K kernel width. Tensors are channels-last, `(B, T, C)` row-major slices.
+//!
+//! - [`robot`]: exact five-bar kinematics, manipulability, dynamics, sensors and
+//!   the simulated experiment.
+//! - [`data`]: trials (simulated or real CSV logs), resampling, the 12 features,
+//!   normalisation, batching.
+//! - [`nn`]: the hand-written CNN-BiLSTM engine (explicit forward and backward).
+//! - [`train`]: Adam, gradient clipping, learning-rate schedule, the trainer.
+//! - [`eval`]: RMSE, the paper's tables, reports and figures.
+//!
+//! With default features off only the inference path is built (no rayon, CLI,
+//! plotting or simulator).
+
+pub use fivebar_kernels as kernels;
+pub use fivebar_kernels::Real;
+
+pub mod data;
+pub mod fsio;
+pub mod nn;
+pub mod par;
+#[cfg(feature = "full")]
+pub mod robot;
+#[cfg(feature = "full")]
+pub mod train;
+#[cfg(feature = "full")]
+pub mod eval;
+#[cfg(feature = "full")]
+pub mod cli;

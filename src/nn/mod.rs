@@ -1,0 +1,2 @@
+//! The hand-written CNN-BiLSTM engine: explicit forward and backward passes over
+//! flat buffers, no autograd.

@@ -1,0 +1,42 @@
+//! The one switch between parallel and sequential execution.
+//!
+//! With the `full` feature the work runs on rayon's pool; without it (the
+//! inference build) everything runs on the calling thread. Callers only split
+//! work whose results are combined in a fixed order, so the bits do not depend
+//! on the thread count.
+
+/// Runs `a` and `b`, possibly in parallel, and returns both results.
+pub fn join<A, B, RA, RB>(a: A, b: B) -> (RA, RB)
+where
+    A: FnOnce() -> RA + Send,
+    B: FnOnce() -> RB + Send,
+    RA: Send,
+    RB: Send,
+{
+    #[cfg(feature = "full")]
+    {
+        rayon::join(a, b)
+    }
+    #[cfg(not(feature = "full"))]
+    {
+        (a(), b())
+    }
+}
+
+/// Calls `f(i, chunk)` for each `chunk_len`-sized chunk of `data`, possibly in
+/// parallel.
+pub fn for_each_chunk_mut<T, F>(data: &mut [T], chunk_len: usize, f: F)
+where
+    T: Send,
+    F: Fn(usize, &mut [T]) + Send + Sync,
+{
+    #[cfg(feature = "full")]
+    {
+        use rayon::prelude::*;
+        data.par_chunks_mut(chunk_len).enumerate().for_each(|(i, c)| f(i, c));
+    }
+    #[cfg(not(feature = "full"))]
+    {
+        data.chunks_mut(chunk_len).enumerate().for_each(|(i, c)| f(i, c));
+    }
+}

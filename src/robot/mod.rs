@@ -1,0 +1,2 @@
+//! The robot: exact five-bar kinematics, manipulability, dynamics, sensors and the
+//! simulated experiment.

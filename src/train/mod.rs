@@ -1,0 +1,1 @@
+//! Training: optimiser, gradient clipping, learning-rate schedule, the trainer.
