@@ -30,3 +30,5 @@ pub mod train;
 pub mod eval;
 #[cfg(feature = "full")]
 pub mod cli;
+#[cfg(feature = "full")]
+pub mod plot;
