@@ -22,6 +22,7 @@ pub mod data;
 pub mod fsio;
 pub mod nn;
 pub mod par;
+pub mod seed;
 #[cfg(feature = "full")]
 pub mod robot;
 #[cfg(feature = "full")]
