@@ -2,3 +2,7 @@
 //! trial and a batch of model inputs.
 
 pub mod trial;
+pub mod dataset;
+pub mod features;
+pub mod normalise;
+pub mod resample;

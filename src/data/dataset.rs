@@ -1,0 +1,319 @@
+//! From raw trials to model tensors: resample, build the features, select the
+//! feature set, z-score, and cut shuffled mini-batches.
+//!
+//! Shapes: a set of N sequences is `(N, T, C)` inputs and `(N, T, 2)` targets
+//! (X, Y in mm before normalisation), channels-last row-major.
+
+use serde::{Deserialize, Serialize};
+
+use crate::data::features::{self, FeatureSet, DEFAULT_MA_WINDOW};
+use crate::data::normalise::{NormaliseError, Normaliser};
+use crate::data::resample::{resample_trial, ResampleError, SEQ_LEN};
+use crate::data::trial::{RawTrial, TrialMeta};
+
+/// Number of model outputs: X, Y.
+pub const OUTPUTS: usize = 2;
+
+/// How a raw trial becomes a model input. Stored with the model so that a
+/// prediction preprocesses exactly as training did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Preprocess {
+    /// Samples per sequence after resampling (paper: 256).
+    pub seq_len: usize,
+    /// Moving-average window, samples **(ours: 9)**.
+    pub ma_window: usize,
+    /// The input channels (paper Table 2: 2, 4 or 12).
+    pub features: FeatureSet,
+}
+
+impl Default for Preprocess {
+    fn default() -> Self {
+        Preprocess {
+            seq_len: SEQ_LEN,
+            ma_window: DEFAULT_MA_WINDOW,
+            features: FeatureSet::Twelve,
+        }
+    }
+}
+
+/// Why trials could not be turned into tensors.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum DatasetError {
+    #[error("trial {index} (position {position}, trial {trial}): {source}")]
+    Resample {
+        index: usize,
+        position: usize,
+        trial: usize,
+        #[source]
+        source: ResampleError,
+    },
+    #[error("no trials to build sequences from")]
+    Empty,
+    #[error(transparent)]
+    Normalise(#[from] NormaliseError),
+    #[error("batch size {batch} is larger than the {n} sequences available")]
+    BatchTooLarge { batch: usize, n: usize },
+    #[error("batch size must be at least 1")]
+    ZeroBatch,
+}
+
+/// Resampled, featurised sequences in physical units (not yet normalised).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sequences {
+    /// Time steps per sequence, T.
+    pub seq_len: usize,
+    /// The channels in `inputs`.
+    pub features: FeatureSet,
+    /// (N, T, C) with C = features.c_in().
+    pub inputs: Vec<f64>,
+    /// (N, T, 2): X, Y in mm.
+    pub targets: Vec<f64>,
+    /// One per sequence, from its trial.
+    pub meta: Vec<TrialMeta>,
+}
+
+impl Sequences {
+    /// Resamples each trial onto `pre.seq_len` samples and builds `pre.features`.
+    pub fn from_trials(trials: &[RawTrial], pre: &Preprocess) -> Result<Self, DatasetError> {
+        if trials.is_empty() {
+            return Err(DatasetError::Empty);
+        }
+        let (t, c) = (pre.seq_len, pre.features.c_in());
+        let mut inputs = Vec::with_capacity(trials.len() * t * c);
+        let mut targets = Vec::with_capacity(trials.len() * t * OUTPUTS);
+        for (index, trial) in trials.iter().enumerate() {
+            let r = resample_trial(trial, t).map_err(|source| DatasetError::Resample {
+                index,
+                position: trial.meta.position_index,
+                trial: trial.meta.trial_index,
+                source,
+            })?;
+            let all = features::twelve_channels(&r.fx, &r.fy, &r.enc1, &r.enc2, pre.ma_window);
+            inputs.extend(features::select(&all, pre.features));
+            for s in 0..t {
+                targets.push(r.x[s]);
+                targets.push(r.y[s]);
+            }
+        }
+        Ok(Sequences {
+            seq_len: t,
+            features: pre.features,
+            inputs,
+            targets,
+            meta: trials.iter().map(|tr| tr.meta.clone()).collect(),
+        })
+    }
+
+    /// Number of sequences, N.
+    pub fn len(&self) -> usize {
+        self.meta.len()
+    }
+
+    /// Whether there are no sequences.
+    pub fn is_empty(&self) -> bool {
+        self.meta.is_empty()
+    }
+
+    /// Input channels, C.
+    pub fn c_in(&self) -> usize {
+        self.features.c_in()
+    }
+
+    /// Fits the z-score normaliser on these (training) sequences.
+    pub fn fit_normaliser(&self) -> Result<Normaliser, DatasetError> {
+        Ok(Normaliser::fit(
+            &self.inputs,
+            self.c_in(),
+            &self.targets,
+            OUTPUTS,
+        )?)
+    }
+
+    /// Applies `norm` and converts to the training type.
+    pub fn normalised(&self, norm: &Normaliser) -> Result<Tensors, DatasetError> {
+        norm.check(self.c_in(), OUTPUTS)?;
+        Ok(Tensors {
+            n: self.len(),
+            seq_len: self.seq_len,
+            c_in: self.c_in(),
+            x: norm.inputs.apply(&self.inputs, "inputs")?,
+            y: norm.outputs.apply(&self.targets, "targets")?,
+        })
+    }
+}
+
+/// Normalised model tensors.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tensors {
+    /// Sequences, N.
+    pub n: usize,
+    /// Time steps, T.
+    pub seq_len: usize,
+    /// Input channels, C.
+    pub c_in: usize,
+    /// (N, T, C) z-scored inputs.
+    pub x: Vec<f32>,
+    /// (N, T, 2) z-scored targets.
+    pub y: Vec<f32>,
+}
+
+impl Tensors {
+    /// Copies the sequences `idx` into a batch `x (B, T, C)`, `y (B, T, 2)`,
+    /// B = idx.len().
+    pub fn gather(&self, idx: &[usize], x: &mut [f32], y: &mut [f32]) {
+        let (sx, sy) = (self.seq_len * self.c_in, self.seq_len * OUTPUTS);
+        for (b, &i) in idx.iter().enumerate() {
+            x[b * sx..(b + 1) * sx].copy_from_slice(&self.x[i * sx..(i + 1) * sx]);
+            y[b * sy..(b + 1) * sy].copy_from_slice(&self.y[i * sy..(i + 1) * sy]);
+        }
+    }
+}
+
+/// The stream index under the training seed that the per-epoch shuffles use
+/// (other streams: model initialisation).
+pub const SHUFFLE_STREAM: u64 = 1;
+
+/// The order in which epoch `epoch` visits `n` sequences: a Fisher-Yates
+/// shuffle driven by a ChaCha8 generator seeded with
+/// `seed::derive(seed, [SHUFFLE_STREAM, epoch])`. Each epoch's order depends
+/// only on (seed, epoch), so a resumed run needs no generator state.
+#[cfg(feature = "full")]
+pub fn epoch_order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
+    use rand::seq::SliceRandom;
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(crate::seed::derive(
+        seed,
+        &[SHUFFLE_STREAM, epoch as u64],
+    ));
+    let mut order: Vec<usize> = (0..n).collect();
+    order.shuffle(&mut rng);
+    order
+}
+
+/// Cuts an epoch's order into mini-batches of `batch`. Like MATLAB's
+/// `trainNetwork`, the last incomplete batch is dropped (a different sequence
+/// is dropped each epoch, since the order is reshuffled); this also keeps one
+/// workspace of fixed shape for the whole run.
+pub fn batches(
+    order: &[usize],
+    batch: usize,
+) -> Result<std::slice::ChunksExact<'_, usize>, DatasetError> {
+    if batch == 0 {
+        return Err(DatasetError::ZeroBatch);
+    }
+    if batch > order.len() {
+        return Err(DatasetError::BatchTooLarge {
+            batch,
+            n: order.len(),
+        });
+    }
+    Ok(order.chunks_exact(batch))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A trial whose signals are simple functions of time so the expected
+    /// features are known in closed form.
+    fn trial(position: usize, n: usize) -> RawTrial {
+        let time: Vec<f64> = (0..n).map(|i| i as f64 * 0.001).collect();
+        RawTrial {
+            meta: TrialMeta {
+                position_index: position,
+                grid_x_mm: position as f64,
+                ..Default::default()
+            },
+            tau1: vec![0.0; n],
+            tau4: vec![0.0; n],
+            fx: time.iter().map(|t| 1.0 + t).collect(),
+            fy: vec![2.0; n],
+            enc1: time.iter().map(|t| 5.0 + 2.0 * t).collect(),
+            enc2: vec![-1.0; n],
+            x: time.iter().map(|t| 100.0 + position as f64 + t).collect(),
+            y: vec![-300.0; n],
+            time,
+        }
+    }
+
+    #[test]
+    fn sequences_have_paper_shapes_and_values() {
+        let trials = [trial(0, 11), trial(1, 11)];
+        let pre = Preprocess {
+            seq_len: 6,
+            ma_window: 3,
+            features: FeatureSet::Four,
+        };
+        let s = Sequences::from_trials(&trials, &pre).unwrap();
+        assert_eq!((s.len(), s.c_in()), (2, 4));
+        assert_eq!(s.inputs.len(), 2 * 6 * 4);
+        assert_eq!(s.targets.len(), 2 * 6 * 2);
+        // Time axis 0..0.01 s in 5 steps of 0.002 s: Fx = 1 + t, Enc1 increment
+        // = 2 * 0.002 = 0.004 after the first sample.
+        let row3 = &s.inputs[3 * 4..4 * 4];
+        assert!((row3[0] - 1.006).abs() < 1e-12, "{row3:?}");
+        assert!((row3[1] - 2.0).abs() < 1e-12);
+        assert!((row3[2] - 0.004).abs() < 1e-12);
+        assert!(row3[3].abs() < 1e-12);
+        assert_eq!(s.inputs[2], 0.0, "first encoder increment is 0");
+        // Second sequence's targets: X = 101 + t.
+        let t1 = &s.targets[6 * 2..];
+        assert!((t1[2 * 2] - 101.004).abs() < 1e-12);
+        assert_eq!(t1[2 * 2 + 1], -300.0);
+        assert_eq!(s.meta[1].position_index, 1);
+    }
+
+    #[test]
+    fn normalised_tensors_and_batches() {
+        let trials: Vec<RawTrial> = (0..4).map(|p| trial(p, 9)).collect();
+        let pre = Preprocess {
+            seq_len: 4,
+            ma_window: 3,
+            features: FeatureSet::Two,
+        };
+        let s = Sequences::from_trials(&trials, &pre).unwrap();
+        let norm = s.fit_normaliser().unwrap();
+        let t = s.normalised(&norm).unwrap();
+        // Fy is constant 2 -> centred to 0; X has zero mean after z-scoring.
+        assert!(t.x.chunks(2).all(|r| r[1] == 0.0));
+        let mean_x: f64 = t.y.chunks(2).map(|r| r[0] as f64).sum::<f64>() / 16.0;
+        assert!(mean_x.abs() < 1e-6);
+        let mut bx = vec![0.0; 2 * 4 * 2];
+        let mut by = vec![0.0; 2 * 4 * 2];
+        t.gather(&[3, 0], &mut bx, &mut by);
+        assert_eq!(&bx[..8], &t.x[3 * 8..4 * 8]);
+        assert_eq!(&by[8..], &t.y[..8]);
+        let order = [0, 1, 2, 3, 4, 5, 6];
+        let b: Vec<&[usize]> = batches(&order, 3).unwrap().collect();
+        assert_eq!(b, vec![&[0, 1, 2][..], &[3, 4, 5][..]]);
+        assert_eq!(
+            batches(&order, 8).unwrap_err(),
+            DatasetError::BatchTooLarge { batch: 8, n: 7 }
+        );
+    }
+
+    #[cfg(feature = "full")]
+    #[test]
+    fn shuffles_are_seeded_per_epoch() {
+        let a = epoch_order(50, 7, 0);
+        assert_eq!(a, epoch_order(50, 7, 0));
+        assert_ne!(a, epoch_order(50, 7, 1));
+        assert_ne!(a, epoch_order(50, 8, 0));
+        let mut sorted = a.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (0..50).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn bad_trial_is_named() {
+        let mut t = trial(3, 5);
+        t.meta.trial_index = 2;
+        t.fx.pop();
+        let e = Sequences::from_trials(&[trial(0, 5), t], &Preprocess::default()).unwrap_err();
+        assert!(
+            e.to_string().starts_with("trial 1 (position 3, trial 2)"),
+            "{e}"
+        );
+    }
+}

@@ -1,0 +1,242 @@
+//! Per-channel z-score of inputs and outputs, fitted on the training set only.
+//!
+//! z = (v - mean_c) / std_c with the mean and the population standard deviation
+//! (divide by n) of channel c over every time step of every training sequence.
+//! The same numbers are applied to validation, test and deployment data, and
+//! they travel with the model (JSON in the weight file's metadata), so a
+//! prediction never depends on the data it is asked about.
+
+use serde::{Deserialize, Serialize};
+
+/// A channel whose training-set standard deviation is below this is treated as
+/// constant and only centred (std set to 1), instead of dividing by ~0.
+pub const MIN_STD: f64 = 1e-12;
+
+/// Why a normaliser could not be fitted or applied.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum NormaliseError {
+    #[error("cannot fit a normaliser on no samples")]
+    Empty,
+    #[error("{what}: buffer of {len} values is not a whole number of rows of {channels} channels")]
+    Shape {
+        what: &'static str,
+        len: usize,
+        channels: usize,
+    },
+    #[error("{what} channel {channel} has non-finite statistics")]
+    NotFinite { what: &'static str, channel: usize },
+    #[error("{what}: normaliser has {expected} channels, data has {got}")]
+    Channels {
+        what: &'static str,
+        expected: usize,
+        got: usize,
+    },
+}
+
+/// The mean and standard deviation of each channel of a `(rows, C)` buffer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ChannelStats {
+    pub mean: Vec<f64>,
+    pub std: Vec<f64>,
+}
+
+impl ChannelStats {
+    /// Two-pass mean and population std per channel (the second pass over the
+    /// centred values avoids the cancellation of sum(x^2) - n mean^2).
+    pub fn fit(data: &[f64], channels: usize, what: &'static str) -> Result<Self, NormaliseError> {
+        if channels == 0 || data.len() % channels != 0 {
+            return Err(NormaliseError::Shape {
+                what,
+                len: data.len(),
+                channels,
+            });
+        }
+        let rows = data.len() / channels;
+        if rows == 0 {
+            return Err(NormaliseError::Empty);
+        }
+        let mut mean = vec![0.0; channels];
+        for row in data.chunks_exact(channels) {
+            for (m, v) in mean.iter_mut().zip(row) {
+                *m += v;
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= rows as f64);
+        let mut var = vec![0.0; channels];
+        for row in data.chunks_exact(channels) {
+            for ((s, v), m) in var.iter_mut().zip(row).zip(&mean) {
+                *s += (v - m) * (v - m);
+            }
+        }
+        let std: Vec<f64> = var
+            .iter()
+            .map(|s| {
+                let sd = (s / rows as f64).sqrt();
+                if sd < MIN_STD {
+                    1.0
+                } else {
+                    sd
+                }
+            })
+            .collect();
+        for channel in 0..channels {
+            if !mean[channel].is_finite() || !std[channel].is_finite() {
+                return Err(NormaliseError::NotFinite { what, channel });
+            }
+        }
+        Ok(ChannelStats { mean, std })
+    }
+
+    /// Number of channels.
+    pub fn channels(&self) -> usize {
+        self.mean.len()
+    }
+
+    /// z = (v - mean) / std, channel by channel, into `f32` (the training type).
+    pub fn apply(&self, data: &[f64], what: &'static str) -> Result<Vec<f32>, NormaliseError> {
+        let c = self.channels();
+        if c == 0 || data.len() % c != 0 {
+            return Err(NormaliseError::Shape {
+                what,
+                len: data.len(),
+                channels: c,
+            });
+        }
+        Ok(data
+            .chunks_exact(c)
+            .flat_map(|row| {
+                row.iter()
+                    .enumerate()
+                    .map(|(i, v)| ((v - self.mean[i]) / self.std[i]) as f32)
+            })
+            .collect())
+    }
+
+    /// v = z std + mean: back to physical units.
+    pub fn invert(&self, z: &[f32], what: &'static str) -> Result<Vec<f64>, NormaliseError> {
+        let c = self.channels();
+        if c == 0 || z.len() % c != 0 {
+            return Err(NormaliseError::Shape {
+                what,
+                len: z.len(),
+                channels: c,
+            });
+        }
+        Ok(z.chunks_exact(c)
+            .flat_map(|row| {
+                row.iter()
+                    .enumerate()
+                    .map(|(i, &v)| v as f64 * self.std[i] + self.mean[i])
+            })
+            .collect())
+    }
+}
+
+/// The normaliser stored with a model: input and output statistics.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Normaliser {
+    /// Per input channel (in model-input order).
+    pub inputs: ChannelStats,
+    /// Per output channel: X, Y in mm.
+    pub outputs: ChannelStats,
+}
+
+impl Normaliser {
+    /// Fits on the training inputs `(rows, c_in)` and targets `(rows, c_out)`.
+    pub fn fit(
+        inputs: &[f64],
+        c_in: usize,
+        targets: &[f64],
+        c_out: usize,
+    ) -> Result<Self, NormaliseError> {
+        Ok(Normaliser {
+            inputs: ChannelStats::fit(inputs, c_in, "inputs")?,
+            outputs: ChannelStats::fit(targets, c_out, "targets")?,
+        })
+    }
+
+    /// Checks the normaliser matches a model's input and output widths.
+    pub fn check(&self, c_in: usize, c_out: usize) -> Result<(), NormaliseError> {
+        if self.inputs.channels() != c_in {
+            return Err(NormaliseError::Channels {
+                what: "inputs",
+                expected: self.inputs.channels(),
+                got: c_in,
+            });
+        }
+        if self.outputs.channels() != c_out {
+            return Err(NormaliseError::Channels {
+                what: "outputs",
+                expected: self.outputs.channels(),
+                got: c_out,
+            });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn z_score_by_hand() {
+        // Channel 0: 1, 3, 5 -> mean 3, var (4 + 0 + 4) / 3 = 8/3.
+        // Channel 1: 10, 10, 10 -> constant: mean 10, std forced to 1.
+        let data = [1.0, 10.0, 3.0, 10.0, 5.0, 10.0];
+        let s = ChannelStats::fit(&data, 2, "inputs").unwrap();
+        assert!((s.mean[0] - 3.0).abs() < 1e-12);
+        assert!((s.std[0] - (8.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert_eq!((s.mean[1], s.std[1]), (10.0, 1.0));
+        let z = s.apply(&data, "inputs").unwrap();
+        let sd = (8.0f64 / 3.0).sqrt();
+        let want = [-2.0 / sd, 0.0, 0.0, 0.0, 2.0 / sd, 0.0];
+        for (a, b) in z.iter().zip(want) {
+            assert!((*a as f64 - b).abs() < 1e-6, "{z:?}");
+        }
+        let back = s.invert(&z, "inputs").unwrap();
+        for (a, b) in back.iter().zip(data) {
+            assert!((a - b).abs() < 1e-5, "{back:?}");
+        }
+    }
+
+    #[test]
+    fn errors_name_the_problem() {
+        assert_eq!(
+            ChannelStats::fit(&[1.0, 2.0, 3.0], 2, "inputs"),
+            Err(NormaliseError::Shape {
+                what: "inputs",
+                len: 3,
+                channels: 2
+            })
+        );
+        assert_eq!(
+            ChannelStats::fit(&[], 2, "inputs"),
+            Err(NormaliseError::Empty)
+        );
+        assert!(matches!(
+            ChannelStats::fit(&[f64::INFINITY, 1.0], 1, "targets"),
+            Err(NormaliseError::NotFinite {
+                what: "targets",
+                channel: 0
+            })
+        ));
+        let n = Normaliser::fit(&[1.0, 2.0], 1, &[1.0, 2.0, 3.0, 4.0], 2).unwrap();
+        assert!(n.check(1, 2).is_ok());
+        assert_eq!(
+            n.check(12, 2),
+            Err(NormaliseError::Channels {
+                what: "inputs",
+                expected: 1,
+                got: 12
+            })
+        );
+    }
+
+    #[test]
+    fn round_trips_through_json() {
+        let n = Normaliser::fit(&[1.0, 2.0, 4.0], 1, &[1.0, 2.0, 3.0, 5.0], 2).unwrap();
+        let j = serde_json::to_string(&n).unwrap();
+        assert_eq!(serde_json::from_str::<Normaliser>(&j).unwrap(), n);
+    }
+}
