@@ -1,1 +1,4 @@
 //! Evaluation: RMSE, the paper's tables, reports and figures.
+
+pub mod metrics;
+pub mod paper;
