@@ -17,7 +17,7 @@ pub const OUTPUTS: usize = 2;
 /// How a raw trial becomes a model input. Stored with the model so that a
 /// prediction preprocesses exactly as training did.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct Preprocess {
     /// Samples per sequence after resampling (paper: 256).
     pub seq_len: usize,

@@ -1,1 +1,3 @@
 //! Training: optimiser, gradient clipping, learning-rate schedule, the trainer.
+
+pub mod config;
