@@ -1,0 +1,460 @@
+//! Figures: the training-loss curve, the paper's Figures 6-8 (predicted and
+//! measured X(t), Y(t) at one test position) and an error map over the test
+//! grid. Each figure is written as SVG and PNG (same drawing code, two
+//! backends), through `fsio::write_atomic`.
+
+use std::path::{Path, PathBuf};
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::eval::metrics::MapCell;
+use crate::plot::{register_font, FONT};
+
+/// A figure that could not be drawn or written.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    #[error("drawing {figure}: {message}")]
+    Draw { figure: String, message: String },
+    #[error(transparent)]
+    File(#[from] crate::fsio::FileError),
+    #[error("{figure}: nothing to plot")]
+    Empty { figure: String },
+}
+
+fn draw_err<E: std::fmt::Debug>(figure: &str) -> impl Fn(E) -> PlotError + '_ {
+    move |e| PlotError::Draw {
+        figure: figure.to_string(),
+        message: format!("{e:?}"),
+    }
+}
+
+/// Renders `$draw(&root)` into `$stem.svg` and `$stem.png`; returns both paths.
+macro_rules! render {
+    ($stem:expr, $size:expr, |$root:ident| $draw:expr) => {{
+        let stem: &Path = $stem;
+        let size: (u32, u32) = $size;
+        let name = stem.display().to_string();
+        register_font();
+        let svg_path = stem.with_extension("svg");
+        let mut svg = String::new();
+        {
+            let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+            root.fill(&WHITE).map_err(draw_err(&name))?;
+            let $root = &root;
+            $draw?;
+            root.present().map_err(draw_err(&name))?;
+        }
+        crate::fsio::write_atomic(&svg_path, svg.as_bytes())?;
+        // The bitmap backend writes its file itself; draw into a temporary
+        // name beside the target, then move the bytes into place atomically.
+        let png_path = stem.with_extension("png");
+        let tmp = stem.with_extension(format!("tmp{}.png", std::process::id()));
+        {
+            let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+            root.fill(&WHITE).map_err(draw_err(&name))?;
+            let $root = &root;
+            $draw?;
+            root.present().map_err(draw_err(&name))?;
+        }
+        let bytes = crate::fsio::read(&tmp)?;
+        let _ = std::fs::remove_file(&tmp);
+        crate::fsio::write_atomic(&png_path, &bytes)?;
+        Ok::<Vec<PathBuf>, PlotError>(vec![svg_path, png_path])
+    }};
+}
+
+fn font(size: u32) -> TextStyle<'static> {
+    (FONT, size).into_font().into()
+}
+
+/// The training loss (mean MSE on z-scored targets) per epoch, log scale.
+/// `series` holds (label, per-epoch losses), e.g. one per feature set.
+pub fn loss_curve(
+    stem: &Path,
+    title: &str,
+    series: &[(String, Vec<f64>)],
+) -> Result<Vec<PathBuf>, PlotError> {
+    let name = stem.display().to_string();
+    let all: Vec<f64> = series
+        .iter()
+        .flat_map(|(_, v)| v.iter().copied())
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .collect();
+    if all.is_empty() {
+        return Err(PlotError::Empty { figure: name });
+    }
+    let lo = all.iter().copied().fold(f64::INFINITY, f64::min) * 0.8;
+    let hi = all.iter().copied().fold(0.0, f64::max) * 1.25;
+    let epochs = series
+        .iter()
+        .map(|(_, v)| v.len())
+        .max()
+        .unwrap_or(1)
+        .max(2);
+    render!(stem, (800, 500), |root| draw_loss(
+        root, &name, title, series, epochs, lo, hi
+    ))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn draw_loss<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    name: &str,
+    title: &str,
+    series: &[(String, Vec<f64>)],
+    epochs: usize,
+    lo: f64,
+    hi: f64,
+) -> Result<(), PlotError> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, font(22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(1f64..epochs as f64, (lo..hi).log_scale())
+        .map_err(draw_err(&name))?;
+    chart
+        .configure_mesh()
+        .x_desc("epoch")
+        .y_desc("training loss (MSE, z-scored)")
+        .label_style(font(14))
+        .axis_desc_style(font(16))
+        .draw()
+        .map_err(draw_err(&name))?;
+    for (i, (label, v)) in series.iter().enumerate() {
+        let color = Palette99::pick(i).to_rgba();
+        chart
+            .draw_series(LineSeries::new(
+                v.iter().enumerate().map(|(e, &l)| ((e + 1) as f64, l)),
+                color.stroke_width(2),
+            ))
+            .map_err(draw_err(&name))?
+            .label(label.as_str())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+        chart
+            .draw_series(
+                v.iter()
+                    .enumerate()
+                    .map(|(e, &l)| Circle::new(((e + 1) as f64, l), 3, color.filled())),
+            )
+            .map_err(draw_err(&name))?;
+    }
+    chart
+        .configure_series_labels()
+        .label_font(font(14))
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(draw_err(&name))?;
+    Ok(())
+}
+
+/// One test sequence: predicted and measured X(t) (top) and Y(t) (bottom), mm,
+/// against the sample index of the resampled sequence. `pred`, `measured`:
+/// (T, 2) interleaved X, Y.
+pub fn trace_figure(
+    stem: &Path,
+    title: &str,
+    pred: &[f64],
+    measured: &[f64],
+) -> Result<Vec<PathBuf>, PlotError> {
+    let name = stem.display().to_string();
+    if pred.len() < 4 || pred.len() != measured.len() {
+        return Err(PlotError::Empty { figure: name });
+    }
+    render!(stem, (900, 700), |root| draw_trace(
+        root, &name, title, pred, measured
+    ))
+}
+
+fn draw_trace<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    name: &str,
+    title: &str,
+    pred: &[f64],
+    measured: &[f64],
+) -> Result<(), PlotError> {
+    let t = pred.len() / 2;
+    let (top, body) = root.split_vertically(40);
+    top.draw(&Text::new(title.to_string(), (20, 10), font(20)))
+        .map_err(draw_err(&name))?;
+    let panels = body.split_evenly((2, 1));
+    for (axis, panel) in panels.iter().enumerate() {
+        let p: Vec<f64> = pred.iter().skip(axis).step_by(2).copied().collect();
+        let m: Vec<f64> = measured.iter().skip(axis).step_by(2).copied().collect();
+        let lo = p.iter().chain(&m).copied().fold(f64::INFINITY, f64::min);
+        let hi = p
+            .iter()
+            .chain(&m)
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max);
+        let pad = ((hi - lo) * 0.08).max(0.5);
+        let label = if axis == 0 { "X (mm)" } else { "Y (mm)" };
+        let mut chart = ChartBuilder::on(panel)
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0f64..(t - 1) as f64, (lo - pad)..(hi + pad))
+            .map_err(draw_err(&name))?;
+        chart
+            .configure_mesh()
+            .x_desc("sample (of the resampled sequence)")
+            .y_desc(label)
+            .label_style(font(14))
+            .axis_desc_style(font(16))
+            .draw()
+            .map_err(draw_err(&name))?;
+        let blue = RGBColor(31, 119, 180);
+        let orange = RGBColor(230, 85, 13);
+        chart
+            .draw_series(LineSeries::new(
+                m.iter().enumerate().map(|(i, &v)| (i as f64, v)),
+                blue.stroke_width(3),
+            ))
+            .map_err(draw_err(&name))?
+            .label("measured (simulator reference)")
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(3))
+            });
+        chart
+            .draw_series(DashedLineSeries::new(
+                p.iter().enumerate().map(|(i, &v)| (i as f64, v)),
+                8,
+                4,
+                orange.stroke_width(2),
+            ))
+            .map_err(draw_err(&name))?
+            .label("predicted")
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], orange.stroke_width(2))
+            });
+        chart
+            .configure_series_labels()
+            .label_font(font(14))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::LowerRight)
+            .draw()
+            .map_err(draw_err(&name))?;
+    }
+    Ok(())
+}
+
+/// Viridis (matplotlib's default map) through 8 stops, h in [0, 1].
+fn viridis(h: f64) -> RGBColor {
+    const STOPS: [(u8, u8, u8); 8] = [
+        (68, 1, 84),
+        (70, 50, 127),
+        (54, 92, 141),
+        (39, 127, 143),
+        (31, 162, 136),
+        (74, 194, 110),
+        (160, 219, 57),
+        (254, 232, 37),
+    ];
+    let h = if h.is_finite() {
+        h.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let s = h * (STOPS.len() - 1) as f64;
+    let i = (s.floor() as usize).min(STOPS.len() - 2);
+    let w = s - i as f64;
+    let mix = |a: u8, b: u8| (a as f64 + w * (b as f64 - a as f64)).round() as u8;
+    let (a, b) = (STOPS[i], STOPS[i + 1]);
+    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
+/// Per-position RMSE over the test grid: X (left) and Y (right) panels, one
+/// square per grid point coloured on a shared scale and labelled with its value.
+/// `cell_mm` is the grid spacing (20 mm for the paper's grids).
+pub fn error_map(
+    stem: &Path,
+    title: &str,
+    cells: &[MapCell],
+    cell_mm: f64,
+) -> Result<Vec<PathBuf>, PlotError> {
+    let name = stem.display().to_string();
+    if cells.is_empty() {
+        return Err(PlotError::Empty { figure: name });
+    }
+    let half = cell_mm / 2.0;
+    let xs = cells.iter().map(|c| c.grid_x_mm);
+    let x_lo = xs.clone().fold(f64::INFINITY, f64::min) - half;
+    let x_hi = xs.fold(f64::NEG_INFINITY, f64::max) + half;
+    let ys = cells.iter().map(|c| c.grid_y_mm);
+    let y_lo = ys.clone().fold(f64::INFINITY, f64::min) - half;
+    let y_hi = ys.fold(f64::NEG_INFINITY, f64::max) + half;
+    let vmax = cells
+        .iter()
+        .flat_map(|c| [c.rmse_x_mm, c.rmse_y_mm])
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max)
+        .max(1e-9);
+    let range = (x_lo, x_hi, y_lo, y_hi, vmax, half);
+    render!(stem, (1300, 560), |root| draw_map(
+        root, &name, title, cells, range
+    ))
+}
+
+fn draw_map<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    name: &str,
+    title: &str,
+    cells: &[MapCell],
+    range: (f64, f64, f64, f64, f64, f64),
+) -> Result<(), PlotError> {
+    let (x_lo, x_hi, y_lo, y_hi, vmax, half) = range;
+    let (top, body) = root.split_vertically(40);
+    top.draw(&Text::new(
+        format!("{title} (colour scale 0 to {vmax:.2} mm)"),
+        (20, 10),
+        font(20),
+    ))
+    .map_err(draw_err(&name))?;
+    let (maps, bar) = body.split_horizontally(body.dim_in_pixel().0 as i32 - 90);
+    let panels = maps.split_evenly((1, 2));
+    for (axis, panel) in panels.iter().enumerate() {
+        let mut chart = ChartBuilder::on(panel)
+            .caption(
+                if axis == 0 {
+                    "RMSE X per test position (mm)"
+                } else {
+                    "RMSE Y per test position (mm)"
+                },
+                font(16),
+            )
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(x_lo..x_hi, y_lo..y_hi)
+            .map_err(draw_err(&name))?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("x (mm)")
+            .y_desc("y (mm)")
+            .label_style(font(12))
+            .axis_desc_style(font(14))
+            .draw()
+            .map_err(draw_err(&name))?;
+        chart
+            .draw_series(cells.iter().map(|c| {
+                let v = if axis == 0 { c.rmse_x_mm } else { c.rmse_y_mm };
+                Rectangle::new(
+                    [
+                        (c.grid_x_mm - half, c.grid_y_mm - half),
+                        (c.grid_x_mm + half, c.grid_y_mm + half),
+                    ],
+                    viridis(v / vmax).filled(),
+                )
+            }))
+            .map_err(draw_err(&name))?;
+        if cells.len() <= 200 {
+            chart
+                .draw_series(cells.iter().map(|c| {
+                    let v = if axis == 0 { c.rmse_x_mm } else { c.rmse_y_mm };
+                    let color: &'static RGBColor = if v / vmax > 0.6 { &BLACK } else { &WHITE };
+                    Text::new(
+                        format!("{v:.1}"),
+                        (c.grid_x_mm - half * 0.6, c.grid_y_mm + half * 0.3),
+                        font(9).color(color),
+                    )
+                }))
+                .map_err(draw_err(&name))?;
+        }
+    }
+    let mut chart = ChartBuilder::on(&bar)
+        .margin_top(40)
+        .margin_bottom(50)
+        .margin_right(10)
+        .y_label_area_size(45)
+        .build_cartesian_2d(0f64..1.0, 0f64..vmax)
+        .map_err(draw_err(&name))?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .label_style(font(12))
+        .draw()
+        .map_err(draw_err(&name))?;
+    let steps = 64;
+    chart
+        .draw_series((0..steps).map(|i| {
+            let (a, b) = (i as f64 / steps as f64, (i + 1) as f64 / steps as f64);
+            Rectangle::new(
+                [(0.0, a * vmax), (1.0, b * vmax)],
+                viridis((a + b) / 2.0).filled(),
+            )
+        }))
+        .map_err(draw_err(&name))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn viridis_ends_and_clamps() {
+        assert_eq!(viridis(0.0), RGBColor(68, 1, 84));
+        assert_eq!(viridis(1.0), RGBColor(254, 232, 37));
+        assert_eq!(viridis(7.0), viridis(1.0));
+        assert_eq!(viridis(f64::NAN), viridis(0.0));
+    }
+
+    #[test]
+    fn figures_are_written_as_svg_and_png() {
+        let dir = tempfile::tempdir().unwrap();
+        let losses = vec![("12 inputs".to_string(), vec![1.0, 0.5, 0.3])];
+        let files = loss_curve(&dir.path().join("loss"), "loss", &losses).unwrap();
+        assert_eq!(files.len(), 2);
+        for f in &files {
+            assert!(std::fs::metadata(f).unwrap().len() > 1000, "{f:?}");
+        }
+        let pred: Vec<f64> = (0..20).map(|i| i as f64).collect();
+        let meas: Vec<f64> = (0..20).map(|i| i as f64 + 0.5).collect();
+        trace_figure(&dir.path().join("trace"), "trace", &pred, &meas).unwrap();
+        let cells = vec![
+            MapCell {
+                grid_x_mm: 10.0,
+                grid_y_mm: -310.0,
+                rmse_x_mm: 1.0,
+                rmse_y_mm: 2.0,
+                sequences: 1,
+            },
+            MapCell {
+                grid_x_mm: 30.0,
+                grid_y_mm: -310.0,
+                rmse_x_mm: 3.0,
+                rmse_y_mm: 0.5,
+                sequences: 1,
+            },
+        ];
+        error_map(&dir.path().join("map"), "map", &cells, 20.0).unwrap();
+        let names: std::collections::BTreeSet<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        let want: std::collections::BTreeSet<String> = [
+            "loss.png",
+            "loss.svg",
+            "map.png",
+            "map.svg",
+            "trace.png",
+            "trace.svg",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        assert_eq!(names, want, "no temporaries are left behind");
+        assert!(matches!(
+            loss_curve(&dir.path().join("x"), "x", &[]),
+            Err(PlotError::Empty { .. })
+        ));
+    }
+}
