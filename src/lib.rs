@@ -18,18 +18,18 @@
 pub use fivebar_kernels as kernels;
 pub use fivebar_kernels::Real;
 
+#[cfg(feature = "full")]
+pub mod cli;
 pub mod data;
+#[cfg(feature = "full")]
+pub mod eval;
 pub mod fsio;
 pub mod nn;
 pub mod par;
-pub mod seed;
-#[cfg(feature = "full")]
-pub mod robot;
-#[cfg(feature = "full")]
-pub mod train;
-#[cfg(feature = "full")]
-pub mod eval;
-#[cfg(feature = "full")]
-pub mod cli;
 #[cfg(feature = "full")]
 pub mod plot;
+#[cfg(feature = "full")]
+pub mod robot;
+pub mod seed;
+#[cfg(feature = "full")]
+pub mod train;

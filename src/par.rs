@@ -33,10 +33,14 @@ where
     #[cfg(feature = "full")]
     {
         use rayon::prelude::*;
-        data.par_chunks_mut(chunk_len).enumerate().for_each(|(i, c)| f(i, c));
+        data.par_chunks_mut(chunk_len)
+            .enumerate()
+            .for_each(|(i, c)| f(i, c));
     }
     #[cfg(not(feature = "full"))]
     {
-        data.chunks_mut(chunk_len).enumerate().for_each(|(i, c)| f(i, c));
+        data.chunks_mut(chunk_len)
+            .enumerate()
+            .for_each(|(i, c)| f(i, c));
     }
 }

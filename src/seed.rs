@@ -13,7 +13,9 @@ pub fn splitmix64(mut z: u64) -> u64 {
 
 /// The seed of the item at `indices` under `base`.
 pub fn derive(base: u64, indices: &[u64]) -> u64 {
-    indices.iter().fold(splitmix64(base), |acc, &i| splitmix64(acc ^ splitmix64(i)))
+    indices
+        .iter()
+        .fold(splitmix64(base), |acc, &i| splitmix64(acc ^ splitmix64(i)))
 }
 
 #[cfg(test)]

@@ -63,6 +63,9 @@ impl RawTrial {
 
     /// The signals in [`SIGNALS`] order.
     pub fn signals(&self) -> [&[f64]; 9] {
-        [&self.time, &self.tau1, &self.tau4, &self.fx, &self.fy, &self.enc1, &self.enc2, &self.x, &self.y]
+        [
+            &self.time, &self.tau1, &self.tau4, &self.fx, &self.fy, &self.enc1, &self.enc2,
+            &self.x, &self.y,
+        ]
     }
 }
