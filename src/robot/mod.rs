@@ -1,2 +1,7 @@
 //! The robot: exact five-bar kinematics, manipulability, dynamics, sensors and the
 //! simulated experiment.
+
+pub mod dynamics;
+pub mod friction;
+pub mod kinematics;
+pub mod profile;
