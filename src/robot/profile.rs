@@ -1,0 +1,505 @@
+//! The simulator profile: every physical and protocol parameter of the simulated
+//! experiment, read from TOML (`fixtures/profiles/paper.toml` is the default and
+//! documents each field with its unit). Unknown keys are rejected and every value
+//! is checked, so a typo or a negative mass is an error naming the field.
+
+use crate::robot::kinematics::{AssemblyMode, Geometry, WorkingMode};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The default profile text, compiled in.
+pub const PAPER_TOML: &str = include_str!("../../fixtures/profiles/paper.toml");
+
+/// Errors reading or checking a profile.
+#[derive(Debug, thiserror::Error)]
+pub enum ProfileError {
+    /// The file could not be read.
+    #[error(transparent)]
+    Io(#[from] crate::fsio::FileError),
+    /// The TOML is malformed, has an unknown key or a missing one.
+    #[error("profile {source_name}: {message}")]
+    Parse {
+        source_name: String,
+        message: String,
+    },
+    /// A value is out of its physical range.
+    #[error("profile field {field} = {value}: {reason}")]
+    Invalid {
+        field: &'static str,
+        value: f64,
+        reason: &'static str,
+    },
+    /// A mode name is not recognised.
+    #[error("profile field {field}: {message}")]
+    Mode {
+        field: &'static str,
+        message: String,
+    },
+}
+
+/// Link lengths and the kinematic branches. See the TOML for the meaning.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GeometryProfile {
+    /// Left proximal link, m.
+    pub l1_m: f64,
+    /// Left distal link, m.
+    pub l2_m: f64,
+    /// Right distal link, m.
+    pub l3_m: f64,
+    /// Right proximal link, m.
+    pub l4_m: f64,
+    /// Motor spacing, m.
+    pub l5_m: f64,
+    /// Platform joint spacing, m.
+    pub l6_m: f64,
+    /// IK branch "s1s2", e.g. "-+" (elbows out).
+    pub working_mode: String,
+    /// FK branch "+" or "-" (sign of sin(t5 - t2)).
+    pub assembly_mode: String,
+}
+
+/// Masses and inertias of the rigid bodies.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BodiesProfile {
+    /// Each proximal link, kg.
+    pub proximal_mass_kg: f64,
+    /// Centre of mass of a proximal link, fraction of its length from the motor.
+    pub proximal_com_fraction: f64,
+    /// Inertia of a proximal link about its centre of mass, kg m^2.
+    pub proximal_inertia_kg_m2: f64,
+    /// Each distal link with its parallelogram bar, kg.
+    pub distal_mass_kg: f64,
+    /// Centre of mass of a distal link, fraction of its length from the elbow.
+    pub distal_com_fraction: f64,
+    /// Inertia of a distal link about its centre of mass, kg m^2.
+    pub distal_inertia_kg_m2: f64,
+    /// Platform plus the robot side of the force sensor, kg.
+    pub platform_mass_kg: f64,
+}
+
+/// The payload on the force sensor's spring-damper.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PayloadProfile {
+    /// Payload plus tool side of the sensor, kg (0 = none).
+    pub mass_kg: f64,
+    /// Natural frequency of the payload on the sensor, Hz.
+    pub sensor_mode_hz: f64,
+    /// Damping ratio of that mode.
+    pub sensor_damping_ratio: f64,
+    /// Payload-table friction coefficient (0 = carried).
+    pub table_friction_coefficient: f64,
+    /// Regularisation speed of the table friction, m/s.
+    pub table_friction_speed_m_s: f64,
+}
+
+/// Gravity switch.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvironmentProfile {
+    /// Whether gravity acts in the plane of motion (along -y).
+    pub gravity_in_plane: bool,
+    /// Gravitational acceleration, m/s^2.
+    pub gravity_m_s2: f64,
+}
+
+/// Motors and reducers.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveProfile {
+    /// Gear ratio N.
+    pub gear_ratio: f64,
+    /// Reducer efficiency eta.
+    pub efficiency: f64,
+    /// Whether the drive divides the command by eta (nominal link torque = T).
+    pub efficiency_compensated: bool,
+    /// Rotor inertia, kg m^2 (motor side).
+    pub rotor_inertia_kg_m2: f64,
+    /// Gear input inertia, kg m^2 (motor side).
+    pub gear_inertia_kg_m2: f64,
+    /// Command torque T at the output side, N m.
+    pub command_torque_nm: f64,
+    /// Per-trial torque gain standard deviation.
+    pub torque_gain_sigma: f64,
+    /// Rated motor torque, N m (motor side).
+    pub rated_motor_torque_nm: f64,
+    /// Ripple amplitude as a fraction of the rated motor torque.
+    pub ripple_fraction: f64,
+    /// Ripple periods per motor revolution.
+    pub ripple_periods_per_rev: f64,
+}
+
+/// Joint friction at the link side.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrictionProfile {
+    /// Coulomb torque of the left joint, N m.
+    pub coulomb_left_nm: f64,
+    /// Coulomb torque of the right joint, N m.
+    pub coulomb_right_nm: f64,
+    /// Per-trial relative standard deviation of each Coulomb torque.
+    pub coulomb_sigma: f64,
+    /// Stiction / Coulomb ratio.
+    pub stiction_ratio: f64,
+    /// Stribeck speed w_s, rad/s.
+    pub stribeck_speed_rad_s: f64,
+    /// tanh regularisation speed w_0, rad/s.
+    pub tanh_speed_rad_s: f64,
+    /// Viscous coefficient, N m s/rad.
+    pub viscous_nm_s_rad: f64,
+}
+
+/// The 2-axis force sensor's signal chain.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForceSensorProfile {
+    /// Cross-talk coefficient between the axes.
+    pub cross_talk: f64,
+    /// Anti-alias filter cut-off, Hz.
+    pub filter_cutoff_hz: f64,
+    /// White noise per sample, N RMS.
+    pub noise_rms_n: f64,
+    /// Per-trial bias standard deviation, N.
+    pub bias_sigma_n: f64,
+    /// ADC resolution, bits.
+    pub bits: u32,
+    /// ADC range +-range, N.
+    pub range_n: f64,
+}
+
+/// The incremental encoders.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EncoderProfile {
+    /// Resolution: 2^bits counts per motor revolution.
+    pub bits_per_motor_rev: u32,
+}
+
+/// The trial protocol and the integrator.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrialProfile {
+    /// Length of a trial, s.
+    pub duration_s: f64,
+    /// Recording rate, Hz.
+    pub record_rate_hz: f64,
+    /// Fixed RK4 step rate, Hz.
+    pub integration_rate_hz: f64,
+    /// RK4 substeps per integration step.
+    pub substeps: u32,
+    /// Initial position error per axis, mm (standard deviation).
+    pub start_sigma_mm: f64,
+}
+
+/// The singularity watchdog's margins.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WatchdogProfile {
+    /// Minimum |sin(t5 - t2)|.
+    pub min_parallel_sin: f64,
+    /// Minimum |sin(t2 - t1)| and |sin(t5 - t4)|.
+    pub min_serial_sin: f64,
+}
+
+/// A whole simulator profile. Field docs with units are in `paper.toml`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Profile {
+    pub geometry: GeometryProfile,
+    pub bodies: BodiesProfile,
+    pub payload: PayloadProfile,
+    pub environment: EnvironmentProfile,
+    pub drive: DriveProfile,
+    pub friction: FrictionProfile,
+    pub force_sensor: ForceSensorProfile,
+    pub encoder: EncoderProfile,
+    pub trial: TrialProfile,
+    pub watchdog: WatchdogProfile,
+}
+
+fn check(
+    field: &'static str,
+    value: f64,
+    ok: bool,
+    reason: &'static str,
+) -> Result<(), ProfileError> {
+    if value.is_finite() && ok {
+        Ok(())
+    } else {
+        Err(ProfileError::Invalid {
+            field,
+            value,
+            reason,
+        })
+    }
+}
+
+fn positive(field: &'static str, value: f64) -> Result<(), ProfileError> {
+    check(field, value, value > 0.0, "must be positive and finite")
+}
+
+fn non_negative(field: &'static str, value: f64) -> Result<(), ProfileError> {
+    check(
+        field,
+        value,
+        value >= 0.0,
+        "must be non-negative and finite",
+    )
+}
+
+fn fraction(field: &'static str, value: f64) -> Result<(), ProfileError> {
+    check(
+        field,
+        value,
+        (0.0..=1.0).contains(&value),
+        "must lie in [0, 1]",
+    )
+}
+
+impl Profile {
+    /// The default "paper" profile (`fixtures/profiles/paper.toml`, compiled in).
+    pub fn paper() -> Profile {
+        // The embedded text is part of the build and checked by a unit test, so
+        // failing here is a build defect, not a user error.
+        Profile::from_toml_str(PAPER_TOML, "paper.toml (embedded)")
+            .expect("embedded paper profile is valid")
+    }
+
+    /// Parses and validates a profile from TOML text; `source_name` names it in errors.
+    pub fn from_toml_str(text: &str, source_name: &str) -> Result<Profile, ProfileError> {
+        let p: Profile = toml::from_str(text).map_err(|e| ProfileError::Parse {
+            source_name: source_name.to_string(),
+            message: e.to_string(),
+        })?;
+        p.validate()?;
+        Ok(p)
+    }
+
+    /// Reads, parses and validates a profile file.
+    pub fn from_toml_file(path: &Path) -> Result<Profile, ProfileError> {
+        let bytes = crate::fsio::read(path)?;
+        let text = String::from_utf8(bytes).map_err(|e| ProfileError::Parse {
+            source_name: path.display().to_string(),
+            message: format!("not UTF-8: {e}"),
+        })?;
+        Profile::from_toml_str(&text, &PathBuf::from(path).display().to_string())
+    }
+
+    /// The profile as TOML (all fields, no comments), as stored in data-set metadata.
+    pub fn to_toml(&self) -> String {
+        // Serialising plain structs of numbers, bools and strings cannot fail.
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// The link lengths as a kinematics [`Geometry`].
+    pub fn kinematic_geometry(&self) -> Geometry {
+        let g = &self.geometry;
+        Geometry {
+            l1: g.l1_m,
+            l2: g.l2_m,
+            l3: g.l3_m,
+            l4: g.l4_m,
+            l5: g.l5_m,
+            l6: g.l6_m,
+        }
+    }
+
+    /// The IK branch.
+    pub fn working_mode(&self) -> Result<WorkingMode, ProfileError> {
+        self.geometry
+            .working_mode
+            .parse()
+            .map_err(
+                |e: crate::robot::kinematics::ModeParseError| ProfileError::Mode {
+                    field: "geometry.working_mode",
+                    message: e.to_string(),
+                },
+            )
+    }
+
+    /// The FK branch.
+    pub fn assembly_mode(&self) -> Result<AssemblyMode, ProfileError> {
+        self.geometry.assembly_mode.parse().map_err(
+            |e: crate::robot::kinematics::ModeParseError| ProfileError::Mode {
+                field: "geometry.assembly_mode",
+                message: e.to_string(),
+            },
+        )
+    }
+
+    /// Checks every value against its physical range.
+    pub fn validate(&self) -> Result<(), ProfileError> {
+        let g = &self.geometry;
+        positive("geometry.l1_m", g.l1_m)?;
+        positive("geometry.l2_m", g.l2_m)?;
+        positive("geometry.l3_m", g.l3_m)?;
+        positive("geometry.l4_m", g.l4_m)?;
+        positive("geometry.l5_m", g.l5_m)?;
+        positive("geometry.l6_m", g.l6_m)?;
+        self.working_mode()?;
+        self.assembly_mode()?;
+        let b = &self.bodies;
+        positive("bodies.proximal_mass_kg", b.proximal_mass_kg)?;
+        fraction("bodies.proximal_com_fraction", b.proximal_com_fraction)?;
+        non_negative("bodies.proximal_inertia_kg_m2", b.proximal_inertia_kg_m2)?;
+        positive("bodies.distal_mass_kg", b.distal_mass_kg)?;
+        fraction("bodies.distal_com_fraction", b.distal_com_fraction)?;
+        non_negative("bodies.distal_inertia_kg_m2", b.distal_inertia_kg_m2)?;
+        positive("bodies.platform_mass_kg", b.platform_mass_kg)?;
+        let p = &self.payload;
+        non_negative("payload.mass_kg", p.mass_kg)?;
+        positive("payload.sensor_mode_hz", p.sensor_mode_hz)?;
+        non_negative("payload.sensor_damping_ratio", p.sensor_damping_ratio)?;
+        non_negative(
+            "payload.table_friction_coefficient",
+            p.table_friction_coefficient,
+        )?;
+        positive(
+            "payload.table_friction_speed_m_s",
+            p.table_friction_speed_m_s,
+        )?;
+        non_negative("environment.gravity_m_s2", self.environment.gravity_m_s2)?;
+        let d = &self.drive;
+        positive("drive.gear_ratio", d.gear_ratio)?;
+        check(
+            "drive.efficiency",
+            d.efficiency,
+            d.efficiency > 0.0 && d.efficiency <= 1.0,
+            "must lie in (0, 1]",
+        )?;
+        non_negative("drive.rotor_inertia_kg_m2", d.rotor_inertia_kg_m2)?;
+        non_negative("drive.gear_inertia_kg_m2", d.gear_inertia_kg_m2)?;
+        non_negative("drive.command_torque_nm", d.command_torque_nm)?;
+        non_negative("drive.torque_gain_sigma", d.torque_gain_sigma)?;
+        non_negative("drive.rated_motor_torque_nm", d.rated_motor_torque_nm)?;
+        non_negative("drive.ripple_fraction", d.ripple_fraction)?;
+        non_negative("drive.ripple_periods_per_rev", d.ripple_periods_per_rev)?;
+        let f = &self.friction;
+        non_negative("friction.coulomb_left_nm", f.coulomb_left_nm)?;
+        non_negative("friction.coulomb_right_nm", f.coulomb_right_nm)?;
+        non_negative("friction.coulomb_sigma", f.coulomb_sigma)?;
+        non_negative("friction.stiction_ratio", f.stiction_ratio)?;
+        positive("friction.stribeck_speed_rad_s", f.stribeck_speed_rad_s)?;
+        positive("friction.tanh_speed_rad_s", f.tanh_speed_rad_s)?;
+        non_negative("friction.viscous_nm_s_rad", f.viscous_nm_s_rad)?;
+        let s = &self.force_sensor;
+        non_negative("force_sensor.cross_talk", s.cross_talk)?;
+        positive("force_sensor.filter_cutoff_hz", s.filter_cutoff_hz)?;
+        non_negative("force_sensor.noise_rms_n", s.noise_rms_n)?;
+        non_negative("force_sensor.bias_sigma_n", s.bias_sigma_n)?;
+        let bits = s.bits as f64;
+        check(
+            "force_sensor.bits",
+            bits,
+            (2..=32).contains(&s.bits),
+            "must lie in 2..=32",
+        )?;
+        positive("force_sensor.range_n", s.range_n)?;
+        let eb = self.encoder.bits_per_motor_rev as f64;
+        check(
+            "encoder.bits_per_motor_rev",
+            eb,
+            (1..=40).contains(&self.encoder.bits_per_motor_rev),
+            "must lie in 1..=40",
+        )?;
+        let t = &self.trial;
+        positive("trial.duration_s", t.duration_s)?;
+        positive("trial.record_rate_hz", t.record_rate_hz)?;
+        positive("trial.integration_rate_hz", t.integration_rate_hz)?;
+        let ratio = t.integration_rate_hz / t.record_rate_hz;
+        check(
+            "trial.integration_rate_hz",
+            t.integration_rate_hz,
+            ratio >= 1.0 && (ratio - ratio.round()).abs() < 1e-9,
+            "must be a whole multiple of trial.record_rate_hz",
+        )?;
+        check(
+            "trial.substeps",
+            t.substeps as f64,
+            t.substeps >= 1,
+            "must be at least 1",
+        )?;
+        non_negative("trial.start_sigma_mm", t.start_sigma_mm)?;
+        let w = &self.watchdog;
+        fraction("watchdog.min_parallel_sin", w.min_parallel_sin)?;
+        fraction("watchdog.min_serial_sin", w.min_serial_sin)?;
+        Ok(())
+    }
+
+    /// Recorded samples per trial: round(duration x record rate).
+    pub fn samples_per_trial(&self) -> usize {
+        (self.trial.duration_s * self.trial.record_rate_hz).round() as usize
+    }
+
+    /// Integration steps between two recorded samples.
+    pub fn steps_per_sample(&self) -> usize {
+        (self.trial.integration_rate_hz / self.trial.record_rate_hz).round() as usize
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_profile_parses_with_the_documented_values() {
+        let p = Profile::paper();
+        assert_eq!(p.geometry.l1_m, 0.18);
+        assert_eq!(p.payload.mass_kg, 1.6);
+        assert_eq!(p.drive.command_torque_nm, 0.9);
+        assert_eq!(p.samples_per_trial(), 500);
+        assert_eq!(p.steps_per_sample(), 10);
+        // The inertias are the uniform-rod values m L^2 / 12.
+        assert!((p.bodies.proximal_inertia_kg_m2 - 0.6 * 0.18 * 0.18 / 12.0).abs() < 1e-15);
+        assert!((p.bodies.distal_inertia_kg_m2 - 0.5 * 0.28 * 0.28 / 12.0).abs() < 1e-15);
+        let back = Profile::from_toml_str(&p.to_toml(), "round trip").unwrap();
+        assert_eq!(back, p);
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_are_named() {
+        let bad = PAPER_TOML.replace("mass_kg = 1.6", "mass_kg = 1.6\nmas_kg = 2.0");
+        let e = Profile::from_toml_str(&bad, "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("mas_kg") && e.contains("x.toml"), "{e}");
+        let bad = PAPER_TOML.replace("l2_m = 0.28", "l2_m = -0.28");
+        let e = Profile::from_toml_str(&bad, "x.toml").unwrap_err();
+        assert!(
+            matches!(
+                e,
+                ProfileError::Invalid {
+                    field: "geometry.l2_m",
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let bad = PAPER_TOML.replace("platform_mass_kg = 0.6", "platform_mass_kg = 0.0");
+        let e = Profile::from_toml_str(&bad, "x.toml").unwrap_err();
+        assert!(
+            matches!(
+                e,
+                ProfileError::Invalid {
+                    field: "bodies.platform_mass_kg",
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let bad = PAPER_TOML.replace("working_mode = \"-+\"", "working_mode = \"up\"");
+        let e = Profile::from_toml_str(&bad, "x.toml").unwrap_err();
+        assert!(
+            matches!(
+                e,
+                ProfileError::Mode {
+                    field: "geometry.working_mode",
+                    ..
+                }
+            ),
+            "{e}"
+        );
+    }
+}
