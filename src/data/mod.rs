@@ -1,4 +1,5 @@
 //! Trials (simulated or a real robot's CSV logs) and everything between a raw
 //! trial and a batch of model inputs.
 
+pub mod store;
 pub mod trial;

@@ -5,3 +5,5 @@ pub mod dynamics;
 pub mod friction;
 pub mod kinematics;
 pub mod profile;
+pub mod sensor;
+pub mod experiment;
