@@ -1,0 +1,111 @@
+"""The paper's CNN-BiLSTM in PyTorch on CPU, timed the way fivebar's criterion benches
+time it, so the two can be compared on the same machine (see side_by_side.py).
+
+    python3 benches/peers/pytorch_paper_model.py                     # all benches, 1 and 2 threads
+    python3 benches/peers/pytorch_paper_model.py --threads 1 --bench train_step --iters 30
+
+Same model (fixtures/pytorch/model.py, PaperNet with the paper's sizes: 69,466
+parameters), same shapes (B=6, T=256, 12 input channels, 2 outputs) and same
+optimiser as fivebar's training step: forward, nn.MSELoss (mean), backward,
+clip_grad_norm_(p, 1.0) on every parameter tensor separately (MATLAB's "l2norm"
+clipping, the paper's default), Adam(lr=3e-4, betas default, eps 1e-8).
+
+Benches:
+- ``train_step``: one full training step at B=6, T=256 (model.train()).
+- ``infer_b1`` / ``infer_b6``: one forward at B=1 / B=6, T=256, model.eval(),
+  under torch.no_grad().
+
+Prints one JSON line per (bench, threads): median, min and max wall time in ms over
+``--iters`` timed runs after ``--warmup`` untimed ones.
+"""
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+
+import torch
+import torch.nn.functional as F
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.join(ROOT, "fixtures", "pytorch"))
+from model import PaperNet  # noqa: E402
+
+B, T, C_IN, OUT = 6, 256, 12, 2
+LR, CLIP = 3e-4, 1.0
+BENCHES = ("train_step", "infer_b1", "infer_b6")
+
+
+def make(seed=0):
+    torch.manual_seed(seed)
+    model = PaperNet(c_in=C_IN, out=OUT)
+    opt = torch.optim.Adam(model.parameters(), lr=LR, eps=1e-8)
+    x6 = torch.randn(B, T, C_IN)
+    y6 = 0.5 * torch.randn(B, T, OUT)
+    x1 = x6[:1].clone()
+    return model, opt, x1, x6, y6
+
+
+def step_fn(bench, model, opt, x1, x6, y6):
+    params = list(model.parameters())
+    if bench == "train_step":
+        model.train()
+
+        def step():
+            opt.zero_grad(set_to_none=False)
+            loss = F.mse_loss(model(x6), y6)
+            loss.backward()
+            for p in params:
+                torch.nn.utils.clip_grad_norm_(p, CLIP)
+            opt.step()
+            return loss
+        return step
+    model.eval()
+    x = x1 if bench == "infer_b1" else x6
+
+    def infer():
+        with torch.no_grad():
+            return model(x)
+    return infer
+
+
+def time_it(fn, warmup, iters):
+    for _ in range(warmup):
+        fn()
+    ts = []
+    for _ in range(iters):
+        t0 = time.perf_counter_ns()
+        fn()
+        ts.append((time.perf_counter_ns() - t0) / 1e6)
+    return ts
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--threads", default="1,2", help="comma-separated torch.set_num_threads values")
+    ap.add_argument("--bench", default=",".join(BENCHES), help="comma-separated subset of " + ", ".join(BENCHES))
+    ap.add_argument("--warmup", type=int, default=10)
+    ap.add_argument("--iters", type=int, default=50)
+    args = ap.parse_args()
+    benches = [b for b in args.bench.split(",") if b]
+    for b in benches:
+        if b not in BENCHES:
+            ap.error(f"unknown bench {b!r}; known: {', '.join(BENCHES)}")
+    n_params = sum(p.numel() for p in PaperNet(c_in=C_IN, out=OUT).parameters())
+    for threads in [int(s) for s in args.threads.split(",") if s]:
+        torch.set_num_threads(threads)
+        for bench in benches:
+            model, opt, x1, x6, y6 = make()
+            ts = time_it(step_fn(bench, model, opt, x1, x6, y6), args.warmup, args.iters)
+            print(json.dumps({
+                "peer": "pytorch", "torch": torch.__version__, "bench": bench, "threads": threads,
+                "batch": 1 if bench == "infer_b1" else B, "steps": T, "params": n_params,
+                "iters": args.iters, "median_ms": round(statistics.median(ts), 4),
+                "min_ms": round(min(ts), 4), "max_ms": round(max(ts), 4),
+            }), flush=True)
+
+
+if __name__ == "__main__":
+    main()
