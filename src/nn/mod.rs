@@ -1,2 +1,23 @@
 //! The hand-written CNN-BiLSTM engine: explicit forward and backward passes over
 //! flat buffers, no autograd.
+//!
+//! Every layer is a small descriptor (sizes and offsets into the flat parameter
+//! buffer, no data) with `forward` (assigns its output, fills its cache) and
+//! `backward` (adds into the parameter gradients and the input gradient).
+
+pub mod batchnorm;
+pub mod conv1d;
+pub mod gradcheck;
+#[cfg(feature = "full")]
+pub mod init;
+pub mod layout;
+pub mod linear;
+pub mod loss;
+pub mod lstm;
+pub mod model;
+pub mod relu;
+pub mod weights;
+
+pub use layout::{Store, TensorInfo};
+pub use loss::{mse_backward, mse_forward};
+pub use model::{Mode, Model, ModelConfig, Workspace};
