@@ -37,9 +37,10 @@ impl<'a, T> Mat<'a, T> {
     pub fn new(data: &'a [T], rows: usize, cols: usize) -> Self {
         Self::strided(data, rows, cols, cols)
     }
-    /// A view with an explicit row stride.
+    /// A view with an explicit row stride. A read-only view may have `ld < cols`
+    /// (rows overlap): that is how Conv1D reads its im2col matrix straight out of
+    /// the zero-padded input, row `t` being the window of input rows `t..t+K`.
     pub fn strided(data: &'a [T], rows: usize, cols: usize, ld: usize) -> Self {
-        assert!(ld >= cols || rows <= 1, "row stride {ld} < cols {cols}");
         assert!(
             rows == 0 || cols == 0 || data.len() >= (rows - 1) * ld + cols,
             "matrix view {rows}x{cols} (ld {ld}) needs more than {} elements",

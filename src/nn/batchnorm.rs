@@ -1,0 +1,191 @@
+//! BatchNorm1d over the channels of `(N, C)` rows (N = B*T), PyTorch semantics:
+//! training mode normalises with the batch statistics (biased variance) and
+//! updates the running statistics with momentum 0.1 and the *unbiased*
+//! variance; eval mode normalises with the running statistics. eps = 1e-5.
+
+use crate::Real;
+
+/// PyTorch's default `eps`.
+pub const EPS: f64 = 1e-5;
+/// PyTorch's default `momentum`: `running = (1 - m) running + m batch`.
+pub const MOMENTUM: f64 = 0.1;
+
+/// Sizes and offsets of one BatchNorm1d layer; holds no data.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct BatchNorm1d {
+    pub c: usize,
+    /// Offset of `weight` (gamma, C) in the parameter buffer.
+    pub gamma: usize,
+    /// Offset of `bias` (beta, C) in the parameter buffer.
+    pub beta: usize,
+    /// Offset of `running_mean` (C) in the state buffer.
+    pub running_mean: usize,
+    /// Offset of `running_var` (C) in the state buffer.
+    pub running_var: usize,
+}
+
+impl BatchNorm1d {
+    /// Training mode. Overwrites `y (N, C) = gamma (x - mean) rstd + beta` with the
+    /// batch statistics, saves `mean (C)` and `rstd = 1/sqrt(var + eps) (C)` for
+    /// backward, and updates the running statistics in `state`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward_train<T: Real>(
+        &self,
+        p: &[T],
+        state: &mut [T],
+        x: &[T],
+        y: &mut [T],
+        mean: &mut [T],
+        rstd: &mut [T],
+        n: usize,
+    ) {
+        let c = self.c;
+        let x = &x[..n * c];
+        crate::kernels::reduce::col_sum(x, c, mean);
+        let inv_n = T::ONE / T::from_usize(n.max(1));
+        for m in mean.iter_mut() {
+            *m *= inv_n;
+        }
+        // rstd holds the centred sum of squares until it is turned into 1/sqrt(var+eps).
+        crate::kernels::reduce::col_centered_sum_sq(x, mean, rstd);
+        let mom = T::from_f64(MOMENTUM);
+        // Unbiased variance for the running estimate; with one row it is undefined
+        // (PyTorch refuses), so the biased one (zero) is used instead.
+        let unbias = if n > 1 {
+            T::ONE / T::from_usize(n - 1)
+        } else {
+            T::ONE
+        };
+        for ch in 0..c {
+            let rm = &mut state[self.running_mean + ch];
+            *rm = (T::ONE - mom) * *rm + mom * mean[ch];
+            let rv = &mut state[self.running_var + ch];
+            *rv = (T::ONE - mom) * *rv + mom * rstd[ch] * unbias;
+            rstd[ch] = T::ONE / (rstd[ch] * inv_n + T::from_f64(EPS)).sqrt();
+        }
+        self.normalise(p, x, y, mean, rstd);
+    }
+
+    /// Eval mode: normalises with the running statistics. Saves them (as `mean`,
+    /// `rstd`) for backward exactly like [`Self::forward_train`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward_eval<T: Real>(
+        &self,
+        p: &[T],
+        state: &[T],
+        x: &[T],
+        y: &mut [T],
+        mean: &mut [T],
+        rstd: &mut [T],
+        n: usize,
+    ) {
+        let c = self.c;
+        mean.copy_from_slice(&state[self.running_mean..self.running_mean + c]);
+        for (r, &v) in rstd
+            .iter_mut()
+            .zip(&state[self.running_var..self.running_var + c])
+        {
+            *r = T::ONE / (v + T::from_f64(EPS)).sqrt();
+        }
+        self.normalise(p, &x[..n * c], y, mean, rstd);
+    }
+
+    fn normalise<T: Real>(&self, p: &[T], x: &[T], y: &mut [T], mean: &[T], rstd: &[T]) {
+        let c = self.c;
+        let gamma = &p[self.gamma..self.gamma + c];
+        let beta = &p[self.beta..self.beta + c];
+        for (yr, xr) in y.chunks_exact_mut(c).zip(x.chunks_exact(c)) {
+            for ch in 0..c {
+                yr[ch] = gamma[ch] * (xr[ch] - mean[ch]) * rstd[ch] + beta[ch];
+            }
+        }
+    }
+
+    /// Backward; adds into `g` (gamma, beta) and `dx (N, C)`. `dsum`, `dxhat_sum`
+    /// (C each) are scratch. `train` must be the mode forward ran in.
+    ///
+    /// With `xhat = (x - mean) rstd`, `y = gamma xhat + beta`:
+    /// `dbeta = sum dy`, `dgamma = sum dy xhat`. Eval (constant statistics):
+    /// `dx = gamma rstd dy`. Training (mean and var depend on every row):
+    /// `dx = gamma rstd / N (N dy - sum dy - xhat sum(dy xhat))`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn backward<T: Real>(
+        &self,
+        p: &[T],
+        x: &[T],
+        mean: &[T],
+        rstd: &[T],
+        dy: &[T],
+        g: &mut [T],
+        dx: &mut [T],
+        dsum: &mut [T],
+        dxhat_sum: &mut [T],
+        n: usize,
+        train: bool,
+    ) {
+        let c = self.c;
+        let (x, dy) = (&x[..n * c], &dy[..n * c]);
+        dsum.fill(T::ZERO);
+        dxhat_sum.fill(T::ZERO);
+        for (xr, dr) in x.chunks_exact(c).zip(dy.chunks_exact(c)) {
+            for ch in 0..c {
+                dsum[ch] += dr[ch];
+                dxhat_sum[ch] += dr[ch] * (xr[ch] - mean[ch]) * rstd[ch];
+            }
+        }
+        for ch in 0..c {
+            g[self.beta + ch] += dsum[ch];
+            g[self.gamma + ch] += dxhat_sum[ch];
+        }
+        let gamma = &p[self.gamma..self.gamma + c];
+        if train {
+            let inv_n = T::ONE / T::from_usize(n.max(1));
+            for ((dxr, xr), dr) in dx
+                .chunks_exact_mut(c)
+                .zip(x.chunks_exact(c))
+                .zip(dy.chunks_exact(c))
+            {
+                for ch in 0..c {
+                    let xhat = (xr[ch] - mean[ch]) * rstd[ch];
+                    dxr[ch] += gamma[ch]
+                        * rstd[ch]
+                        * (dr[ch] - inv_n * dsum[ch] - xhat * inv_n * dxhat_sum[ch]);
+                }
+            }
+        } else {
+            for (dxr, dr) in dx.chunks_exact_mut(c).zip(dy.chunks_exact(c)) {
+                for ch in 0..c {
+                    dxr[ch] += gamma[ch] * rstd[ch] * dr[ch];
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn training_normalises_and_updates_running_stats() {
+        let bn = BatchNorm1d {
+            c: 2,
+            gamma: 0,
+            beta: 2,
+            running_mean: 0,
+            running_var: 2,
+        };
+        let p = [1.0f64, 2.0, 0.0, 1.0];
+        let mut state = [0.0, 0.0, 1.0, 1.0];
+        let x = [1.0, 10.0, 3.0, 10.0, 5.0, 10.0]; // (3, 2)
+        let (mut y, mut m, mut r) = ([0.0; 6], [0.0; 2], [0.0; 2]);
+        bn.forward_train(&p, &mut state, &x, &mut y, &mut m, &mut r, 3);
+        assert_eq!(m, [3.0, 10.0]);
+        // channel 0: biased var 8/3, unbiased 4.
+        let s = 1.0 / (8.0f64 / 3.0 + EPS).sqrt();
+        assert!((y[0] + 2.0 * s).abs() < 1e-12 && (y[4] - 2.0 * s).abs() < 1e-12);
+        assert!((y[1] - 1.0).abs() < 1e-12);
+        assert!((state[0] - 0.3).abs() < 1e-12 && (state[1] - 1.0).abs() < 1e-12);
+        assert!((state[2] - (0.9 + 0.4)).abs() < 1e-12 && (state[3] - 0.9).abs() < 1e-12);
+    }
+}

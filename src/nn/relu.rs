@@ -1,0 +1,20 @@
+//! ReLU: thin wrappers over the kernels, named like the other layers.
+
+use crate::kernels::activation;
+use crate::Real;
+
+/// In place `y = max(y, 0)`: the model applies ReLU to the BatchNorm or Linear
+/// output buffer and keeps only the result (it carries the mask).
+pub fn forward_inplace<T: Real>(y: &mut [T]) {
+    activation::relu_inplace(y);
+}
+
+/// In place `dy *= [y > 0]` where `y` is the ReLU output saved by forward.
+pub fn backward_inplace<T: Real>(y: &[T], dy: &mut [T]) {
+    activation::relu_backward_inplace(y, dy);
+}
+
+/// Adds `dx += dy [y > 0]`.
+pub fn backward<T: Real>(y: &[T], dy: &[T], dx: &mut [T]) {
+    activation::relu_backward(y, dy, dx);
+}
