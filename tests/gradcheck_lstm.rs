@@ -1,0 +1,376 @@
+//! The LSTM layer's gradients against central finite differences in f64, over
+//! every parameter of both directions and the input; plus tests that pin its
+//! semantics (hand-computed values, the reverse direction walking backwards,
+//! bit-identical results with 1 and 2 threads).
+
+use fivebar::nn::lstm::{Lstm, LstmCache};
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Parameters before and after the layer's range, so offsets are exercised.
+const PAD: usize = 3;
+
+fn uniform(rng: &mut ChaCha8Rng, n: usize, k: f64) -> Vec<f64> {
+    (0..n).map(|_| rng.gen_range(-k..k)).collect()
+}
+
+/// A layer at offset `PAD` with `PAD` spare parameters after it, random
+/// parameters (wider than PyTorch's init so that gates saturate a little),
+/// input `x` (B, T, C) and loss weights `w` (B, T, D*H).
+struct Case {
+    lstm: Lstm,
+    b: usize,
+    t: usize,
+    p: Vec<f64>,
+    x: Vec<f64>,
+    w: Vec<f64>,
+}
+
+impl Case {
+    fn new(b: usize, t: usize, c: usize, h: usize, bidirectional: bool, seed: u64) -> Self {
+        let lstm = Lstm::new(c, h, bidirectional, PAD);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let p = uniform(&mut rng, lstm.num_params() + 2 * PAD, 0.6);
+        let x = uniform(&mut rng, b * t * c, 1.5);
+        let w = uniform(&mut rng, b * t * lstm.out_dim(), 1.0);
+        Self {
+            lstm,
+            b,
+            t,
+            p,
+            x,
+            w,
+        }
+    }
+
+    fn forward(&self, p: &[f64], x: &[f64]) -> Vec<f64> {
+        let mut cache = LstmCache::new(&self.lstm, self.b, self.t);
+        let mut y = vec![f64::NAN; self.w.len()];
+        self.lstm.forward(p, x, &mut y, &mut cache, self.b, self.t);
+        y
+    }
+
+    /// L = sum(w * y).
+    fn loss(&self, p: &[f64], x: &[f64]) -> f64 {
+        self.forward(p, x)
+            .iter()
+            .zip(&self.w)
+            .map(|(y, w)| y * w)
+            .sum()
+    }
+
+    /// (dL/dp, dL/dx) from the layer's backward with dy = w.
+    fn analytic(&self) -> (Vec<f64>, Vec<f64>) {
+        let mut cache = LstmCache::new(&self.lstm, self.b, self.t);
+        let mut y = vec![0.0; self.w.len()];
+        self.lstm
+            .forward(&self.p, &self.x, &mut y, &mut cache, self.b, self.t);
+        let mut g = vec![0.0; self.p.len()];
+        let mut dx = vec![0.0; self.x.len()];
+        self.lstm.backward(
+            &self.p,
+            &self.x,
+            &self.w,
+            &mut cache,
+            &mut g,
+            Some(&mut dx),
+            self.b,
+            self.t,
+        );
+        (g, dx)
+    }
+}
+
+/// Central difference of `f` in coordinate `i` of `v`.
+fn central(v: &[f64], i: usize, f: impl Fn(&[f64]) -> f64) -> f64 {
+    let eps = 1e-5;
+    let mut w = v.to_vec();
+    w[i] = v[i] + eps;
+    let up = f(&w);
+    w[i] = v[i] - eps;
+    let down = f(&w);
+    (up - down) / (2.0 * eps)
+}
+
+/// Relative error 1e-6, with an absolute floor for gradients near zero (the
+/// rounding noise of a central difference of an O(B T H) sum at eps = 1e-5).
+fn close(fd: f64, an: f64) -> bool {
+    (fd - an).abs() <= 1e-6 * fd.abs().max(an.abs()) + 1e-8
+}
+
+fn check(case: &Case) -> Result<(), TestCaseError> {
+    let (g, dx) = case.analytic();
+    let range = case.lstm.range();
+    let tensors = case.lstm.tensors();
+    for i in 0..case.p.len() {
+        if !range.contains(&i) {
+            prop_assert_eq!(g[i], 0.0, "gradient written outside the layer at {}", i);
+            continue;
+        }
+        let fd = central(&case.p, i, |p| case.loss(p, &case.x));
+        let (name, _, r) = tensors
+            .iter()
+            .find(|(_, _, r)| r.contains(&i))
+            .expect("every index in range belongs to a tensor");
+        prop_assert!(
+            close(fd, g[i]),
+            "{}[{}]: fd {:e} vs analytic {:e}",
+            name,
+            i - r.start,
+            fd,
+            g[i]
+        );
+    }
+    for i in 0..case.x.len() {
+        let fd = central(&case.x, i, |x| case.loss(&case.p, x));
+        prop_assert!(
+            close(fd, dx[i]),
+            "x[{}]: fd {:e} vs analytic {:e}",
+            i,
+            fd,
+            dx[i]
+        );
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 8, ..ProptestConfig::default() })]
+
+    #[test]
+    fn gradients_match_central_differences(
+        b in 1usize..=4,
+        t in 1usize..=40,
+        c in 1usize..=20,
+        h in 1usize..=20,
+        bidirectional in any::<bool>(),
+        seed in any::<u64>(),
+    ) {
+        check(&Case::new(b, t, c, h, bidirectional, seed))?;
+    }
+}
+
+#[test]
+fn gradients_match_at_fixed_shapes_both_directions() {
+    // Straddle the shapes proptest may not hit: T = 1 (one step per direction),
+    // H = 1, and a bidirectional case with every size > 1.
+    for &(b, t, c, h, bi) in &[
+        (1, 1, 1, 1, true),
+        (2, 1, 3, 2, false),
+        (1, 7, 1, 1, true),
+        (3, 9, 4, 5, true),
+    ] {
+        let case = Case::new(b, t, c, h, bi, 42);
+        if let Err(e) = check(&case) {
+            panic!("B={b} T={t} C={c} H={h} bidirectional={bi}: {e}");
+        }
+    }
+}
+
+/// Backward adds into the gradients and dx instead of assigning them.
+#[test]
+fn backward_accumulates() {
+    let case = Case::new(2, 5, 3, 4, true, 7);
+    let (g1, dx1) = case.analytic();
+    let mut cache = LstmCache::new(&case.lstm, case.b, case.t);
+    let mut y = vec![0.0; case.w.len()];
+    let (mut g, mut dx) = (g1.clone(), dx1.clone());
+    case.lstm
+        .forward(&case.p, &case.x, &mut y, &mut cache, case.b, case.t);
+    case.lstm.backward(
+        &case.p,
+        &case.x,
+        &case.w,
+        &mut cache,
+        &mut g,
+        Some(&mut dx),
+        case.b,
+        case.t,
+    );
+    for (a, b) in g.iter().zip(&g1).chain(dx.iter().zip(&dx1)) {
+        assert!((a - 2.0 * b).abs() <= 1e-14 * b.abs().max(1.0));
+    }
+}
+
+/// H = 1, T = 2, C = 1, B = 1, by hand. Expected values from this Python
+/// (the recurrence written out; PyTorch's `nn.LSTM(1, 1, bidirectional=True,
+/// batch_first=True)` with these weights gives the same):
+/// ```python
+/// sg = lambda z: 1 / (1 + math.exp(-z))
+/// def run(wih, whh, bih, bhh, xs):
+///     h = c = 0.0; out = []
+///     for x in xs:
+///         p = [wih[k] * x + whh[k] * h + bih[k] + bhh[k] for k in range(4)]
+///         i, f, g, o = sg(p[0]), sg(p[1]), math.tanh(p[2]), sg(p[3])
+///         c = f * c + i * g; h = o * math.tanh(c); out.append(h)
+///     return out
+/// run(*F, [1.0, -2.0])              # forward direction
+/// run(*R, [-2.0, 1.0])[::-1]        # reverse direction: walks t = 1, then 0
+/// ```
+#[test]
+fn tiny_case_matches_hand_computation() {
+    let fwd = [
+        [0.5, -0.3, 0.8, 0.1],
+        [0.2, 0.4, -0.6, 0.7],
+        [0.1, 0.2, -0.1, 0.05],
+        [0.0, 0.1, 0.2, -0.05],
+    ];
+    let rev = [
+        [-0.4, 0.6, 0.3, -0.2],
+        [0.5, -0.1, 0.9, 0.3],
+        [0.0, -0.2, 0.1, 0.3],
+        [0.2, 0.0, -0.3, 0.1],
+    ];
+    // Layout per direction: weight_ih (4,1), weight_hh (4,1), bias_ih, bias_hh.
+    let p: Vec<f64> = fwd.iter().chain(&rev).flatten().copied().collect();
+    let x = [1.0, -2.0];
+    let want_fwd = [0.22684620602857572, 0.029641959940757318];
+    let want_rev = [-0.18530372615565918, -0.3109007925987397];
+
+    let bi = Lstm::new(1, 1, true, 0);
+    let mut cache = LstmCache::new(&bi, 1, 2);
+    let mut y = [0.0; 4];
+    bi.forward(&p, &x, &mut y, &mut cache, 1, 2);
+    for t in 0..2 {
+        assert!(
+            (y[2 * t] - want_fwd[t]).abs() < 1e-15,
+            "fwd t={t}: {}",
+            y[2 * t]
+        );
+        assert!(
+            (y[2 * t + 1] - want_rev[t]).abs() < 1e-15,
+            "rev t={t}: {}",
+            y[2 * t + 1]
+        );
+    }
+
+    let uni = Lstm::new(1, 1, false, 0);
+    let mut cache = LstmCache::new(&uni, 1, 2);
+    let mut y = [0.0; 2];
+    uni.forward(&p[..16], &x, &mut y, &mut cache, 1, 2);
+    assert!((y[0] - want_fwd[0]).abs() < 1e-15 && (y[1] - want_fwd[1]).abs() < 1e-15);
+
+    // The same in f32 (the training type) to f32 accuracy.
+    let p32: Vec<f32> = p.iter().map(|&v| v as f32).collect();
+    let mut cache = LstmCache::<f32>::new(&bi, 1, 2);
+    let mut y = [0.0f32; 4];
+    bi.forward(&p32, &[1.0, -2.0], &mut y, &mut cache, 1, 2);
+    for t in 0..2 {
+        assert!((y[2 * t] as f64 - want_fwd[t]).abs() < 1e-6);
+        assert!((y[2 * t + 1] as f64 - want_rev[t]).abs() < 1e-6);
+    }
+}
+
+/// The reverse direction starts at t = T-1: its output there sees only x[T-1],
+/// while its output at t = 0 sees the whole sequence. (A "reverse" direction
+/// that renamed weights but still walked forwards would fail both.)
+#[test]
+fn reverse_direction_walks_backwards() {
+    let (b, t, c, h) = (2, 6, 3, 4);
+    let case = Case::new(b, t, c, h, true, 11);
+    let y0 = case.forward(&case.p, &case.x);
+    // Change every input except the last step.
+    let mut x1 = case.x.clone();
+    for bi in 0..b {
+        for v in &mut x1[bi * t * c..(bi * t + t - 1) * c] {
+            *v += 0.7;
+        }
+    }
+    let y1 = case.forward(&case.p, &x1);
+    let dh = 2 * h;
+    for bi in 0..b {
+        let last = (bi * t + t - 1) * dh;
+        assert_eq!(
+            y0[last + h..last + dh],
+            y1[last + h..last + dh],
+            "reverse at T-1"
+        );
+        let first = bi * t * dh;
+        let moved = (0..h).any(|j| (y0[first + h + j] - y1[first + h + j]).abs() > 1e-6);
+        assert!(moved, "reverse output at t=0 must depend on earlier inputs");
+    }
+    // Symmetrically the forward direction at t = 0 sees only x[0].
+    let mut x2 = case.x.clone();
+    for bi in 0..b {
+        for v in &mut x2[(bi * t + 1) * c..(bi + 1) * t * c] {
+            *v -= 0.9;
+        }
+    }
+    let y2 = case.forward(&case.p, &x2);
+    for bi in 0..b {
+        let first = bi * t * dh;
+        assert_eq!(y0[first..first + h], y2[first..first + h], "forward at 0");
+    }
+}
+
+/// The reverse half of a BiLSTM equals a unidirectional LSTM with the reverse
+/// weights run over the time-flipped input, read back flipped.
+#[test]
+fn reverse_direction_is_forward_on_flipped_time() {
+    let (b, t, c, h) = (3, 8, 5, 4);
+    let case = Case::new(b, t, c, h, true, 5);
+    let y = case.forward(&case.p, &case.x);
+    let uni = Lstm::new(c, h, false, 0);
+    let pd = uni.num_params();
+    let p_rev = &case.p[PAD + pd..PAD + 2 * pd];
+    let mut xf = vec![0.0; case.x.len()];
+    for bi in 0..b {
+        for ti in 0..t {
+            let (s, d) = ((bi * t + ti) * c, (bi * t + t - 1 - ti) * c);
+            xf[d..d + c].copy_from_slice(&case.x[s..s + c]);
+        }
+    }
+    let mut cache = LstmCache::new(&uni, b, t);
+    let mut yf = vec![0.0; b * t * h];
+    uni.forward(p_rev, &xf, &mut yf, &mut cache, b, t);
+    for bi in 0..b {
+        for ti in 0..t {
+            for j in 0..h {
+                let got = y[(bi * t + ti) * 2 * h + h + j];
+                let want = yf[(bi * t + t - 1 - ti) * h + j];
+                assert!(
+                    (got - want).abs() < 1e-14,
+                    "b={bi} t={ti} j={j}: {got} vs {want}"
+                );
+            }
+        }
+    }
+}
+
+/// Same bits from a pool of 1 and of 2 threads (forward and backward, f32).
+#[test]
+fn one_and_two_threads_give_identical_bits() {
+    let (b, t, c, h) = (3, 33, 7, 9);
+    let lstm = Lstm::new(c, h, true, 1);
+    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    let p: Vec<f32> = (0..lstm.num_params() + 1)
+        .map(|_| rng.gen_range(-0.4..0.4))
+        .collect();
+    let x: Vec<f32> = (0..b * t * c).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    let dy: Vec<f32> = (0..b * t * 2 * h)
+        .map(|_| rng.gen_range(-1.0..1.0))
+        .collect();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut cache = LstmCache::new(&lstm, b, t);
+            let mut y = vec![0.0f32; dy.len()];
+            lstm.forward(&p, &x, &mut y, &mut cache, b, t);
+            let mut g = vec![0.0f32; p.len()];
+            let mut dx = vec![0.0f32; x.len()];
+            lstm.backward(&p, &x, &dy, &mut cache, &mut g, Some(&mut dx), b, t);
+            let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+            (bits(&y), bits(&g), bits(&dx))
+        })
+    };
+    let one = run(1);
+    let two = run(2);
+    assert_eq!(one.0, two.0, "y differs");
+    assert_eq!(one.1, two.1, "grads differ");
+    assert_eq!(one.2, two.2, "dx differs");
+    assert!(one.1.iter().any(|&v| v != 0), "gradients were computed");
+}
