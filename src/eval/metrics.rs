@@ -161,6 +161,42 @@ pub fn error_map(errors: &[SequenceError]) -> Vec<MapCell> {
         .collect()
 }
 
+/// Everything the paper reports about one model on one test set.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Evaluation {
+    /// Number of model inputs (2, 4 or 12).
+    pub inputs: usize,
+    /// Per-sequence RMSE.
+    pub sequences: Vec<SequenceError>,
+    /// Table 1.
+    pub table1: Table1,
+    /// RMSE pooled over all test steps, [X, Y] mm.
+    pub pooled_rmse_mm: [f64; 2],
+    /// Mean per-sequence RMSE per test position.
+    pub map: Vec<MapCell>,
+}
+
+impl Evaluation {
+    /// Scores predictions against targets, both `(N, T, 2)` in mm.
+    pub fn from_predictions(
+        inputs: usize,
+        pred: &[f64],
+        target: &[f64],
+        seq_len: usize,
+        meta: &[TrialMeta],
+    ) -> Evaluation {
+        let sequences = per_sequence(pred, target, seq_len, meta);
+        let (px, py) = pooled(pred, target);
+        Evaluation {
+            inputs,
+            table1: Table1::from_errors(&sequences),
+            map: error_map(&sequences),
+            pooled_rmse_mm: [px, py],
+            sequences,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -3,3 +3,4 @@
 pub mod metrics;
 pub mod paper;
 pub mod plots;
+pub mod report;
