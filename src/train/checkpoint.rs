@@ -1,0 +1,425 @@
+//! What a training run leaves on disk.
+//!
+//! - The **trained model** (`model.safetensors`): the network's tensors under
+//!   their PyTorch `state_dict` names (so PyTorch loads it as is) and, in the
+//!   safetensors metadata, JSON for everything a prediction needs: the
+//!   normaliser, the preprocessing (sequence length, MA window, feature set),
+//!   the training config and the loss history.
+//! - The **checkpoint** (`checkpoint.safetensors`, rewritten atomically after
+//!   every epoch): the same tensors plus Adam's moments `optimizer.m` and
+//!   `optimizer.v` (parameter layout), and in the metadata Adam's step count
+//!   and the next epoch. Shuffles are seeded per epoch from the config's seed,
+//!   so "the next epoch" is the whole generator position: resuming replays
+//!   exactly the batches an uninterrupted run would have seen.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+
+use crate::data::dataset::{Preprocess, Sequences, OUTPUTS};
+use crate::data::normalise::Normaliser;
+use crate::nn::weights::{load_model, save_model, WeightsError};
+use crate::nn::{Mode, Model, ModelConfig, Store};
+use crate::train::config::TrainConfig;
+
+/// `format` metadata value of a trained-model file.
+pub const MODEL_FORMAT: &str = "fivebar-model";
+/// `format` metadata value of a checkpoint file.
+pub const CHECKPOINT_FORMAT: &str = "fivebar-checkpoint";
+/// Version of both layouts.
+pub const FORMAT_VERSION: &str = "1";
+
+/// Why a model or checkpoint could not be written, read or used.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error(transparent)]
+    Weights(#[from] WeightsError),
+    #[error(transparent)]
+    File(#[from] crate::fsio::FileError),
+    #[error("{path}: metadata `{key}` is missing")]
+    MissingKey { path: PathBuf, key: &'static str },
+    #[error("{path}: metadata `{key}`: {message}")]
+    BadKey {
+        path: PathBuf,
+        key: &'static str,
+        message: String,
+    },
+    #[error("{path}: {message}")]
+    Format { path: PathBuf, message: String },
+    #[error("model expects {expected} input channels, the data have {got}")]
+    Inputs { expected: usize, got: usize },
+    #[error("data were preprocessed for {got} steps, the model for {expected}")]
+    SeqLen { expected: usize, got: usize },
+    #[error(transparent)]
+    Normalise(#[from] crate::data::normalise::NormaliseError),
+    #[error(transparent)]
+    Dataset(#[from] crate::data::dataset::DatasetError),
+}
+
+/// A trained network with everything needed to use it.
+#[derive(Clone, Debug)]
+pub struct TrainedModel {
+    pub model: Model<f32>,
+    pub normaliser: Normaliser,
+    pub preprocess: Preprocess,
+    pub config: TrainConfig,
+    /// Mean training loss per epoch.
+    pub losses: Vec<f64>,
+}
+
+fn json<T: serde::Serialize>(v: &T) -> String {
+    // Plain data structs of numbers and strings always serialise.
+    serde_json::to_string(v).unwrap_or_default()
+}
+
+fn get<'a>(
+    meta: &'a BTreeMap<String, String>,
+    key: &'static str,
+    path: &Path,
+) -> Result<&'a str, CheckpointError> {
+    meta.get(key)
+        .map(String::as_str)
+        .ok_or_else(|| CheckpointError::MissingKey {
+            path: path.to_path_buf(),
+            key,
+        })
+}
+
+fn parse<T: serde::de::DeserializeOwned>(
+    meta: &BTreeMap<String, String>,
+    key: &'static str,
+    path: &Path,
+) -> Result<T, CheckpointError> {
+    serde_json::from_str(get(meta, key, path)?).map_err(|e| CheckpointError::BadKey {
+        path: path.to_path_buf(),
+        key,
+        message: e.to_string(),
+    })
+}
+
+impl TrainedModel {
+    /// The metadata stored with the weights.
+    pub fn metadata(&self, format: &str) -> BTreeMap<String, String> {
+        let mut m = BTreeMap::new();
+        m.insert("format".into(), format.into());
+        m.insert("version".into(), FORMAT_VERSION.into());
+        m.insert("model_config".into(), json(&self.model.cfg));
+        m.insert("features".into(), self.preprocess.features.to_string());
+        m.insert("preprocess".into(), json(&self.preprocess));
+        m.insert("normaliser".into(), json(&self.normaliser));
+        m.insert("train_config".into(), json(&self.config));
+        m.insert("loss_history".into(), json(&self.losses));
+        m.insert(
+            "num_batches_tracked".into(),
+            self.model.num_batches_tracked.to_string(),
+        );
+        m
+    }
+
+    fn from_parts(
+        model: Model<f32>,
+        meta: &BTreeMap<String, String>,
+        path: &Path,
+        format: &str,
+    ) -> Result<Self, CheckpointError> {
+        let found = get(meta, "format", path)?;
+        if found != format {
+            return Err(CheckpointError::BadKey {
+                path: path.to_path_buf(),
+                key: "format",
+                message: format!("expected {format}, found {found}"),
+            });
+        }
+        let t = TrainedModel {
+            model,
+            normaliser: parse(meta, "normaliser", path)?,
+            preprocess: parse(meta, "preprocess", path)?,
+            config: parse(meta, "train_config", path)?,
+            losses: parse(meta, "loss_history", path)?,
+        };
+        if t.preprocess.features.c_in() != t.model.cfg.c_in {
+            return Err(CheckpointError::Format {
+                path: path.to_path_buf(),
+                message: format!(
+                    "feature set {} does not match the model's {} inputs",
+                    t.preprocess.features, t.model.cfg.c_in
+                ),
+            });
+        }
+        t.normaliser.check(t.model.cfg.c_in, t.model.cfg.out)?;
+        Ok(t)
+    }
+
+    /// Writes the trained-model file (atomically).
+    pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {
+        save_model(&self.model, &self.metadata(MODEL_FORMAT), path)?;
+        Ok(())
+    }
+
+    /// Reads a trained-model file written by [`TrainedModel::save`].
+    pub fn load(path: &Path) -> Result<Self, CheckpointError> {
+        let (mut model, meta) = load_model(path)?;
+        if let Some(n) = meta.get("num_batches_tracked").and_then(|s| s.parse().ok()) {
+            model.num_batches_tracked = n;
+        }
+        Self::from_parts(model, &meta, path, MODEL_FORMAT)
+    }
+
+    /// Predicts X(t), Y(t) in mm for every sequence, `(N, T, 2)`, in batches of
+    /// up to `batch` (BatchNorm uses its running statistics).
+    pub fn predict(&mut self, seqs: &Sequences, batch: usize) -> Result<Vec<f64>, CheckpointError> {
+        if seqs.c_in() != self.model.cfg.c_in {
+            return Err(CheckpointError::Inputs {
+                expected: self.model.cfg.c_in,
+                got: seqs.c_in(),
+            });
+        }
+        if seqs.seq_len != self.preprocess.seq_len {
+            return Err(CheckpointError::SeqLen {
+                expected: self.preprocess.seq_len,
+                got: seqs.seq_len,
+            });
+        }
+        let tensors = seqs.normalised(&self.normaliser)?;
+        let (n, t, c) = (tensors.n, tensors.seq_len, tensors.c_in);
+        let batch = batch.max(1);
+        let mut out_z: Vec<f32> = Vec::with_capacity(n * t * OUTPUTS);
+        let mut ws = self.model.workspace(batch.min(n.max(1)), t);
+        let mut start = 0;
+        while start < n {
+            let b = batch.min(n - start);
+            if b != ws.b {
+                ws = self.model.workspace(b, t);
+            }
+            let x = &tensors.x[start * t * c..(start + b) * t * c];
+            out_z.extend_from_slice(self.model.forward(&mut ws, x, Mode::Eval));
+            start += b;
+        }
+        Ok(self.normaliser.outputs.invert(&out_z, "predictions")?)
+    }
+}
+
+/// Adam's state between epochs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OptimState {
+    /// First and second moments, parameter layout.
+    pub m: Vec<f32>,
+    pub v: Vec<f32>,
+    /// Steps taken.
+    pub t: u64,
+}
+
+/// Everything needed to continue a run bit-identically.
+#[derive(Clone, Debug)]
+pub struct Checkpoint {
+    pub trained: TrainedModel,
+    pub optim: OptimState,
+    /// The first epoch still to run (0-based); also the shuffle generator's position.
+    pub next_epoch: usize,
+}
+
+fn f32_bytes(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+impl Checkpoint {
+    /// Serialises the checkpoint.
+    pub fn to_bytes(&self) -> Result<Vec<u8>, CheckpointError> {
+        let model = &self.trained.model;
+        let mut blobs: Vec<(String, Vec<usize>, Vec<u8>)> = model
+            .tensor_infos()
+            .iter()
+            .map(|i| (i.name.clone(), i.shape.clone(), f32_bytes(model.values(i))))
+            .collect();
+        blobs.push((
+            "optimizer.m".into(),
+            vec![self.optim.m.len()],
+            f32_bytes(&self.optim.m),
+        ));
+        blobs.push((
+            "optimizer.v".into(),
+            vec![self.optim.v.len()],
+            f32_bytes(&self.optim.v),
+        ));
+        let err = |e: safetensors::SafeTensorError| CheckpointError::Format {
+            path: PathBuf::from("checkpoint"),
+            message: e.to_string(),
+        };
+        let mut views = Vec::with_capacity(blobs.len());
+        for (name, shape, bytes) in &blobs {
+            views.push((
+                name.as_str(),
+                TensorView::new(Dtype::F32, shape.clone(), bytes).map_err(err)?,
+            ));
+        }
+        let mut meta: HashMap<String, String> = self
+            .trained
+            .metadata(CHECKPOINT_FORMAT)
+            .into_iter()
+            .collect();
+        meta.insert("next_epoch".into(), self.next_epoch.to_string());
+        meta.insert("optimizer_t".into(), self.optim.t.to_string());
+        safetensors::tensor::serialize(views, &Some(meta)).map_err(err)
+    }
+
+    /// Writes the checkpoint atomically.
+    pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {
+        let bytes = self.to_bytes().map_err(|e| match e {
+            CheckpointError::Format { message, .. } => CheckpointError::Format {
+                path: path.to_path_buf(),
+                message,
+            },
+            other => other,
+        })?;
+        crate::fsio::write_atomic(path, &bytes)?;
+        Ok(())
+    }
+
+    /// Reads a checkpoint written by [`Checkpoint::save`].
+    pub fn load(path: &Path) -> Result<Checkpoint, CheckpointError> {
+        let bytes = crate::fsio::read(path)?;
+        let fmt = |message: String| CheckpointError::Format {
+            path: path.to_path_buf(),
+            message,
+        };
+        let st = SafeTensors::deserialize(&bytes)
+            .map_err(|e| fmt(format!("not a safetensors file: {e:?}")))?;
+        let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| fmt(format!("{e:?}")))?;
+        let meta: BTreeMap<String, String> = header
+            .metadata()
+            .clone()
+            .unwrap_or_default()
+            .into_iter()
+            .collect();
+        let cfg: ModelConfig = parse(&meta, "model_config", path)?;
+        let mut model = Model::<f32>::zeroed(cfg).map_err(|e| fmt(e.to_string()))?;
+        let read = |name: &str, shape: &[usize]| -> Result<Vec<f32>, CheckpointError> {
+            let view = st
+                .tensor(name)
+                .map_err(|_| fmt(format!("tensor {name} is missing")))?;
+            if view.dtype() != Dtype::F32 || view.shape() != shape {
+                return Err(fmt(format!(
+                    "tensor {name}: {:?} {:?}, expected F32 {shape:?}",
+                    view.dtype(),
+                    view.shape()
+                )));
+            }
+            Ok(view
+                .data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect())
+        };
+        for info in model.tensors() {
+            let v = read(&info.name, &info.shape)?;
+            let dst = match info.store {
+                Store::Param => &mut model.params[info.range.clone()],
+                Store::State => &mut model.state[info.range.clone()],
+            };
+            dst.copy_from_slice(&v);
+        }
+        let n = model.num_params();
+        let optim = OptimState {
+            m: read("optimizer.m", &[n])?,
+            v: read("optimizer.v", &[n])?,
+            t: get(&meta, "optimizer_t", path)?
+                .parse()
+                .map_err(|_| fmt("optimizer_t is not a number".into()))?,
+        };
+        model.num_batches_tracked = get(&meta, "num_batches_tracked", path)?
+            .parse()
+            .map_err(|_| fmt("num_batches_tracked is not a number".into()))?;
+        let next_epoch = get(&meta, "next_epoch", path)?
+            .parse()
+            .map_err(|_| fmt("next_epoch is not a number".into()))?;
+        let trained = TrainedModel::from_parts(model, &meta, path, CHECKPOINT_FORMAT)?;
+        Ok(Checkpoint {
+            trained,
+            optim,
+            next_epoch,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::features::FeatureSet;
+
+    fn tiny() -> TrainedModel {
+        let cfg = ModelConfig {
+            c_in: 2,
+            conv_layers: 1,
+            filters: 3,
+            kernel: 3,
+            hidden: 4,
+            fc: 5,
+            out: 2,
+        };
+        let normaliser =
+            Normaliser::fit(&[1.0, 2.0, 3.0, 5.0], 2, &[0.0, 1.0, 2.0, 4.0], 2).unwrap();
+        TrainedModel {
+            model: Model::new(cfg, 3),
+            normaliser,
+            preprocess: Preprocess {
+                seq_len: 8,
+                ma_window: 3,
+                features: FeatureSet::Two,
+            },
+            config: TrainConfig::default(),
+            losses: vec![1.0, 0.5],
+        }
+    }
+
+    #[test]
+    fn model_file_round_trips_with_its_metadata() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("m.safetensors");
+        let t = tiny();
+        t.save(&p).unwrap();
+        let back = TrainedModel::load(&p).unwrap();
+        assert_eq!(back.model.params, t.model.params);
+        assert_eq!(back.normaliser, t.normaliser);
+        assert_eq!(back.preprocess, t.preprocess);
+        assert_eq!(back.losses, t.losses);
+        assert!(matches!(
+            Checkpoint::load(&p),
+            Err(CheckpointError::Format { .. })
+                | Err(CheckpointError::BadKey { .. })
+                | Err(CheckpointError::MissingKey { .. })
+        ));
+    }
+
+    #[test]
+    fn checkpoint_round_trips_bit_for_bit() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("c.safetensors");
+        let mut t = tiny();
+        t.model.num_batches_tracked = 17;
+        t.model
+            .state
+            .iter_mut()
+            .enumerate()
+            .for_each(|(i, v)| *v = i as f32 * 0.25);
+        let n = t.model.num_params();
+        let c = Checkpoint {
+            trained: t,
+            optim: OptimState {
+                m: (0..n).map(|i| i as f32 * 1e-3).collect(),
+                v: vec![0.5; n],
+                t: 42,
+            },
+            next_epoch: 3,
+        };
+        c.save(&p).unwrap();
+        let b = Checkpoint::load(&p).unwrap();
+        assert_eq!(b.trained.model.params, c.trained.model.params);
+        assert_eq!(b.trained.model.state, c.trained.model.state);
+        assert_eq!(b.trained.model.num_batches_tracked, 17);
+        assert_eq!(b.optim, c.optim);
+        assert_eq!(b.next_epoch, 3);
+        let e = TrainedModel::load(&p).unwrap_err().to_string();
+        assert!(e.contains("c.safetensors"), "{e}");
+    }
+}
