@@ -1,0 +1,507 @@
+//! The training loop: the paper's protocol (PAPER.md section 5) over the
+//! hand-written engine.
+//!
+//! Per epoch e: learning rate from the piecewise schedule, the order of the
+//! training sequences from `epoch_order(seed, e)`, then for each full
+//! mini-batch of 6: forward (`Mode::Train`: BatchNorm batch statistics), MSE
+//! on the z-scored targets, backward, per-tensor gradient clipping to norm 1,
+//! one Adam step. After each epoch the mean batch loss is appended to
+//! `loss.csv` / `loss.json` and a checkpoint is written, so a run can stop at
+//! any time and `--resume` from its last finished epoch.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+use crate::data::dataset::{batches, epoch_order, Sequences, Tensors, OUTPUTS};
+use crate::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
+use crate::train::adam::Adam;
+use crate::train::checkpoint::{Checkpoint, CheckpointError, OptimState, TrainedModel};
+use crate::train::clip::{clip, ClipMethod};
+use crate::train::config::{ClipMode, Shuffle, TrainConfig};
+use crate::train::schedule::Piecewise;
+
+/// The stream index under the training seed for the model's initial weights
+/// (the shuffles use [`crate::data::dataset::SHUFFLE_STREAM`]).
+pub const INIT_STREAM: u64 = 0;
+
+/// File names inside a run folder.
+pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
+pub const MODEL_FILE: &str = "model.safetensors";
+pub const LOSS_CSV: &str = "loss.csv";
+pub const LOSS_JSON: &str = "loss.json";
+
+/// Why training failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error(transparent)]
+    Dataset(#[from] crate::data::dataset::DatasetError),
+    #[error(transparent)]
+    File(#[from] crate::fsio::FileError),
+    #[error("{dir}: cannot create the run folder: {source}")]
+    RunDir {
+        dir: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("model config: {0}")]
+    Model(#[from] crate::nn::model::ConfigError),
+    #[error("training data have feature set {got} / {got_len} steps, the config asks for {want} / {want_len}")]
+    DataMismatch {
+        got: usize,
+        got_len: usize,
+        want: usize,
+        want_len: usize,
+    },
+    #[error("the loss became non-finite at epoch {epoch}, step {step}")]
+    Diverged { epoch: usize, step: usize },
+    #[error("{path}: nothing to resume from (no checkpoint)")]
+    NoCheckpoint { path: PathBuf },
+    #[error("{path}: the checkpoint was made with a different config (only `epochs` may change on resume)")]
+    ConfigChanged { path: PathBuf },
+}
+
+/// Where and how to train.
+#[derive(Clone, Debug)]
+pub struct TrainOptions {
+    /// Run folder: checkpoint, loss history, final model.
+    pub out_dir: PathBuf,
+    /// Continue from `out_dir/checkpoint.safetensors`.
+    pub resume: bool,
+    /// Draw a progress bar on stderr.
+    pub progress: bool,
+    /// Shown before the progress bar (e.g. "12 inputs").
+    pub label: String,
+}
+
+/// A finished run.
+#[derive(Clone, Debug)]
+pub struct TrainRun {
+    pub trained: TrainedModel,
+    /// Wall time of this invocation (not counting epochs done before a resume), s.
+    pub seconds: f64,
+    /// The final model file.
+    pub model_path: PathBuf,
+}
+
+/// The engine's model sizes for a config.
+pub fn model_config(cfg: &TrainConfig) -> ModelConfig {
+    let a = &cfg.model;
+    ModelConfig {
+        c_in: cfg.data.features.c_in(),
+        conv_layers: a.conv_layers,
+        filters: a.filters,
+        kernel: a.kernel,
+        hidden: a.hidden,
+        fc: a.fc,
+        out: OUTPUTS,
+    }
+}
+
+fn clip_method(cfg: &TrainConfig) -> ClipMethod {
+    let threshold = cfg.optim.gradient_threshold;
+    match cfg.optim.clip {
+        ClipMode::PerTensor => ClipMethod::PerTensorL2 { threshold },
+        ClipMode::Global => ClipMethod::GlobalL2 { threshold },
+        ClipMode::None => ClipMethod::None,
+    }
+}
+
+fn schedule(cfg: &TrainConfig) -> Piecewise {
+    Piecewise {
+        initial: cfg.optim.learning_rate,
+        drop_factor: cfg.optim.lr_drop_factor,
+        drop_period: cfg.optim.lr_drop_period,
+    }
+}
+
+/// The visiting order of epoch `epoch` under the config's shuffle policy.
+pub fn order_for(cfg: &TrainConfig, n: usize, epoch: usize) -> Vec<usize> {
+    match cfg.shuffle {
+        Shuffle::EveryEpoch => epoch_order(n, cfg.seed, epoch),
+        Shuffle::Once => epoch_order(n, cfg.seed, 0),
+        Shuffle::Never => (0..n).collect(),
+    }
+}
+
+/// The engine plus Adam: one mini-batch step at a time.
+struct Stepper {
+    model: Model<f32>,
+    adam: Adam<f32>,
+    ws: crate::nn::Workspace<f32>,
+    infos: Vec<crate::nn::TensorInfo>,
+    clip: ClipMethod,
+    bx: Vec<f32>,
+    by: Vec<f32>,
+    dout: Vec<f32>,
+}
+
+impl Stepper {
+    fn new(model: Model<f32>, cfg: &TrainConfig, optim: Option<OptimState>, t: usize) -> Stepper {
+        let b = cfg.batch_size;
+        let n = model.num_params();
+        let mut adam = Adam::new(n, cfg.optim.learning_rate);
+        adam.beta1 = cfg.optim.beta1;
+        adam.beta2 = cfg.optim.beta2;
+        adam.eps = cfg.optim.epsilon;
+        if let Some(o) = optim {
+            adam.m = o.m;
+            adam.v = o.v;
+            adam.t = o.t;
+        }
+        let c = model.cfg.c_in;
+        Stepper {
+            ws: model.workspace(b, t),
+            infos: model.tensors(),
+            clip: clip_method(cfg),
+            bx: vec![0.0; b * t * c],
+            by: vec![0.0; b * t * OUTPUTS],
+            dout: vec![0.0; b * t * OUTPUTS],
+            model,
+            adam,
+        }
+    }
+
+    /// One optimisation step on the batch already in `bx`, `by`; returns the loss.
+    fn step(&mut self, lr: f64) -> f32 {
+        self.model.zero_grad();
+        let out = self.model.forward(&mut self.ws, &self.bx, Mode::Train);
+        let loss = mse_forward(out, &self.by);
+        mse_backward(out, &self.by, &mut self.dout);
+        self.model.backward(&mut self.ws, &self.dout);
+        let method = match self.clip {
+            ClipMethod::PerTensorL2 { threshold } => ClipMethod::PerTensorL2 { threshold },
+            ClipMethod::GlobalL2 { threshold } => ClipMethod::GlobalL2 { threshold },
+            ClipMethod::None => ClipMethod::None,
+        };
+        clip(&mut self.model.grads, &self.infos, method);
+        self.adam.lr = lr;
+        self.adam.step(&mut self.model.params, &self.model.grads);
+        loss
+    }
+
+    fn optim_state(&self) -> OptimState {
+        OptimState {
+            m: self.adam.m.clone(),
+            v: self.adam.v.clone(),
+            t: self.adam.t,
+        }
+    }
+}
+
+fn write_losses(dir: &Path, cfg: &TrainConfig, losses: &[f64]) -> Result<(), TrainError> {
+    let sched = schedule(cfg);
+    let mut csv = String::from("epoch,loss,learning_rate\n");
+    for (e, l) in losses.iter().enumerate() {
+        csv.push_str(&format!("{},{l:.9e},{:e}\n", e + 1, sched.lr(e)));
+    }
+    crate::fsio::write_atomic(&dir.join(LOSS_CSV), csv.as_bytes())?;
+    let json = serde_json::json!({ "loss_per_epoch": losses, "loss": "mean MSE over the epoch's mini-batches, z-scored targets" });
+    crate::fsio::write_atomic(&dir.join(LOSS_JSON), json.to_string().as_bytes())?;
+    Ok(())
+}
+
+fn progress_bar(opts: &TrainOptions, total: u64) -> ProgressBar {
+    let bar = ProgressBar::with_draw_target(
+        Some(total),
+        if opts.progress {
+            ProgressDrawTarget::stderr()
+        } else {
+            ProgressDrawTarget::hidden()
+        },
+    );
+    if let Ok(style) = ProgressStyle::with_template(
+        "{prefix} epoch {msg} [{bar:30}] {pos}/{len} steps, {elapsed} elapsed, ETA {eta}",
+    ) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_prefix(opts.label.clone());
+    bar
+}
+
+/// Trains on `train` (built with `cfg.data`) following `cfg`, writing the run
+/// folder described in the module docs. Returns the trained model.
+pub fn train(
+    train: &Sequences,
+    cfg: &TrainConfig,
+    opts: &TrainOptions,
+) -> Result<TrainRun, TrainError> {
+    let started = Instant::now();
+    if train.features != cfg.data.features || train.seq_len != cfg.data.seq_len {
+        return Err(TrainError::DataMismatch {
+            got: train.features.c_in(),
+            got_len: train.seq_len,
+            want: cfg.data.features.c_in(),
+            want_len: cfg.data.seq_len,
+        });
+    }
+    std::fs::create_dir_all(&opts.out_dir).map_err(|source| TrainError::RunDir {
+        dir: opts.out_dir.clone(),
+        source,
+    })?;
+    let ckpt_path = opts.out_dir.join(CHECKPOINT_FILE);
+    let (trained, optim, start) = if opts.resume {
+        if !ckpt_path.exists() {
+            return Err(TrainError::NoCheckpoint { path: ckpt_path });
+        }
+        let c = Checkpoint::load(&ckpt_path)?;
+        let mut same = c.trained.config.clone();
+        same.epochs = cfg.epochs;
+        if same != *cfg {
+            return Err(TrainError::ConfigChanged { path: ckpt_path });
+        }
+        let mut trained = c.trained;
+        trained.config = cfg.clone();
+        (trained, Some(c.optim), c.next_epoch)
+    } else {
+        let model = Model::<f32>::try_new(
+            model_config(cfg),
+            crate::seed::derive(cfg.seed, &[INIT_STREAM]),
+        )?;
+        let normaliser = train.fit_normaliser()?;
+        (
+            TrainedModel {
+                model,
+                normaliser,
+                preprocess: cfg.data.clone(),
+                config: cfg.clone(),
+                losses: Vec::new(),
+            },
+            None,
+            0,
+        )
+    };
+    let tensors: Tensors = train.normalised(&trained.normaliser)?;
+    let TrainedModel {
+        model,
+        normaliser,
+        preprocess,
+        config,
+        mut losses,
+    } = trained;
+    losses.truncate(start);
+    let mut s = Stepper::new(model, cfg, optim, train.seq_len);
+    let n = tensors.n;
+    let per_epoch = batches(&(0..n).collect::<Vec<_>>(), cfg.batch_size)?.len();
+    let sched = schedule(cfg);
+    let bar = progress_bar(opts, (cfg.epochs.saturating_sub(start) * per_epoch) as u64);
+    for epoch in start..cfg.epochs {
+        let lr = sched.lr(epoch);
+        let order = order_for(cfg, n, epoch);
+        let mut sum = 0.0f64;
+        let mut count = 0usize;
+        for (step, idx) in batches(&order, cfg.batch_size)?.enumerate() {
+            tensors.gather(idx, &mut s.bx, &mut s.by);
+            let loss = s.step(lr);
+            if !loss.is_finite() {
+                return Err(TrainError::Diverged {
+                    epoch: epoch + 1,
+                    step: step + 1,
+                });
+            }
+            sum += loss as f64;
+            count += 1;
+            bar.inc(1);
+            if step % 16 == 0 {
+                bar.set_message(format!(
+                    "{}/{} loss {:.4}",
+                    epoch + 1,
+                    cfg.epochs,
+                    sum / count as f64
+                ));
+            }
+        }
+        losses.push(sum / count.max(1) as f64);
+        bar.set_message(format!(
+            "{}/{} loss {:.4}",
+            epoch + 1,
+            cfg.epochs,
+            losses[losses.len() - 1]
+        ));
+        write_losses(&opts.out_dir, cfg, &losses)?;
+        let optim = s.optim_state();
+        let ck = Checkpoint {
+            trained: TrainedModel {
+                model: s.model.clone(),
+                normaliser: normaliser.clone(),
+                preprocess: preprocess.clone(),
+                config: config.clone(),
+                losses: losses.clone(),
+            },
+            optim,
+            next_epoch: epoch + 1,
+        };
+        ck.save(&ckpt_path)?;
+    }
+    bar.finish_and_clear();
+    let trained = TrainedModel {
+        model: s.model,
+        normaliser,
+        preprocess,
+        config,
+        losses,
+    };
+    let model_path = opts.out_dir.join(MODEL_FILE);
+    trained.save(&model_path)?;
+    let toml = trained.config.to_toml();
+    crate::fsio::write_atomic(&opts.out_dir.join("config.toml"), toml.as_bytes())?;
+    Ok(TrainRun {
+        trained,
+        seconds: started.elapsed().as_secs_f64(),
+        model_path,
+    })
+}
+
+/// Seconds per training step of `cfg`'s model at batch `cfg.batch_size` and
+/// `cfg.data.seq_len` steps, measured on `steps` steps of synthetic data after
+/// one warm-up step (for the up-front estimate of a long run).
+pub fn time_per_step(cfg: &TrainConfig, steps: usize) -> Result<f64, TrainError> {
+    let model = Model::<f32>::try_new(model_config(cfg), 1)?;
+    let mut s = Stepper::new(model, cfg, None, cfg.data.seq_len);
+    for (i, v) in s.bx.iter_mut().enumerate() {
+        *v = ((i as f32) * 0.37).sin();
+    }
+    for (i, v) in s.by.iter_mut().enumerate() {
+        *v = ((i as f32) * 0.11).cos();
+    }
+    s.step(1e-4);
+    let t0 = Instant::now();
+    for _ in 0..steps.max(1) {
+        s.step(1e-4);
+    }
+    Ok(t0.elapsed().as_secs_f64() / steps.max(1) as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::dataset::Preprocess;
+    use crate::data::features::FeatureSet;
+    use crate::data::trial::{RawTrial, TrialMeta};
+    use crate::train::config::Arch;
+
+    /// Trials whose force level encodes the start position, so a model can learn.
+    fn trials(n: usize) -> Vec<RawTrial> {
+        (0..n)
+            .map(|i| {
+                let x0 = -100.0 + 25.0 * i as f64;
+                let len = 60;
+                let time: Vec<f64> = (0..len).map(|k| k as f64 * 0.001).collect();
+                let s: Vec<f64> = time.iter().map(|t| t / 0.06).collect();
+                RawTrial {
+                    meta: TrialMeta {
+                        position_index: i,
+                        grid_x_mm: x0,
+                        grid_y_mm: -300.0,
+                        ..Default::default()
+                    },
+                    tau1: vec![-0.9; len],
+                    tau4: vec![0.9; len],
+                    fx: s.iter().map(|u| 0.02 * x0 * (1.0 - u)).collect(),
+                    fy: s.iter().map(|u| 1.0 + u).collect(),
+                    enc1: s.iter().map(|u| 0.1 * u).collect(),
+                    enc2: s.iter().map(|u| -0.1 * u).collect(),
+                    x: s.iter().map(|u| x0 + 5.0 * u).collect(),
+                    y: s.iter().map(|u| -300.0 + 20.0 * u).collect(),
+                    time,
+                }
+            })
+            .collect()
+    }
+
+    fn cfg(epochs: usize) -> TrainConfig {
+        TrainConfig {
+            epochs,
+            batch_size: 2,
+            data: Preprocess {
+                seq_len: 16,
+                ma_window: 3,
+                features: FeatureSet::Twelve,
+            },
+            model: Arch {
+                conv_layers: 1,
+                filters: 4,
+                kernel: 3,
+                hidden: 6,
+                fc: 6,
+            },
+            optim: crate::train::config::Optim {
+                learning_rate: 3e-3,
+                ..Default::default()
+            },
+            ..Default::default()
+        }
+    }
+
+    fn opts(dir: &Path, resume: bool) -> TrainOptions {
+        TrainOptions {
+            out_dir: dir.to_path_buf(),
+            resume,
+            progress: false,
+            label: String::new(),
+        }
+    }
+
+    #[test]
+    fn loss_falls_and_run_folder_is_complete() {
+        let mut c = cfg(12);
+        c.optim.learning_rate = 1e-2;
+        let seqs = Sequences::from_trials(&trials(8), &c.data).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let run = train(&seqs, &c, &opts(dir.path(), false)).unwrap();
+        let l = &run.trained.losses;
+        assert_eq!(l.len(), 12);
+        assert!(l[11] < 0.6 * l[0], "{l:?}");
+        for f in [
+            CHECKPOINT_FILE,
+            MODEL_FILE,
+            LOSS_CSV,
+            LOSS_JSON,
+            "config.toml",
+        ] {
+            assert!(dir.path().join(f).exists(), "{f}");
+        }
+        let csv = std::fs::read_to_string(dir.path().join(LOSS_CSV)).unwrap();
+        assert_eq!(csv.lines().count(), 13);
+        assert!(csv.starts_with("epoch,loss,learning_rate\n1,"));
+        let back = TrainedModel::load(&run.model_path).unwrap();
+        assert_eq!(back.model.params, run.trained.model.params);
+    }
+
+    #[test]
+    fn resume_continues_bit_identically() {
+        let seqs = Sequences::from_trials(&trials(6), &cfg(1).data).unwrap();
+        let a = tempfile::tempdir().unwrap();
+        let straight = train(&seqs, &cfg(3), &opts(a.path(), false)).unwrap();
+        let b = tempfile::tempdir().unwrap();
+        train(&seqs, &cfg(1), &opts(b.path(), false)).unwrap();
+        let resumed = train(&seqs, &cfg(3), &opts(b.path(), true)).unwrap();
+        assert_eq!(resumed.trained.model.params, straight.trained.model.params);
+        assert_eq!(resumed.trained.model.state, straight.trained.model.state);
+        assert_eq!(resumed.trained.losses, straight.trained.losses);
+        let mut other = cfg(3);
+        other.optim.learning_rate = 1e-3;
+        assert!(matches!(
+            train(&seqs, &other, &opts(b.path(), true)),
+            Err(TrainError::ConfigChanged { .. })
+        ));
+        let empty = tempfile::tempdir().unwrap();
+        assert!(matches!(
+            train(&seqs, &cfg(1), &opts(empty.path(), true)),
+            Err(TrainError::NoCheckpoint { .. })
+        ));
+    }
+
+    #[test]
+    fn shuffle_policies() {
+        let mut c = cfg(1);
+        assert_ne!(order_for(&c, 20, 0), order_for(&c, 20, 1));
+        c.shuffle = Shuffle::Once;
+        assert_eq!(order_for(&c, 20, 0), order_for(&c, 20, 5));
+        c.shuffle = Shuffle::Never;
+        assert_eq!(order_for(&c, 4, 3), vec![0, 1, 2, 3]);
+    }
+}
