@@ -69,6 +69,8 @@ pub struct Sequences {
     pub inputs: Vec<f64>,
     /// (N, T, 2): X, Y in mm.
     pub targets: Vec<f64>,
+    /// (N, T): the resampled time axis of each sequence, s.
+    pub time: Vec<f64>,
     /// One per sequence, from its trial.
     pub meta: Vec<TrialMeta>,
 }
@@ -82,6 +84,7 @@ impl Sequences {
         let (t, c) = (pre.seq_len, pre.features.c_in());
         let mut inputs = Vec::with_capacity(trials.len() * t * c);
         let mut targets = Vec::with_capacity(trials.len() * t * OUTPUTS);
+        let mut time = Vec::with_capacity(trials.len() * t);
         for (index, trial) in trials.iter().enumerate() {
             let r = resample_trial(trial, t).map_err(|source| DatasetError::Resample {
                 index,
@@ -91,6 +94,7 @@ impl Sequences {
             })?;
             let all = features::twelve_channels(&r.fx, &r.fy, &r.enc1, &r.enc2, pre.ma_window);
             inputs.extend(features::select(&all, pre.features));
+            time.extend_from_slice(&r.time);
             for s in 0..t {
                 targets.push(r.x[s]);
                 targets.push(r.y[s]);
@@ -101,6 +105,7 @@ impl Sequences {
             features: pre.features,
             inputs,
             targets,
+            time,
             meta: trials.iter().map(|tr| tr.meta.clone()).collect(),
         })
     }

@@ -250,6 +250,72 @@ impl Report {
     }
 }
 
+/// Table 1 and the pooled RMSE of one evaluation beside the paper's, as
+/// Markdown (what `fivebar evaluate` writes).
+pub fn evaluation_markdown(e: &Evaluation, title: &str) -> String {
+    let p = PaperNumbers::default();
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# {title}
+"
+    );
+    let _ = writeln!(
+        s,
+        "Ours: {} test sequences, {} inputs. Paper: the real robot, 126 test sequences, 12 inputs.
+",
+        e.table1.sequences, e.inputs
+    );
+    let _ = writeln!(
+        s,
+        "## Table 1: share of test sequences with RMSE below a threshold (%)
+"
+    );
+    let head: String = THRESHOLDS_MM
+        .iter()
+        .map(|t| format!(" < {t:.0} mm |"))
+        .collect();
+    let _ = writeln!(s, "| |{head}\n|---|{}", "---|".repeat(THRESHOLDS_MM.len()));
+    for (name, ours, theirs) in [
+        ("X", &e.table1.x, &p.table1_x),
+        ("Y", &e.table1.y, &p.table1_y),
+        ("Total", &e.table1.total, &p.table1_total),
+    ] {
+        let _ = writeln!(s, "| {name}, ours |{}", pct(ours));
+        let _ = writeln!(s, "| {name}, paper (real robot) |{}", pct(theirs));
+    }
+    let _ = writeln!(s, "\n## Overall RMSE pooled over all test steps (mm)\n");
+    let _ = writeln!(s, "| | X | Y |\n|---|---|---|");
+    let _ = writeln!(
+        s,
+        "| ours | {:.2} | {:.2} |",
+        e.pooled_rmse_mm[0], e.pooled_rmse_mm[1]
+    );
+    let _ = writeln!(
+        s,
+        "| paper (real robot) | {:.2} | {:.2} |",
+        p.pooled_rmse_mm[0], p.pooled_rmse_mm[1]
+    );
+    s
+}
+
+/// Table 2 (ours beside the paper's) as Markdown (what `fivebar ablate` writes).
+pub fn table2_markdown(rows: &[AblationRow]) -> String {
+    let mut s =
+        String::from("# Table 2: ablation of the inputs (pooled RMSE over all test steps, mm)\n\n");
+    s.push_str("| inputs | X ours | Y ours | X paper (real robot) | Y paper (real robot) |\n|---|---|---|---|---|\n");
+    for &(inputs, px, py) in paper::TABLE2.iter() {
+        let (ox, oy) = rows
+            .iter()
+            .find(|r| r.inputs == inputs)
+            .map_or(("-".to_string(), "-".to_string()), |r| {
+                (format!("{:.2}", r.rmse_x_mm), format!("{:.2}", r.rmse_y_mm))
+            });
+        let _ = writeln!(s, "| {inputs} | {ox} | {oy} | {px:.2} | {py:.2} |");
+    }
+    s
+}
+
 /// A report that could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {

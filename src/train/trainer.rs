@@ -172,12 +172,7 @@ impl Stepper {
         let loss = mse_forward(out, &self.by);
         mse_backward(out, &self.by, &mut self.dout);
         self.model.backward(&mut self.ws, &self.dout);
-        let method = match self.clip {
-            ClipMethod::PerTensorL2 { threshold } => ClipMethod::PerTensorL2 { threshold },
-            ClipMethod::GlobalL2 { threshold } => ClipMethod::GlobalL2 { threshold },
-            ClipMethod::None => ClipMethod::None,
-        };
-        clip(&mut self.model.grads, &self.infos, method);
+        clip(&mut self.model.grads, &self.infos, self.clip);
         self.adam.lr = lr;
         self.adam.step(&mut self.model.params, &self.model.grads);
         loss
@@ -503,5 +498,21 @@ mod tests {
         assert_eq!(order_for(&c, 20, 0), order_for(&c, 20, 5));
         c.shuffle = Shuffle::Never;
         assert_eq!(order_for(&c, 4, 3), vec![0, 1, 2, 3]);
+    }
+}
+#[cfg(test)]
+mod timing_scratch {
+    #[test]
+    #[ignore]
+    fn print_step_time() {
+        let c = crate::train::config::TrainConfig::default();
+        let s = super::time_per_step(&c, 10).unwrap();
+        eprintln!("STEP {s}");
+        let mut c4 = c.clone();
+        c4.data.features = crate::data::features::FeatureSet::Two;
+        eprintln!("STEP2 {}", super::time_per_step(&c4, 10).unwrap());
+        let mut c5 = c.clone();
+        c5.batch_size = 32;
+        eprintln!("STEP_B32 {}", super::time_per_step(&c5, 5).unwrap());
     }
 }

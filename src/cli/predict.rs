@@ -1,0 +1,65 @@
+//! `fivebar predict`: absolute positions for every sequence of a data set.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use crate::data::dataset::Sequences;
+use crate::train::checkpoint::TrainedModel;
+
+/// Arguments of `fivebar predict`.
+#[derive(clap::Args, Debug)]
+#[command(
+    after_help = "Example:\n  fivebar predict --model runs/paper/model.safetensors --input data/test.safetensors --out predictions.csv\n  fivebar predict --model runs/paper/model.safetensors --input robot_log.csv --out predictions.csv"
+)]
+pub struct PredictArgs {
+    /// Trained model (model.safetensors from `fivebar train`).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// A data set (.safetensors) or a CSV log (columns time,tau1,tau4,Fx,Fy,enc1,enc2,x,y).
+    #[arg(long)]
+    pub input: PathBuf,
+    /// Output CSV: one row per sequence and resampled step.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Runs `fivebar predict`.
+pub fn run(args: PredictArgs) -> anyhow::Result<()> {
+    let mut model = TrainedModel::load(&args.model)
+        .with_context(|| format!("loading model {}", args.model.display()))?;
+    let trials = super::reproduce::read_trials(&args.input)?;
+    let seqs = Sequences::from_trials(&trials, &model.preprocess)
+        .with_context(|| format!("preprocessing {}", args.input.display()))?;
+    let pred = model
+        .predict(&seqs, crate::eval::pipeline::EVAL_BATCH)
+        .context("predicting")?;
+    let t = seqs.seq_len;
+    let mut s = String::from(
+        "sequence,position_index,trial_index,sample,time_s,x_pred_mm,y_pred_mm,x_ref_mm,y_ref_mm\n",
+    );
+    for (i, m) in seqs.meta.iter().enumerate() {
+        for k in 0..t {
+            let j = i * t + k;
+            let _ = writeln!(
+                s,
+                "{i},{},{},{k},{:.6},{:.4},{:.4},{:.4},{:.4}",
+                m.position_index,
+                m.trial_index,
+                seqs.time[j],
+                pred[2 * j],
+                pred[2 * j + 1],
+                seqs.targets[2 * j],
+                seqs.targets[2 * j + 1]
+            );
+        }
+    }
+    crate::fsio::write_atomic(&args.out, s.as_bytes())?;
+    eprintln!(
+        "wrote {} sequences x {t} steps to {}",
+        seqs.len(),
+        args.out.display()
+    );
+    Ok(())
+}

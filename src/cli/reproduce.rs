@@ -1,0 +1,116 @@
+//! `fivebar reproduce`: the paper's whole experiment on the simulated robot.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+
+use crate::data::trial::RawTrial;
+use crate::eval::pipeline::{self, Protocol};
+
+/// Arguments of `fivebar reproduce`.
+#[derive(clap::Args, Debug)]
+#[command(
+    after_help = "Example:\n  fivebar reproduce --quick              # < 5 min: every grid position, fewer trials and epochs\n  fivebar reproduce --out reproduction   # the paper's full protocol (hours; says how long up front)\n\nExisting data sets and finished or checkpointed models in --out are reused, so an\ninterrupted run continues where it stopped."
+)]
+pub struct ReproduceArgs {
+    /// Output folder: data/, runs/, figures/, report.md, report.json.
+    #[arg(long, default_value = "reproduction")]
+    pub out: PathBuf,
+    /// Reduced protocol that finishes in under 5 minutes on 2 cores (labelled "quick" in the report).
+    #[arg(long)]
+    pub quick: bool,
+    /// Override the trials per training position.
+    #[arg(long)]
+    pub trials: Option<usize>,
+    /// Override the number of epochs.
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Training config (TOML); its epochs apply unless --epochs is given.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Simulator profile (TOML); default: the paper profile.
+    #[arg(long)]
+    pub profile: Option<PathBuf>,
+    /// Skip the up-front time estimate.
+    #[arg(long)]
+    pub no_estimate: bool,
+}
+
+/// Reads the trials of a data set (.safetensors) or a CSV log.
+pub fn read_trials(path: &Path) -> anyhow::Result<Vec<RawTrial>> {
+    let ds = crate::data::store::Dataset::read(path)
+        .with_context(|| format!("reading {}", path.display()))?;
+    Ok(ds.trials)
+}
+
+fn human(seconds: f64) -> String {
+    if seconds < 120.0 {
+        format!("{seconds:.0} s")
+    } else if seconds < 7200.0 {
+        format!("{:.0} min", seconds / 60.0)
+    } else {
+        format!("{:.1} h", seconds / 3600.0)
+    }
+}
+
+/// Runs `fivebar reproduce`.
+pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
+    let mut p = if args.quick {
+        Protocol::quick()
+    } else {
+        Protocol::full()
+    };
+    if let Some(c) = &args.config {
+        let epochs = p.train.epochs;
+        p.train = super::train::load_config(Some(c))?;
+        if args.quick {
+            p.train.epochs = epochs;
+        }
+        p.mode = "custom".into();
+    }
+    if let Some(path) = &args.profile {
+        p.profile = crate::robot::profile::Profile::from_toml_file(path)
+            .with_context(|| format!("reading profile {}", path.display()))?;
+        p.profile_name = path.display().to_string();
+        p.mode = "custom".into();
+    }
+    if let Some(t) = args.trials {
+        p.trials_per_position = t;
+        p.mode = "custom".into();
+    }
+    if let Some(e) = args.epochs {
+        p.train.epochs = e;
+        p.mode = "custom".into();
+    }
+    p.train
+        .validate("command line")
+        .context("checking the training config")?;
+    eprintln!(
+        "fivebar reproduce ({}): {} training positions x {} trials, {} test positions, {} epochs, inputs {:?} -> {}",
+        p.mode,
+        p.train_positions.len(),
+        p.trials_per_position,
+        p.test_positions.len(),
+        p.train.epochs,
+        p.feature_sets.iter().map(|f| f.c_in()).collect::<Vec<_>>(),
+        args.out.display()
+    );
+    if !args.no_estimate {
+        let est = pipeline::estimate_seconds(&p)
+            .context("timing a few simulated trials and training steps")?;
+        eprintln!("estimated wall time: about {} (from timing a few trials and training steps; reused data and models are faster)", human(est));
+    }
+    let report = pipeline::reproduce(&p, &args.out).context("reproducing the paper")?;
+    let e = &report.ours_simulator;
+    eprintln!(
+        "pooled RMSE X {:.2} mm, Y {:.2} mm (paper, real robot: 3.81, 2.94); report: {}",
+        e.pooled_rmse_mm[0],
+        e.pooled_rmse_mm[1],
+        args.out.join("report.md").display()
+    );
+    eprintln!(
+        "total wall time {}",
+        human(report.run.wall_time_s.get("total").copied().unwrap_or(0.0))
+    );
+    Ok(())
+}

@@ -1,0 +1,107 @@
+//! `fivebar train`: train the CNN-BiLSTM on a data set with the paper's protocol.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use crate::data::dataset::Sequences;
+use crate::data::features::FeatureSet;
+use crate::train::config::TrainConfig;
+use crate::train::trainer::{self, TrainOptions};
+
+/// Arguments of `fivebar train`.
+#[derive(clap::Args, Debug)]
+#[command(
+    after_help = "Example:\n  fivebar simulate --out data\n  fivebar train --data data --out runs/paper\n  fivebar train --data data/train.safetensors --out runs/paper --resume\n  fivebar train --data data --out runs/four --config fixtures/train.toml --features 4"
+)]
+pub struct TrainArgs {
+    /// Training data set (.safetensors), or a folder holding train.safetensors.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Run folder: checkpoint.safetensors (every epoch), loss.csv/json/png/svg, model.safetensors.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Training config (TOML). Missing keys take the paper's defaults (see fixtures/train.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Continue from the run folder's last checkpoint (bit-identical to an uninterrupted run).
+    #[arg(long)]
+    pub resume: bool,
+    /// Override the config's input channels: 2, 4 or 12.
+    #[arg(long)]
+    pub features: Option<FeatureSet>,
+    /// Override the config's number of epochs.
+    #[arg(long)]
+    pub epochs: Option<usize>,
+}
+
+/// Reads a training config, or the paper's defaults.
+pub fn load_config(path: Option<&PathBuf>) -> anyhow::Result<TrainConfig> {
+    match path {
+        Some(p) => {
+            TrainConfig::from_toml_file(p).with_context(|| format!("reading {}", p.display()))
+        }
+        None => Ok(TrainConfig::default()),
+    }
+}
+
+/// Reads a data set file, or `dir/<default_name>` when given a folder.
+pub fn read_dataset(
+    path: &std::path::Path,
+    default_name: &str,
+) -> anyhow::Result<crate::data::store::Dataset> {
+    let file = if path.is_dir() {
+        path.join(default_name)
+    } else {
+        path.to_path_buf()
+    };
+    crate::data::store::Dataset::read(&file)
+        .with_context(|| format!("reading data set {}", file.display()))
+}
+
+/// Runs `fivebar train`.
+pub fn run(args: TrainArgs) -> anyhow::Result<()> {
+    let mut cfg = load_config(args.config.as_ref())?;
+    if let Some(f) = args.features {
+        cfg.data.features = f;
+    }
+    if let Some(e) = args.epochs {
+        cfg.epochs = e;
+    }
+    cfg.validate("command line")
+        .context("checking the training config")?;
+    let ds = read_dataset(&args.data, "train.safetensors")?;
+    let seqs = Sequences::from_trials(&ds.trials, &cfg.data)
+        .with_context(|| format!("preprocessing {}", args.data.display()))?;
+    let steps = seqs.len() / cfg.batch_size;
+    eprintln!(
+        "training {} inputs on {} sequences: {} epochs x {} steps of {} (seed {})",
+        cfg.data.features,
+        seqs.len(),
+        cfg.epochs,
+        steps,
+        cfg.batch_size,
+        cfg.seed
+    );
+    let opts = TrainOptions {
+        out_dir: args.out.clone(),
+        resume: args.resume,
+        progress: true,
+        label: format!("{} inputs", cfg.data.features),
+    };
+    let run = trainer::train(&seqs, &cfg, &opts)
+        .with_context(|| format!("training into {}", args.out.display()))?;
+    let series = vec![(
+        format!("{} inputs", cfg.data.features),
+        run.trained.losses.clone(),
+    )];
+    crate::eval::plots::loss_curve(&args.out.join("loss"), "Training loss per epoch", &series)
+        .context("plotting the loss curve")?;
+    let last = run.trained.losses.last().copied().unwrap_or(f64::NAN);
+    eprintln!(
+        "done in {:.1} s: final loss {last:.5}; model {}",
+        run.seconds,
+        run.model_path.display()
+    );
+    Ok(())
+}
