@@ -68,7 +68,7 @@ fn font(size: u32) -> TextStyle<'static> {
     (FONT, size).into_font().into()
 }
 
-/// The training loss (mean MSE on z-scored targets) per epoch, log scale.
+/// The training loss (mean MSE on z-scored targets) per epoch.
 /// `series` holds (label, per-epoch losses), e.g. one per feature set.
 pub fn loss_curve(
     stem: &Path,
@@ -84,8 +84,8 @@ pub fn loss_curve(
     if all.is_empty() {
         return Err(PlotError::Empty { figure: name });
     }
-    let lo = all.iter().copied().fold(f64::INFINITY, f64::min) * 0.8;
-    let hi = all.iter().copied().fold(0.0, f64::max) * 1.25;
+    let lo = 0.0;
+    let hi = all.iter().copied().fold(0.0, f64::max) * 1.1;
     let epochs = series
         .iter()
         .map(|(_, v)| v.len())
@@ -112,7 +112,7 @@ fn draw_loss<DB: DrawingBackend>(
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(70)
-        .build_cartesian_2d(1f64..epochs as f64, (lo..hi).log_scale())
+        .build_cartesian_2d(1f64..epochs as f64, lo..hi)
         .map_err(draw_err(&name))?;
     chart
         .configure_mesh()
@@ -362,7 +362,7 @@ fn draw_map<DB: DrawingBackend>(
                     Text::new(
                         format!("{v:.1}"),
                         (c.grid_x_mm - half * 0.6, c.grid_y_mm + half * 0.3),
-                        font(9).color(color),
+                        font(11).color(color),
                     )
                 }))
                 .map_err(draw_err(&name))?;
