@@ -286,6 +286,17 @@ impl WorkingMode {
         Self::BOTH_RIGHT,
     ];
 
+    /// The working mode a set of joint angles is in. Q - O = a e(t) + b e(t') (t
+    /// proximal, t' distal) gives e(t) x (Q - O) = b sin(t' - t), and the angle from
+    /// e(t) to Q - O is -s alpha (see [`leg_angle`]), so s = -sign(sin(t' - t)).
+    pub fn of(q: &Joints) -> WorkingMode {
+        let s = |v: f64| if v > 0.0 { Sign::Minus } else { Sign::Plus };
+        WorkingMode {
+            s1: s((q.t2 - q.t1).sin()),
+            s2: s((q.t5 - q.t4).sin()),
+        }
+    }
+
     /// The branch sign of one leg.
     pub fn sign(&self, leg: Leg) -> Sign {
         match leg {
