@@ -1,6 +1,8 @@
 //! The `fivebar` command line. Thin: parsing and printing; the work is in the
 //! library.
 
+pub mod kinematics;
+
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
@@ -12,7 +14,12 @@ pub struct Cli {
 }
 
 #[derive(Subcommand, Debug)]
-pub enum Command {}
+pub enum Command {
+    /// Exact five-bar kinematics at one pose: ik, fk, jacobian.
+    Kinematics(kinematics::KinematicsArgs),
+    /// The paper's Figure 4: force-manipulability ellipses and maps of w.
+    Manipulability(kinematics::ManipulabilityArgs),
+}
 
 /// Parses the command line, runs the command, prints any error with its causes,
 /// and returns a non-zero exit code on failure.
@@ -28,5 +35,8 @@ pub fn main() -> ExitCode {
 }
 
 fn run(command: Command) -> anyhow::Result<()> {
-    match command {}
+    match command {
+        Command::Kinematics(a) => kinematics::run(a),
+        Command::Manipulability(a) => kinematics::run_manipulability(a),
+    }
 }

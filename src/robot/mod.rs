@@ -3,7 +3,9 @@
 
 pub mod dynamics;
 pub mod friction;
+pub mod figures;
 pub mod kinematics;
+pub mod manipulability;
 pub mod profile;
 pub mod sensor;
 pub mod experiment;
