@@ -2,6 +2,7 @@
 //! library.
 
 pub mod kinematics;
+pub mod simulate;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -15,6 +16,14 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    /// Simulate the paper's experiment: train and test data sets (safetensors).
+    Simulate(simulate::SimulateArgs),
+    /// Export a data set's trials as CSV.
+    ExportCsv(simulate::ExportCsvArgs),
+    /// Import CSV trials (e.g. real robot logs) into a data set.
+    Import(simulate::ImportArgs),
+    /// Draw a few trials of a data set (signals over time, paths on the workspace).
+    PlotTrials(simulate::PlotTrialsArgs),
     /// Exact five-bar kinematics at one pose: ik, fk, jacobian.
     Kinematics(kinematics::KinematicsArgs),
     /// The paper's Figure 4: force-manipulability ellipses and maps of w.
@@ -36,6 +45,10 @@ pub fn main() -> ExitCode {
 
 fn run(command: Command) -> anyhow::Result<()> {
     match command {
+        Command::Simulate(a) => simulate::run(a),
+        Command::ExportCsv(a) => simulate::run_export_csv(a),
+        Command::Import(a) => simulate::run_import(a),
+        Command::PlotTrials(a) => simulate::run_plot_trials(a),
         Command::Kinematics(a) => kinematics::run(a),
         Command::Manipulability(a) => kinematics::run_manipulability(a),
     }

@@ -1,5 +1,6 @@
 //! Trials (simulated or a real robot's CSV logs) and everything between a raw
 //! trial and a batch of model inputs.
 
+pub mod csv;
 pub mod store;
 pub mod trial;

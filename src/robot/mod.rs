@@ -9,3 +9,4 @@ pub mod manipulability;
 pub mod profile;
 pub mod sensor;
 pub mod experiment;
+pub mod trial_figures;

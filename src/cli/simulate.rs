@@ -1,0 +1,200 @@
+//! `fivebar simulate`, `export-csv`, `import` and `plot-trials`: make the paper's
+//! data sets with the simulator, move trials between data sets and CSV, and look
+//! at a few trials.
+
+use crate::data::csv::{read_csv_file, trial_to_csv, trials_to_csv};
+use crate::data::store::{Dataset, DatasetKind};
+use crate::robot::experiment::{simulate_dataset, summarize, Grid, Summary};
+use crate::robot::profile::Profile;
+use anyhow::{bail, Context};
+use std::path::{Path, PathBuf};
+
+/// Arguments of `fivebar simulate`.
+#[derive(clap::Args, Debug)]
+#[command(after_help = "Example: fivebar simulate --out data/paper --seed 1 --train-trials 50 --test-trials 1\n\
+The training set uses --seed, the test set --seed + 1, so the two never share random draws.")]
+pub struct SimulateArgs {
+    /// Simulator profile (TOML); default: the built-in paper profile.
+    #[arg(long)]
+    pub profile: Option<PathBuf>,
+    /// Output directory for train.safetensors and test.safetensors.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Data-set seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Trials per training position (paper: 50).
+    #[arg(long, default_value_t = 50)]
+    pub train_trials: usize,
+    /// Trials per test position (paper: 1).
+    #[arg(long, default_value_t = 1)]
+    pub test_trials: usize,
+    /// Also draw a figure of a few training trials to DIR/trials.png.
+    #[arg(long)]
+    pub figures: bool,
+}
+
+fn load_profile(path: &Option<PathBuf>) -> anyhow::Result<Profile> {
+    match path {
+        Some(p) => Profile::from_toml_file(p).with_context(|| format!("reading profile {}", p.display())),
+        None => Ok(Profile::paper()),
+    }
+}
+
+fn print_summary(name: &str, s: &Summary) {
+    println!(
+        "{name}: {} trials, {} stopped by the watchdog; displacement min/mean/max {:.1}/{:.1}/{:.1} mm, mean (dx, dy) = ({:.1}, {:.1}) mm; force RMS Fx {:.3} N, Fy {:.3} N, max |F| {:.2} N",
+        s.trials,
+        s.stopped,
+        s.displacement_mm[0],
+        s.displacement_mm[1],
+        s.displacement_mm[2],
+        s.mean_delta_mm[0],
+        s.mean_delta_mm[1],
+        s.force_rms_n[0],
+        s.force_rms_n[1],
+        s.force_max_n
+    );
+}
+
+fn simulate_with_bar(profile: &Profile, grid: Grid, trials: usize, seed: u64, label: &str) -> anyhow::Result<Dataset> {
+    let total = grid.positions_mm().len() * trials;
+    let bar = indicatif::ProgressBar::new(total as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg:>6} [{elapsed_precise}] {wide_bar} {pos}/{len} trials (eta {eta})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_message(label.to_string());
+    let progress = |done: usize, _total: usize| bar.set_position(done as u64);
+    let ds = simulate_dataset(profile, grid, trials, seed, Some(&progress)).with_context(|| format!("simulating the {label} set"))?;
+    bar.finish();
+    Ok(ds)
+}
+
+/// Runs `fivebar simulate`.
+pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
+    let profile = load_profile(&args.profile)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let start = std::time::Instant::now();
+    let train = simulate_with_bar(&profile, Grid::Train, args.train_trials, args.seed, "train")?;
+    let test = simulate_with_bar(&profile, Grid::Test, args.test_trials, args.seed.wrapping_add(1), "test")?;
+    let elapsed = start.elapsed().as_secs_f64();
+    for (ds, name) in [(&train, "train"), (&test, "test")] {
+        let path = args.out.join(format!("{name}.safetensors"));
+        ds.write(&path).with_context(|| format!("writing {}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    println!("simulated {} trials in {elapsed:.1} s", train.trials.len() + test.trials.len());
+    print_summary("train", &summarize(&train));
+    print_summary("test", &summarize(&test));
+    if args.figures {
+        let path = args.out.join("trials.png");
+        let picks = crate::robot::trial_figures::default_picks(&train);
+        crate::robot::trial_figures::plot_trials(&train, &picks, &path)
+            .with_context(|| format!("drawing {}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+/// Arguments of `fivebar export-csv`.
+#[derive(clap::Args, Debug)]
+#[command(after_help = "Example: fivebar export-csv --data data/paper/test.safetensors --out data/test-csv\n\
+Writes one file per trial (trial_PPPP_TTT.csv), or with --single-file one trials.csv with a trial column.")]
+pub struct ExportCsvArgs {
+    /// Data set (safetensors) to export.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// One file `trials.csv` with a `trial` column instead of one file per trial.
+    #[arg(long)]
+    pub single_file: bool,
+}
+
+/// Runs `fivebar export-csv`.
+pub fn run_export_csv(args: ExportCsvArgs) -> anyhow::Result<()> {
+    let ds = Dataset::read(&args.data).with_context(|| format!("reading {}", args.data.display()))?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let write = |path: &Path, text: String| {
+        crate::fsio::write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
+    };
+    if args.single_file {
+        write(&args.out.join("trials.csv"), trials_to_csv(&ds.trials))?;
+    } else {
+        for t in &ds.trials {
+            let name = format!("trial_{:04}_{:03}.csv", t.meta.position_index, t.meta.trial_index);
+            write(&args.out.join(name), trial_to_csv(t))?;
+        }
+    }
+    println!("exported {} trials to {}", ds.trials.len(), args.out.display());
+    Ok(())
+}
+
+/// Arguments of `fivebar import`.
+#[derive(clap::Args, Debug)]
+#[command(after_help = "Example: fivebar import logs/*.csv --out data/robot.safetensors\n\
+Columns: time,tau1,tau4,Fx,Fy,enc1,enc2,x,y (s, N m, N m, N, N, rad, rad, mm, mm), optional trial column.\n\
+A directory argument imports every *.csv in it (sorted by name).")]
+pub struct ImportArgs {
+    /// CSV files or directories of CSV files.
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// Output data set (safetensors).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Runs `fivebar import`.
+pub fn run_import(args: ImportArgs) -> anyhow::Result<()> {
+    let mut files = Vec::new();
+    for p in &args.inputs {
+        if p.is_dir() {
+            let mut v: Vec<PathBuf> = std::fs::read_dir(p)
+                .with_context(|| format!("listing {}", p.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| f.extension().is_some_and(|x| x == "csv"))
+                .collect();
+            v.sort();
+            files.extend(v);
+        } else {
+            files.push(p.clone());
+        }
+    }
+    if files.is_empty() {
+        bail!("no CSV files found in the inputs");
+    }
+    let mut trials = Vec::new();
+    for f in &files {
+        trials.extend(read_csv_file(f)?);
+    }
+    let ds = Dataset { kind: DatasetKind::Imported, profile: None, seed: 0, trials };
+    ds.write(&args.out).with_context(|| format!("writing {}", args.out.display()))?;
+    println!("imported {} trials from {} files into {}", ds.trials.len(), files.len(), args.out.display());
+    Ok(())
+}
+
+/// Arguments of `fivebar plot-trials`.
+#[derive(clap::Args, Debug)]
+#[command(after_help = "Example: fivebar plot-trials --data data/paper/train.safetensors --out trials.png --trials 0,400,3750")]
+pub struct PlotTrialsArgs {
+    /// Data set (safetensors).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Output figure (.png or .svg).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Trial indices (positions in the file) to draw; default: a few spread over the grid.
+    #[arg(long, value_delimiter = ',')]
+    pub trials: Vec<usize>,
+}
+
+/// Runs `fivebar plot-trials`.
+pub fn run_plot_trials(args: PlotTrialsArgs) -> anyhow::Result<()> {
+    let ds = Dataset::read(&args.data).with_context(|| format!("reading {}", args.data.display()))?;
+    let picks = if args.trials.is_empty() { crate::robot::trial_figures::default_picks(&ds) } else { args.trials };
+    crate::robot::trial_figures::plot_trials(&ds, &picks, &args.out).with_context(|| format!("drawing {}", args.out.display()))?;
+    println!("wrote {}", args.out.display());
+    Ok(())
+}
