@@ -111,7 +111,7 @@ pub struct ManipulabilityArgs {
     #[arg(long, default_value = "-", allow_hyphen_values = true)]
     pub assembly_mode: AssemblyMode,
     /// Spacing of the ellipse grid (m).
-    #[arg(long, default_value_t = 0.025)]
+    #[arg(long, default_value_t = 0.03)]
     pub ellipse_step: f64,
     /// Cell size of the w colour map (m).
     #[arg(long, default_value_t = 0.004)]

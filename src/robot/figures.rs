@@ -7,6 +7,7 @@ use super::manipulability::{self, Manipulability};
 use crate::fsio::{self, FileError};
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::{Path, PathBuf};
 
 /// Which Jacobian a figure uses.
@@ -36,7 +37,7 @@ impl JacobianModel {
 }
 
 /// Options of the Figure 4 set. Defaults: the paper's window x -0.30..0.30 m,
-/// y -0.40..-0.10 m, ellipses every 25 mm, w map cells of 4 mm, elbows out,
+/// y -0.40..-0.10 m, ellipses every 30 mm, w map cells of 4 mm, elbows out,
 /// assembly mode minus.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Figure4Options {
@@ -62,7 +63,7 @@ impl Default for Figure4Options {
         Figure4Options {
             x_range: (-0.30, 0.30),
             y_range: (-0.40, -0.10),
-            ellipse_step: 0.025,
+            ellipse_step: 0.03,
             map_step: 0.004,
             working_mode: WorkingMode::ELBOWS_OUT,
             assembly_mode: AssemblyMode::Minus,
@@ -175,7 +176,6 @@ pub fn write_figure4(
             &ell,
             dir,
             &format!("fig4_force_ellipses{}", model.file_suffix()),
-            opts.size,
         )?);
         let wmap = WMapFigure {
             g,
@@ -187,7 +187,6 @@ pub fn write_figure4(
             &wmap,
             dir,
             &format!("manipulability_map{}", model.file_suffix()),
-            opts.size,
         )?);
     }
     Ok(written)
@@ -199,9 +198,12 @@ struct MapData {
     ys: Vec<f64>,
     /// Row-major (ys.len(), xs.len()).
     w: Vec<Option<f64>>,
-    /// Colour-scale maximum: the 98th percentile of w (the exact w grows without
-    /// bound near the parallel singularity, so the maximum would wash out the map).
+    /// Top of the colour scale: the largest w, unless it exceeds 1.5 times the
+    /// 98th percentile (w is unbounded near a parallel singularity), in which case
+    /// the 98th percentile and the scale saturates.
     w_hi: f64,
+    /// Whether some cells exceed `w_hi`.
+    saturated: bool,
 }
 
 impl MapData {
@@ -222,18 +224,30 @@ impl MapData {
         }
         let mut vals: Vec<f64> = w.iter().flatten().copied().collect();
         vals.sort_by(f64::total_cmp);
-        let w_hi = vals
+        let max = vals.last().copied().unwrap_or(1.0).max(1e-12);
+        let p98 = vals
             .get((vals.len() as f64 * 0.98) as usize)
-            .or(vals.last())
             .copied()
-            .unwrap_or(1.0)
+            .unwrap_or(max)
             .max(1e-12);
-        MapData { xs, ys, w, w_hi }
+        let (w_hi, saturated) = if max <= 1.5 * p98 {
+            (max, false)
+        } else {
+            (p98, true)
+        };
+        MapData {
+            xs,
+            ys,
+            w,
+            w_hi,
+            saturated,
+        }
     }
 }
 
 trait Figure {
     fn name(&self) -> String;
+    fn size(&self) -> (u32, u32);
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String>;
 }
 
@@ -242,16 +256,12 @@ fn draw_err<E: std::fmt::Debug>(e: E) -> String {
 }
 
 /// Renders `fig` to `dir/name.svg` and `dir/name.png`, both written atomically.
-fn save<F: Figure>(
-    fig: &F,
-    dir: &Path,
-    name: &str,
-    size: (u32, u32),
-) -> Result<Vec<PathBuf>, FigureError> {
+fn save<F: Figure>(fig: &F, dir: &Path, name: &str) -> Result<Vec<PathBuf>, FigureError> {
     let err = |message: String| FigureError::Draw {
         figure: fig.name(),
         message,
     };
+    let size = fig.size();
     let svg_path = dir.join(format!("{name}.svg"));
     let mut svg = String::new();
     {
@@ -276,11 +286,16 @@ fn save<F: Figure>(
     Ok(vec![svg_path, png_path])
 }
 
-const UNREACHABLE: RGBColor = RGBColor(226, 226, 226);
+const UNREACHABLE: RGBColor = RGBColor(222, 222, 222);
 const TRAIN: RGBColor = RGBColor(20, 60, 160);
 const TEST: RGBColor = RGBColor(215, 40, 30);
 const ELLIPSE: RGBColor = RGBColor(0, 120, 110);
 const CLIPPED: RGBColor = RGBColor(230, 130, 0);
+
+/// Heights of the title strip and the legend strip, width of the colour bar (px).
+const TITLE_H: u32 = 38;
+const LEGEND_H: u32 = 62;
+const BAR_W: u32 = 140;
 
 /// Viridis (matplotlib's perceptually uniform map), linear between 9 of its
 /// stops; `t` is clamped to [0, 1].
@@ -315,100 +330,188 @@ type Chart<'a, DB> = ChartContext<
     Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
 >;
 
-fn links_label(g: &Geometry) -> String {
-    format!(
-        "L1..L6 = {:.3}, {:.3}, {:.3}, {:.3}, {:.3}, {:.3} m",
-        g.l1, g.l2, g.l3, g.l4, g.l5, g.l6
-    )
+fn mm(v: f64) -> f64 {
+    v * 1000.0
 }
 
-/// Axes in millimetres over the figure window, with a light mesh.
-fn build_chart<'a, DB: DrawingBackend + 'a>(
+/// The axes (millimetres) over the figure window, without the mesh.
+fn chart_on<'a, DB: DrawingBackend + 'a>(
     area: &'a DrawingArea<DB, Shift>,
     o: &Figure4Options,
-    caption: &str,
 ) -> Result<Chart<'a, DB>, String> {
-    let mm = |v: f64| v * 1000.0;
-    let mut chart = ChartBuilder::on(area)
-        .caption(caption, (crate::plot::FONT, 22))
+    ChartBuilder::on(area)
         .margin(12)
-        .x_label_area_size(48)
-        .y_label_area_size(62)
+        .x_label_area_size(50)
+        .y_label_area_size(64)
         .build_cartesian_2d(
             mm(o.x_range.0)..mm(o.x_range.1),
             mm(o.y_range.0)..mm(o.y_range.1),
         )
-        .map_err(draw_err)?;
+        .map_err(draw_err)
+}
+
+/// Figure size for a chart `main_w` pixels wide (plus `extra_w` beside it) whose
+/// plotting area has equal x and y scales, so ellipses and angles are true. The
+/// axes' overhead is measured on a throw-away chart.
+fn equal_aspect_size(o: &Figure4Options, main_w: u32, extra_w: u32) -> (u32, u32) {
+    let probe = 1000u32;
+    let mut sink = String::new();
+    let (ow, oh) = {
+        let area = SVGBackend::with_string(&mut sink, (probe, probe)).into_drawing_area();
+        let dims = chart_on(&area, o).map(|c| c.plotting_area().dim_in_pixel());
+        match dims {
+            Ok((pw, ph)) => (probe.saturating_sub(pw), probe.saturating_sub(ph)),
+            Err(_) => (90, 80),
+        }
+    };
+    let plot_w = main_w.saturating_sub(ow).max(100) as f64;
+    let plot_h = plot_w * (o.y_range.1 - o.y_range.0) / (o.x_range.1 - o.x_range.0);
+    (
+        main_w + extra_w,
+        TITLE_H + oh + plot_h.round() as u32 + LEGEND_H,
+    )
+}
+
+/// Splits the root into title strip, chart area and legend strip, and writes the
+/// title.
+fn frame<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+) -> Result<(DrawingArea<DB, Shift>, DrawingArea<DB, Shift>), String> {
+    root.fill(&WHITE).map_err(draw_err)?;
+    let (_, h) = root.dim_in_pixel();
+    let (top, rest) = root.split_vertically(TITLE_H);
+    let (body, legend) = rest.split_vertically(h.saturating_sub(TITLE_H + LEGEND_H));
+    let (w, _) = top.dim_in_pixel();
+    let style = TextStyle::from((crate::plot::FONT, 22).into_font())
+        .pos(Pos::new(HPos::Center, VPos::Center))
+        .color(&BLACK);
+    top.draw(&Text::new(
+        title.to_string(),
+        (w as i32 / 2, TITLE_H as i32 / 2 + 2),
+        style,
+    ))
+    .map_err(draw_err)?;
+    Ok((body, legend))
+}
+
+fn draw_mesh<DB: DrawingBackend>(chart: &mut Chart<'_, DB>) -> Result<(), String> {
     chart
         .configure_mesh()
         .x_desc("x (mm)")
         .y_desc("y (mm)")
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .y_label_formatter(&|v| format!("{v:.0}"))
         .label_style((crate::plot::FONT, 15))
         .axis_desc_style((crate::plot::FONT, 17))
-        .light_line_style(RGBColor(238, 238, 238))
-        .bold_line_style(RGBColor(205, 205, 205))
+        .light_line_style(RGBColor(240, 240, 240))
+        .bold_line_style(RGBColor(200, 200, 200))
         .x_labels(13)
         .y_labels(7)
         .draw()
+        .map_err(draw_err)
+}
+
+/// A legend symbol.
+enum Sym {
+    Block(RGBColor),
+    Dot(RGBColor),
+    X(RGBColor),
+    Ring(RGBColor),
+}
+
+/// Draws legend entries left to right in the bottom strip, wrapping to a second
+/// row when the first is full.
+fn draw_legend_strip<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    entries: &[(Sym, String)],
+) -> Result<(), String> {
+    let font = TextStyle::from((crate::plot::FONT, 15).into_font());
+    let (w, _) = area.dim_in_pixel();
+    let (mut x, mut y) = (76i32, 14i32);
+    for (sym, text) in entries {
+        let (tw, _) = area.estimate_text_size(text, &font).map_err(draw_err)?;
+        let need = 22 + tw as i32 + 26;
+        if x + need > w as i32 - 10 && x > 76 {
+            x = 76;
+            y += 24;
+        }
+        let c = (x + 7, y);
+        match sym {
+            Sym::Block(col) => area.draw(&Rectangle::new(
+                [(c.0 - 7, c.1 - 7), (c.0 + 7, c.1 + 7)],
+                col.filled(),
+            )),
+            Sym::Dot(col) => area.draw(&Circle::new(c, 3, col.filled())),
+            Sym::X(col) => area.draw(&Cross::new(c, 4, col.stroke_width(2))),
+            Sym::Ring(col) => {
+                area.draw(&Circle::new(c, 7, col.mix(0.25).filled()))
+                    .map_err(draw_err)?;
+                area.draw(&Circle::new(c, 7, col.stroke_width(1)))
+            }
+        }
         .map_err(draw_err)?;
-    Ok(chart)
+        let style = font.clone().pos(Pos::new(HPos::Left, VPos::Center));
+        area.draw(&Text::new(text.clone(), (x + 22, y), style))
+            .map_err(draw_err)?;
+        x += need;
+    }
+    Ok(())
+}
+
+fn geometry_entry(g: &Geometry, o: &Figure4Options) -> (Sym, String) {
+    (
+        Sym::Block(WHITE),
+        format!(
+            "L1..L6 = {}, {}, {}, {}, {}, {} m; working mode {}, assembly mode {}",
+            g.l1, g.l2, g.l3, g.l4, g.l5, g.l6, o.working_mode, o.assembly_mode
+        ),
+    )
+}
+
+fn grid_entries() -> [(Sym, String); 2] {
+    [
+        (Sym::Dot(TRAIN), "train grid (152 positions)".to_string()),
+        (Sym::X(TEST), "test grid (126 positions)".to_string()),
+    ]
 }
 
 /// Grey cells where the pose is not a valid pose of the robot.
-fn draw_unreachable<'a, DB: DrawingBackend + 'a>(
-    chart: &mut Chart<'a, DB>,
+fn draw_unreachable<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
     map: &MapData,
     step: f64,
 ) -> Result<(), String> {
-    let h = 500.0 * step;
+    let h = 0.5 * mm(step);
     let cells = map.ys.iter().enumerate().flat_map(|(r, &y)| {
         map.xs.iter().enumerate().filter_map(move |(c, &x)| {
             map.w[r * map.xs.len() + c].is_none().then(|| {
-                let (x, y) = (x * 1000.0, y * 1000.0);
+                let (x, y) = (mm(x), mm(y));
                 Rectangle::new([(x - h, y - h), (x + h, y + h)], UNREACHABLE.filled())
             })
         })
     });
-    chart
-        .draw_series(cells)
-        .map_err(draw_err)?
-        .label("not a pose of this working/assembly mode")
-        .legend(|(x, y)| Rectangle::new([(x - 6, y - 6), (x + 6, y + 6)], UNREACHABLE.filled()));
+    chart.draw_series(cells).map_err(draw_err)?;
     Ok(())
 }
 
 /// Train grid as filled dots, test grid as crosses.
-fn draw_grids<'a, DB: DrawingBackend + 'a>(chart: &mut Chart<'a, DB>) -> Result<(), String> {
+fn draw_grids<DB: DrawingBackend>(chart: &mut Chart<'_, DB>) -> Result<(), String> {
     chart
         .draw_series(
             train_grid_mm()
                 .into_iter()
                 .map(|p| Circle::new(p, 2.5, TRAIN.filled())),
         )
-        .map_err(draw_err)?
-        .label("train grid (152 positions, 20 mm)")
-        .legend(|(x, y)| Circle::new((x, y), 3, TRAIN.filled()));
+        .map_err(draw_err)?;
     chart
         .draw_series(
             test_grid_mm()
                 .into_iter()
                 .map(|p| Cross::new(p, 3, TEST.stroke_width(2))),
         )
-        .map_err(draw_err)?
-        .label("test grid (126 positions, 20 mm)")
-        .legend(|(x, y)| Cross::new((x, y), 4, TEST.stroke_width(2)));
+        .map_err(draw_err)?;
     Ok(())
-}
-
-fn draw_legend<'a, DB: DrawingBackend + 'a>(chart: &mut Chart<'a, DB>) -> Result<(), String> {
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerLeft)
-        .background_style(WHITE.mix(0.9))
-        .border_style(RGBColor(150, 150, 150))
-        .label_font((crate::plot::FONT, 15))
-        .draw()
-        .map_err(draw_err)
 }
 
 struct EllipseFigure<'a> {
@@ -423,15 +526,16 @@ impl Figure for EllipseFigure<'_> {
         format!("force-manipulability ellipses ({})", self.model.title())
     }
 
+    fn size(&self) -> (u32, u32) {
+        equal_aspect_size(self.opts, self.opts.size.0, 0)
+    }
+
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
         let o = self.opts;
-        root.fill(&WHITE).map_err(draw_err)?;
-        let caption = format!(
-            "Force-manipulability ellipses, {}; {}",
-            self.model.title(),
-            links_label(self.g)
-        );
-        let mut chart = build_chart(root, o, &caption)?;
+        let title = format!("Force-manipulability ellipses, {}", self.model.title());
+        let (body, legend) = frame(root, &title)?;
+        let mut chart = chart_on(&body, o)?;
+        draw_mesh(&mut chart)?;
         draw_unreachable(&mut chart, self.map, o.map_step)?;
 
         let samples: Vec<Sample> = axis(o.y_range.0, o.y_range.1, o.ellipse_step)
@@ -443,10 +547,11 @@ impl Figure for EllipseFigure<'_> {
             })
             .map(|p| sample(self.g, p, self.model, o.working_mode, o.assembly_mode))
             .collect();
-        // One scale for every ellipse (in pixels per N/(N m)): the median major
-        // semi-axis fills 42 % of the grid spacing. Ellipses that would reach past
-        // 95 % of the spacing (near a serial singularity, where 1/sigma_2 -> inf) are
-        // shrunk to fit and drawn in another colour, so none hides its neighbours.
+        // One scale for every ellipse (pixels per N/(N m)): the median major
+        // semi-axis spans 36 % of the grid spacing. An ellipse whose major semi-axis
+        // would pass half the spacing (near a serial singularity 1/sigma_2 -> inf)
+        // is shrunk to exactly half and drawn in another colour, so none hides its
+        // neighbours.
         let area = chart.plotting_area();
         let (px_w, _) = area.dim_in_pixel();
         let px_per_m = px_w as f64 / (o.x_range.1 - o.x_range.0);
@@ -458,27 +563,27 @@ impl Figure for EllipseFigure<'_> {
             .collect();
         majors.sort_by(f64::total_cmp);
         let median = majors.get(majors.len() / 2).copied().unwrap_or(1.0);
-        let scale = 0.42 * spacing_px / median;
-        let cap = 0.95 * spacing_px;
+        let scale = 0.36 * spacing_px / median;
+        let cap = 0.5 * spacing_px;
 
         let pixel = area.strip_coord_spec();
+        let (ox, oy) = area.get_base_pixel();
         let mut normal = Vec::new();
         let mut clipped = Vec::new();
         for s in &samples {
             let Some(f) = s.m.and_then(|m| m.force) else {
                 continue;
             };
-            let centre = area.map_coordinate(&(s.p[0] * 1000.0, s.p[1] * 1000.0));
+            let centre = area.map_coordinate(&(mm(s.p[0]), mm(s.p[1])));
             let (mut a, mut b) = (f.major * scale, f.minor * scale);
             let shrink = a > cap || !a.is_finite();
             if shrink {
-                b *= cap / a;
+                b = if a.is_finite() { b * cap / a } else { 0.0 };
                 a = cap;
             }
             // Screen y points down, so the angle flips sign.
             let (sn, cs) = (-f.angle).sin_cos();
-            let (ox, oy) = area.get_base_pixel();
-            let pts: Vec<(i32, i32)> = (0..48)
+            let pts: Vec<(i32, i32)> = (0..=48)
                 .map(|k| {
                     let t = 2.0 * std::f64::consts::PI * k as f64 / 48.0;
                     let (u, v) = (a * t.cos(), b * t.sin());
@@ -497,33 +602,45 @@ impl Figure for EllipseFigure<'_> {
         for (set, colour) in [(&normal, ELLIPSE), (&clipped, CLIPPED)] {
             for pts in set {
                 pixel
-                    .draw(&Polygon::new(pts.clone(), colour.mix(0.25).filled()))
+                    .draw(&Polygon::new(pts.clone(), colour.mix(0.22).filled()))
                     .map_err(draw_err)?;
-                let mut closed = pts.clone();
-                closed.push(pts[0]);
                 pixel
-                    .draw(&PathElement::new(closed, colour.stroke_width(1)))
+                    .draw(&PathElement::new(pts.clone(), colour.stroke_width(1)))
                     .map_err(draw_err)?;
             }
         }
-        // Legend entries for the two ellipse kinds (empty series carry the labels).
-        let ref_value = (median * 10.0).round() / 10.0;
-        let ref_mm = ref_value * scale / px_per_m * 1000.0;
-        chart
-            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
-            .map_err(draw_err)?
-            .label(format!("force ellipse, semi-axes 1/\u{3c3}\u{1d62}: {ref_value:.1} N/(N\u{b7}m) drawn as {ref_mm:.1} mm"))
-            .legend(|(x, y)| Circle::new((x, y), 6, ELLIPSE.stroke_width(2)));
-        if !clipped.is_empty() {
-            chart
-                .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
-                .map_err(draw_err)?
-                .label("shrunk to fit (near a singularity)")
-                .legend(|(x, y)| Circle::new((x, y), 6, CLIPPED.stroke_width(2)));
-        }
         draw_grids(&mut chart)?;
-        draw_legend(&mut chart)
+
+        let ref_text = significant(median);
+        let ref_value: f64 = ref_text.parse().unwrap_or(median);
+        let ref_mm = ref_value * scale / px_per_m * 1000.0;
+        let mut entries = vec![(
+            Sym::Ring(ELLIPSE),
+            format!("force ellipse, semi-axes 1/\u{3c3}: {ref_text} N/(N\u{b7}m) drawn as {ref_mm:.1} mm"),
+        )];
+        if !clipped.is_empty() {
+            entries.push((
+                Sym::Ring(CLIPPED),
+                "shrunk to fit (near a singularity)".to_string(),
+            ));
+        }
+        entries.push((
+            Sym::Block(UNREACHABLE),
+            "unreachable in this working/assembly mode".to_string(),
+        ));
+        entries.extend(grid_entries());
+        entries.push(geometry_entry(self.g, o));
+        draw_legend_strip(&legend, &entries)
     }
+}
+
+/// `v` to two significant digits, as text (for a legend's reference length).
+fn significant(v: f64) -> String {
+    if !(v.is_finite() && v > 0.0) {
+        return "1".to_string();
+    }
+    let decimals = (1.0 - v.log10().floor()).max(0.0) as usize;
+    format!("{v:.decimals$}")
 }
 
 struct WMapFigure<'a> {
@@ -538,27 +655,31 @@ impl Figure for WMapFigure<'_> {
         format!("manipulability map ({})", self.model.title())
     }
 
+    fn size(&self) -> (u32, u32) {
+        equal_aspect_size(self.opts, self.opts.size.0.saturating_sub(BAR_W), BAR_W)
+    }
+
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
         let o = self.opts;
         let map = self.map;
-        root.fill(&WHITE).map_err(draw_err)?;
-        let (w_px, _) = root.dim_in_pixel();
-        let (main, bar) = root.split_horizontally(w_px.saturating_sub(130));
-        let caption = format!(
-            "Yoshikawa manipulability w = |det J|, {}; {}",
-            self.model.title(),
-            links_label(self.g)
+        let title = format!(
+            "Yoshikawa manipulability w = |det J|, {}",
+            self.model.title()
         );
-        let mut chart = build_chart(&main, o, &caption)?;
-        let h = 500.0 * o.map_step;
+        let (body, legend) = frame(root, &title)?;
+        let (w_px, _) = body.dim_in_pixel();
+        let (main, bar) = body.split_horizontally(w_px.saturating_sub(BAR_W));
+        let mut chart = chart_on(&main, o)?;
+        draw_mesh(&mut chart)?;
+        let h = 0.5 * mm(o.map_step);
         let hi = map.w_hi;
         let cells = map.ys.iter().enumerate().flat_map(|(r, &y)| {
             map.xs.iter().enumerate().filter_map(move |(c, &x)| {
                 map.w[r * map.xs.len() + c].map(|w| {
-                    let (x, y) = (x * 1000.0, y * 1000.0);
+                    let (x, y) = (mm(x), mm(y));
                     // A hair of overlap so anti-aliased cell edges leave no seams.
                     Rectangle::new(
-                        [(x - h * 1.02, y - h * 1.02), (x + h * 1.02, y + h * 1.02)],
+                        [(x - h * 1.05, y - h * 1.05), (x + h * 1.05, y + h * 1.05)],
                         viridis(w / hi).filled(),
                     )
                 })
@@ -567,21 +688,28 @@ impl Figure for WMapFigure<'_> {
         chart.draw_series(cells).map_err(draw_err)?;
         draw_unreachable(&mut chart, map, o.map_step)?;
         draw_grids(&mut chart)?;
-        draw_legend(&mut chart)?;
 
-        // Colour bar.
+        // Colour bar, aligned with the plotting area (same top margin, and the
+        // bottom margin plus the x label area).
         let mut cb = ChartBuilder::on(&bar)
-            .margin_top(60)
-            .margin_bottom(60)
-            .margin_right(10)
-            .y_label_area_size(70)
+            .margin_top(12)
+            .margin_bottom(12 + 50)
+            .margin_left(18)
+            .margin_right(8)
+            .y_label_area_size(72)
             .build_cartesian_2d(0.0..1.0, 0.0..hi)
             .map_err(draw_err)?;
+        let unit = if self.model == JacobianModel::Exact {
+            "w (m\u{b2}/rad\u{b2})"
+        } else {
+            "w (paper approx.)"
+        };
         cb.configure_mesh()
             .disable_x_mesh()
             .disable_x_axis()
             .disable_y_mesh()
-            .y_desc("w (m\u{b2}/rad\u{b2})")
+            .y_desc(unit)
+            .y_labels(8)
             .label_style((crate::plot::FONT, 14))
             .axis_desc_style((crate::plot::FONT, 16))
             .y_label_formatter(&|v| format!("{v:.3}"))
@@ -593,14 +721,20 @@ impl Figure for WMapFigure<'_> {
             Rectangle::new([(0.0, a), (1.0, b)], viridis(0.5 * (a + b) / hi).filled())
         }))
         .map_err(draw_err)?;
-        // The exact w grows without bound at the parallel singularity; say so.
-        bar.draw(&Text::new(
-            "\u{2265} 98th pct",
-            (8, 40),
-            (crate::plot::FONT, 13).into_font(),
-        ))
-        .map_err(draw_err)?;
-        Ok(())
+
+        let mut entries = vec![(
+            Sym::Block(UNREACHABLE),
+            "unreachable in this working/assembly mode".to_string(),
+        )];
+        entries.extend(grid_entries());
+        if map.saturated {
+            entries.push((
+                Sym::Block(viridis(1.0)),
+                format!("w \u{2265} {hi:.3} (98th percentile)"),
+            ));
+        }
+        entries.push(geometry_entry(self.g, o));
+        draw_legend_strip(&legend, &entries)
     }
 }
 
