@@ -9,9 +9,8 @@
 //! each trial's [`TrialMeta`]). numpy/PyTorch read it with the `safetensors` package.
 
 use crate::data::trial::{RawTrial, TrialMeta, SIGNALS};
-use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use safetensors::tensor::{Dtype, SafeTensors};
 use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 /// The value of the `format` metadata key.
@@ -121,29 +120,51 @@ impl Dataset {
             offsets.push(offsets[offsets.len() - 1] + t.len() as i64);
         }
         let offset_bytes: Vec<u8> = offsets.iter().flat_map(|x| x.to_le_bytes()).collect();
-        let total = self.total_samples();
-        let err = |e: safetensors::SafeTensorError| DataError::Safetensors { path: PathBuf::new(), message: e.to_string() };
-        let mut views: Vec<(String, TensorView<'_>)> = Vec::new();
-        for (name, bytes) in SIGNALS.iter().zip(&columns) {
-            views.push((name.to_string(), TensorView::new(Dtype::F64, vec![total], bytes).map_err(err)?));
-        }
-        views.push(("offsets".to_string(), TensorView::new(Dtype::I64, vec![offsets.len()], &offset_bytes).map_err(err)?));
         let metas: Vec<&TrialMeta> = self.trials.iter().map(|t| &t.meta).collect();
-        let mut md = HashMap::new();
-        md.insert("format".to_string(), FORMAT.to_string());
-        md.insert("version".to_string(), VERSION.to_string());
-        md.insert("kind".to_string(), self.kind.as_str().to_string());
-        md.insert("seed".to_string(), self.seed.to_string());
+        // The header is written here rather than by `safetensors::serialize`, whose
+        // metadata is a HashMap with a per-process random order: the same data set
+        // must give the same bytes. serde_json maps are sorted by key.
+        let mut md = serde_json::Map::new();
+        let s = |v: &str| serde_json::Value::String(v.to_string());
+        md.insert("format".into(), s(FORMAT));
+        md.insert("version".into(), s(&VERSION.to_string()));
+        md.insert("kind".into(), s(self.kind.as_str()));
+        md.insert("seed".into(), s(&self.seed.to_string()));
         if let Some(p) = &self.profile {
-            md.insert("profile".to_string(), p.clone());
+            md.insert("profile".into(), s(p));
         }
-        md.insert("signals".to_string(), serde_json::to_string(&SIGNALS).unwrap_or_default());
-        md.insert(
-            "trials".to_string(),
-            serde_json::to_string(&metas)
-                .map_err(|e| DataError::Format { path: PathBuf::new(), message: format!("trial metadata: {e}") })?,
-        );
-        safetensors::serialize(views, &Some(md)).map_err(err)
+        md.insert("signals".into(), s(&serde_json::to_string(&SIGNALS).unwrap_or_default()));
+        let trials_json = serde_json::to_string(&metas)
+            .map_err(|e| DataError::Format { path: PathBuf::new(), message: format!("trial metadata: {e}") })?;
+        md.insert("trials".into(), serde_json::Value::String(trials_json));
+        let mut header = serde_json::Map::new();
+        header.insert("__metadata__".into(), serde_json::Value::Object(md));
+        let total = self.total_samples();
+        let mut at = 0usize;
+        let mut entry = |dtype: &str, len: usize, bytes: usize| {
+            let v = serde_json::json!({ "dtype": dtype, "shape": [len], "data_offsets": [at, at + bytes] });
+            at += bytes;
+            v
+        };
+        for (name, bytes) in SIGNALS.iter().zip(&columns) {
+            header.insert(name.to_string(), entry("F64", total, bytes.len()));
+        }
+        header.insert("offsets".into(), entry("I64", offsets.len(), offset_bytes.len()));
+        let mut head = serde_json::to_string(&serde_json::Value::Object(header))
+            .map_err(|e| DataError::Format { path: PathBuf::new(), message: format!("header: {e}") })?
+            .into_bytes();
+        // safetensors pads the header with spaces to a multiple of 8 bytes.
+        while head.len() % 8 != 0 {
+            head.push(b' ');
+        }
+        let mut out = Vec::with_capacity(8 + head.len() + at);
+        out.extend((head.len() as u64).to_le_bytes());
+        out.extend(head);
+        for c in &columns {
+            out.extend(c);
+        }
+        out.extend(offset_bytes);
+        Ok(out)
     }
 
     /// Writes the data set to `path` (atomically).
@@ -266,7 +287,9 @@ mod tests {
             seed: u64::MAX,
             trials: vec![trial(0, 5), trial(1, 0), trial(2, 3)],
         };
-        let back = Dataset::from_bytes(&ds.to_bytes().unwrap()).unwrap();
+        let bytes = ds.to_bytes().unwrap();
+        assert_eq!(bytes, ds.clone().to_bytes().unwrap(), "serialisation must be deterministic");
+        let back = Dataset::from_bytes(&bytes).unwrap();
         assert_eq!(back, ds);
         assert!(matches!(Dataset::from_bytes(b"garbage"), Err(DataError::Safetensors { .. })));
         let mut ragged = ds.clone();

@@ -1,0 +1,131 @@
+//! The simulated experiment and its files: reproducibility (a trial alone equals
+//! its copy in a set; 1 and 2 threads give the same bits), the watchdog, the
+//! safetensors data set and the CSV round trip with typed errors.
+
+use fivebar::data::csv::{parse_csv, trial_to_csv, trials_to_csv, CsvError};
+use fivebar::data::store::{Dataset, DatasetKind};
+use fivebar::robot::experiment::{simulate_dataset, simulate_positions, simulate_trial, summarize, Grid};
+use fivebar::robot::profile::Profile;
+use std::path::Path;
+
+/// The paper profile with short trials, to keep the tests fast.
+fn short() -> Profile {
+    let mut p = Profile::paper();
+    p.trial.duration_s = 0.04;
+    p
+}
+
+const POSITIONS: [(f64, f64); 3] = [(0.0, -300.0), (-100.0, -260.0), (160.0, -360.0)];
+
+#[test]
+fn a_trial_regenerated_alone_equals_its_copy_in_the_set() {
+    let p = short();
+    let ds = simulate_positions(&p, &POSITIONS, DatasetKind::Train, 2, 11, None).unwrap();
+    assert_eq!(ds.trials.len(), 6);
+    assert_eq!(ds.trials[0].len(), 40);
+    let alone = simulate_trial(&p, 2, 1, POSITIONS[2], 11).unwrap();
+    assert!(ds.trials[5] == alone, "trial regenerated alone differs from its copy in the set");
+    assert_eq!((alone.meta.position_index, alone.meta.trial_index), (2, 1));
+    // Different trials at one position differ (their own random draws).
+    assert_ne!(ds.trials[0].fx, ds.trials[1].fx);
+    assert!((ds.trials[0].meta.start_x_mm - 0.0).abs() < 0.5 && ds.trials[0].meta.start_x_mm != 0.0);
+}
+
+#[test]
+fn the_same_bits_with_one_and_two_threads() {
+    let p = short();
+    let run = |n: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+            .install(|| simulate_positions(&p, &POSITIONS, DatasetKind::Test, 3, 5, None).unwrap())
+    };
+    let (a, b) = (run(1), run(2));
+    assert!(a == b, "data sets differ between 1 and 2 threads");
+    assert!(a.to_bytes().unwrap() == b.to_bytes().unwrap(), "files differ between 1 and 2 threads");
+}
+
+#[test]
+fn grids_progress_and_summary() {
+    let mut p = short();
+    p.trial.duration_s = 0.002;
+    let calls = std::sync::atomic::AtomicUsize::new(0);
+    let progress = |_d: usize, total: usize| {
+        assert_eq!(total, 126);
+        calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    };
+    let ds = simulate_dataset(&p, Grid::Test, 1, 3, Some(&progress)).unwrap();
+    assert_eq!(ds.kind, DatasetKind::Test);
+    assert_eq!(ds.trials.len(), 126);
+    assert_eq!(calls.into_inner(), 126);
+    assert_eq!(summarize(&ds).trials, 126);
+    let back = Profile::from_toml_str(ds.profile.as_deref().unwrap(), "metadata").unwrap();
+    assert_eq!(back, p);
+}
+
+#[test]
+fn the_watchdog_stops_trials_near_singularities() {
+    // A start inside the margin (here: a margin no pose satisfies) stops at once.
+    let mut p = short();
+    p.watchdog.min_parallel_sin = 0.9999;
+    let t = simulate_trial(&p, 0, 0, (60.0, -300.0), 1).unwrap();
+    assert!(t.meta.stopped && t.is_empty(), "stopped {} with {} samples", t.meta.stopped, t.len());
+    // A strong torque drives the robot into the margin during the trial: the trial
+    // is cut there, with the samples so far.
+    let mut p = Profile::paper();
+    p.drive.command_torque_nm = 6.0;
+    let t = simulate_trial(&p, 0, 0, (0.0, -300.0), 1).unwrap();
+    assert!(t.meta.stopped, "expected a stop");
+    assert!(t.len() > 10 && t.len() < 500, "{} samples", t.len());
+    // A normal trial runs to the end.
+    let t = simulate_trial(&Profile::paper(), 0, 0, (-100.0, -300.0), 1).unwrap();
+    assert!(!t.meta.stopped && t.len() == 500);
+}
+
+#[test]
+fn dataset_file_round_trip() {
+    let ds = simulate_positions(&short(), &POSITIONS[..2], DatasetKind::Train, 1, 8, None).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("train.safetensors");
+    ds.write(&path).unwrap();
+    assert!(Dataset::read(&path).unwrap() == ds, "data set changed on the way through the file");
+    std::fs::write(&path, b"not a data set").unwrap();
+    let e = Dataset::read(&path).unwrap_err().to_string();
+    assert!(e.contains("train.safetensors"), "{e}");
+}
+
+#[test]
+fn csv_export_import_round_trip() {
+    let ds = simulate_positions(&short(), &POSITIONS, DatasetKind::Train, 1, 2, None).unwrap();
+    let f = Path::new("t.csv");
+    let one = parse_csv(&trial_to_csv(&ds.trials[1]), f).unwrap();
+    assert!(one == vec![ds.trials[1].clone()], "single-trial CSV round trip changed the trial");
+    let all = parse_csv(&trials_to_csv(&ds.trials), f).unwrap();
+    assert!(all == ds.trials, "multi-trial CSV round trip changed the trials");
+    // Without metadata comments (a real robot log), the start is the first sample.
+    let text: String = trial_to_csv(&ds.trials[0]).lines().filter(|l| !l.starts_with('#')).map(|l| format!("{l}\n")).collect();
+    let t = &parse_csv(&text, f).unwrap()[0];
+    assert_eq!(t.fx, ds.trials[0].fx);
+    assert_eq!(t.meta.start_x_mm, ds.trials[0].x[0]);
+}
+
+#[test]
+fn malformed_csv_names_file_line_and_column() {
+    let f = Path::new("logs/run7.csv");
+    let header = "time,tau1,tau4,Fx,Fy,enc1,enc2,x,y";
+    let ok_row = "0,-0.9,0.9,0.1,0.2,0,0,10,-300";
+    let e = parse_csv("time,tau1,tau4,Fx,enc1,enc2,x,y\n0,0,0,0,0,0,0,0\n", f).unwrap_err();
+    assert!(matches!(&e, CsvError::MissingColumn { line: 1, column, .. } if column == "Fy"), "{e}");
+    assert!(e.to_string().contains("logs/run7.csv"));
+    let e = parse_csv(&format!("{header}\n{ok_row}\n0.001,-0.9,0.9,abc,0.2,0,0,10,-300\n"), f).unwrap_err();
+    assert!(matches!(&e, CsvError::NotNumeric { line: 3, column, .. } if column == "Fx"), "{e}");
+    let e = parse_csv(&format!("{header}\n{ok_row}\n0,-0.9,0.9,0.1,0.2,0,0,10,-300\n"), f).unwrap_err();
+    assert!(matches!(&e, CsvError::TimeNotIncreasing { line: 3, column, .. } if column == "time"), "{e}");
+    let e = parse_csv(&format!("{header}\n{ok_row}\n0.001,-0.9,0.9,0.1,0.2,NaN,0,10,-300\n"), f).unwrap_err();
+    assert!(matches!(&e, CsvError::NonFinite { line: 3, column, .. } if column == "enc1"), "{e}");
+    let e = parse_csv(&format!("{header}\n{ok_row}\n0.001,-0.9\n"), f).unwrap_err();
+    assert!(matches!(&e, CsvError::RowLength { line: 3, got: 2, .. }), "{e}");
+    let msg = e.to_string();
+    assert!(msg.starts_with("logs/run7.csv:3"), "{msg}");
+}
