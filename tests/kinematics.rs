@@ -360,3 +360,157 @@ fn geometry_round_trips_through_serde() {
     assert_eq!(serde_json::from_str::<Geometry>(&s).unwrap(), g);
     assert_eq!(Geometry::default(), Geometry::paper());
 }
+
+fn fivebar(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_fivebar"))
+        .args(args)
+        .output()
+        .expect("running the fivebar binary")
+}
+
+#[test]
+fn cli_ik_json_has_the_documented_fields() {
+    let out = fivebar(&["kinematics", "ik", "--x", "0", "--y", "-0.30", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let num = |k: &str| {
+        v[k].as_f64()
+            .unwrap_or_else(|| panic!("{k} missing in {v}"))
+    };
+    assert!((num("theta1") + 2.57723).abs() < 1e-5 && (num("theta5") + 2.32681).abs() < 1e-5);
+    assert!((num("w") - 0.031278).abs() < 1e-6);
+    assert!((v["jacobian"][1][0].as_f64().unwrap() + 0.121433).abs() < 1e-6);
+    for k in [
+        "theta2",
+        "theta4",
+        "x",
+        "y",
+        "kappa_parallel",
+        "kappa_serial",
+    ] {
+        assert!(num(k).is_finite(), "{k}");
+    }
+    assert_eq!(v["working_mode"], "-+");
+    assert_eq!(v["assembly_mode"], "-");
+}
+
+#[test]
+fn cli_fk_inverts_ik_and_bad_inputs_fail_with_a_cause() {
+    let out = fivebar(&[
+        "kinematics",
+        "fk",
+        "--theta1",
+        "-2.142065",
+        "--theta4",
+        "-0.249515",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(
+        (v["x"].as_f64().unwrap() - 0.1).abs() < 1e-5
+            && (v["y"].as_f64().unwrap() + 0.3).abs() < 1e-5
+    );
+
+    let bad = |args: &[&str], needle: &str| {
+        let out = fivebar(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains(needle),
+            "{args:?}: {err}"
+        );
+    };
+    bad(
+        &["kinematics", "ik", "--x", "0.5", "--y", "-0.3"],
+        "out of reach of the left leg",
+    );
+    bad(
+        &[
+            "kinematics",
+            "jacobian",
+            "--x",
+            "0",
+            "--y=-0.10450071225215755",
+            "--working-mode=+-",
+        ],
+        "parallel",
+    );
+    bad(
+        &[
+            "kinematics",
+            "ik",
+            "--x",
+            "0",
+            "--y",
+            "-0.3",
+            "--links",
+            "0.18,0.28,0.28,0.18,-0.14,0.06",
+        ],
+        "L5",
+    );
+    bad(
+        &[
+            "kinematics",
+            "ik",
+            "--x",
+            "0",
+            "--y",
+            "-0.3",
+            "--links",
+            "0.18,0.28",
+        ],
+        "six lengths",
+    );
+    bad(
+        &[
+            "kinematics",
+            "fk",
+            "--theta1",
+            "3.14159",
+            "--theta4",
+            "0",
+            "--links",
+            "0.18,0.2,0.2,0.18,0.14,0.06",
+        ],
+        "no assembly",
+    );
+}
+
+#[test]
+fn cli_manipulability_writes_the_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("figs");
+    let out = fivebar(&[
+        "manipulability",
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--map-step",
+        "0.01",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for stem in ["fig4_force_ellipses", "manipulability_map"] {
+        for suffix in ["", "_paper_approx"] {
+            let png = std::fs::read(out_dir.join(format!("{stem}{suffix}.png"))).unwrap();
+            assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+            let svg = std::fs::read_to_string(out_dir.join(format!("{stem}{suffix}.svg"))).unwrap();
+            assert!(
+                svg.starts_with("<svg") && svg.contains("x (mm)"),
+                "{stem}{suffix}"
+            );
+        }
+    }
+    // Nothing but the eight figures (no temporaries left behind).
+    assert_eq!(std::fs::read_dir(&out_dir).unwrap().count(), 8);
+}
