@@ -242,7 +242,7 @@ fn print_text(r: &PoseReport, full: bool) {
 
 fn emit(r: &PoseReport, json: bool, full: bool) -> anyhow::Result<()> {
     if json {
-        println!("{}", serde_json::to_string_pretty(r)?);
+        println!("{}", serde_json::to_string(r)?);
     } else {
         print_text(r, full);
     }
