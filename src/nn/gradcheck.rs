@@ -1,1 +1,539 @@
+//! Finite-difference gradient checks, in f64 on the same generic code the model
+//! trains with in f32. Used by `tests/gradcheck.rs` and `fivebar gradcheck`.
+//!
+//! Every check builds a scalar loss `L = sum(w * out)` with random weights `w`
+//! (so every output element gets a distinct, non-trivial gradient), runs the
+//! analytic backward once, then compares each selected coordinate with the
+//! central difference `(L(x + h) - L(x - h)) / 2h`. A coordinate is *skipped*
+//! when either perturbed evaluation changes which ReLU inputs are positive (the
+//! difference then straddles a kink and measures nothing); the number of skips
+//! is reported and the tests bound it, so the check cannot hollow itself out.
+//!
+//! Pass criterion per coordinate: `|a - fd| <= rel * max(|a|, |fd|) + abs`.
 
+use super::batchnorm::BatchNorm1d;
+use super::conv1d::Conv1d;
+use super::layout::Store;
+use super::linear::Linear;
+use super::lstm::{Lstm, LstmCache};
+use super::model::{Mode, Model, ModelConfig};
+use crate::seed::splitmix64;
+
+/// Tolerances and step of a check.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tolerance {
+    /// Central-difference step h.
+    pub step: f64,
+    /// Relative tolerance.
+    pub rel: f64,
+    /// Absolute floor (for gradients near zero).
+    pub abs: f64,
+}
+
+impl Default for Tolerance {
+    fn default() -> Self {
+        Self {
+            step: 1e-5,
+            rel: 1e-6,
+            abs: 1e-8,
+        }
+    }
+}
+
+/// The outcome of checking one tensor (or a summary of several).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CheckResult {
+    /// What was checked (`conv1.weight`, `input`, a layer name...).
+    pub name: String,
+    /// Coordinates compared.
+    pub checked: usize,
+    /// Coordinates skipped because a perturbation crossed a ReLU kink.
+    pub skipped: usize,
+    /// Largest `|analytic - fd|`.
+    pub max_abs: f64,
+    /// Largest `|analytic - fd| / max(|analytic|, |fd|)` over coordinates whose
+    /// gradient is above the absolute floor.
+    pub max_rel: f64,
+    /// Every coordinate met the criterion.
+    pub pass: bool,
+}
+
+impl CheckResult {
+    /// Combines several results into one row called `name`.
+    pub fn summary(name: &str, parts: &[CheckResult]) -> CheckResult {
+        CheckResult {
+            name: name.to_string(),
+            checked: parts.iter().map(|p| p.checked).sum(),
+            skipped: parts.iter().map(|p| p.skipped).sum(),
+            max_abs: parts.iter().map(|p| p.max_abs).fold(0.0, f64::max),
+            max_rel: parts.iter().map(|p| p.max_rel).fold(0.0, f64::max),
+            pass: parts.iter().all(|p| p.pass),
+        }
+    }
+}
+
+/// A small deterministic generator (splitmix64): the checks must build without
+/// the `full` feature, where `rand` is absent.
+#[derive(Clone, Debug)]
+pub struct SplitMix(pub u64);
+
+impl SplitMix {
+    /// The next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(1);
+        splitmix64(self.0)
+    }
+    /// Uniform in `[-1, 1)`.
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+    /// `n` values uniform in `[-s, s)`.
+    pub fn vec(&mut self, n: usize, s: f64) -> Vec<f64> {
+        (0..n).map(|_| s * self.uniform()).collect()
+    }
+    /// Uniform index in `0..n` (n > 0).
+    pub fn index(&mut self, n: usize) -> usize {
+        (self.next_u64() % n as u64) as usize
+    }
+}
+
+/// Picks at most `max` coordinates of a tensor of `len` elements: all of them
+/// if it is small enough, else `max` random ones.
+pub fn pick(len: usize, max: usize, rng: &mut SplitMix) -> Vec<usize> {
+    if len <= max {
+        (0..len).collect()
+    } else {
+        (0..max).map(|_| rng.index(len)).collect()
+    }
+}
+
+/// Compares `analytic[i]` with central differences at the coordinates `coords`.
+/// `eval(i, delta)` returns the loss with coordinate `i` shifted by `delta` (and
+/// restores it) and a fingerprint of the ReLU masks (0 where there are none).
+pub fn check_coords(
+    name: &str,
+    analytic: &[f64],
+    coords: &[usize],
+    tol: Tolerance,
+    base_mask: u64,
+    eval: &mut dyn FnMut(usize, f64) -> (f64, u64),
+) -> CheckResult {
+    let mut r = CheckResult {
+        name: name.to_string(),
+        checked: 0,
+        skipped: 0,
+        max_abs: 0.0,
+        max_rel: 0.0,
+        pass: true,
+    };
+    for &i in coords {
+        let (lp, mp) = eval(i, tol.step);
+        let (lm, mm) = eval(i, -tol.step);
+        if mp != base_mask || mm != base_mask {
+            r.skipped += 1;
+            continue;
+        }
+        let fd = (lp - lm) / (2.0 * tol.step);
+        let a = analytic[i];
+        let err = (a - fd).abs();
+        let scale = a.abs().max(fd.abs());
+        r.checked += 1;
+        r.max_abs = r.max_abs.max(err);
+        if scale > tol.abs {
+            r.max_rel = r.max_rel.max(err / scale);
+        }
+        if !(err <= tol.rel * scale + tol.abs) {
+            r.pass = false;
+        }
+    }
+    r
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// Linear layer over `n` rows: weight, bias and input.
+pub fn check_linear(
+    seed: u64,
+    n: usize,
+    d_in: usize,
+    d_out: usize,
+    max_coords: usize,
+    tol: Tolerance,
+) -> Vec<CheckResult> {
+    let mut rng = SplitMix(seed);
+    let lin = Linear {
+        d_in,
+        d_out,
+        w: 0,
+        b: d_in * d_out,
+    };
+    let np = d_in * d_out + d_out;
+    let mut p = rng.vec(np, 1.0 / (d_in as f64).sqrt());
+    let mut x = rng.vec(n * d_in, 1.0);
+    let w = rng.vec(n * d_out, 1.0);
+    let mut y = vec![0.0; n * d_out];
+    let mut g = vec![0.0; np];
+    let mut dx = vec![0.0; n * d_in];
+    lin.forward(&p, &x, &mut y, n);
+    lin.backward(&p, &x, &w, &mut g, Some(&mut dx), n);
+    let cp = pick(np, max_coords, &mut rng);
+    let cx = pick(n * d_in, max_coords, &mut rng);
+    let rp = check_coords("linear.params", &g, &cp, tol, 0, &mut |i, d| {
+        p[i] += d;
+        lin.forward(&p, &x, &mut y, n);
+        p[i] -= d;
+        (dot(&y, &w), 0)
+    });
+    let rx = check_coords("linear.input", &dx, &cx, tol, 0, &mut |i, d| {
+        x[i] += d;
+        lin.forward(&p, &x, &mut y, n);
+        x[i] -= d;
+        (dot(&y, &w), 0)
+    });
+    vec![rp, rx]
+}
+
+/// Conv1D over a batch of `b` sequences of `t` steps: weight, bias and input.
+#[allow(clippy::too_many_arguments)]
+pub fn check_conv1d(
+    seed: u64,
+    b: usize,
+    t: usize,
+    c_in: usize,
+    c_out: usize,
+    k: usize,
+    max_coords: usize,
+    tol: Tolerance,
+) -> Vec<CheckResult> {
+    let mut rng = SplitMix(seed);
+    let conv = Conv1d {
+        c_in,
+        c_out,
+        k,
+        w: 0,
+        b: c_out * c_in * k,
+    };
+    let np = conv.b + c_out;
+    let mut p = rng.vec(np, 1.0 / ((c_in * k) as f64).sqrt());
+    let mut x = rng.vec(b * t * c_in, 1.0);
+    let w = rng.vec(b * t * c_out, 1.0);
+    let lp = conv.padded_rows(t) * c_in;
+    let mut wt = vec![0.0; conv.weight_len()];
+    let mut xpad = vec![0.0; b * lp];
+    let mut y = vec![0.0; b * t * c_out];
+    let fwd = |p: &[f64], x: &[f64], wt: &mut [f64], xpad: &mut [f64], y: &mut [f64]| {
+        conv.pack_weight(p, wt);
+        for e in 0..b {
+            conv.forward(
+                p,
+                wt,
+                &x[e * t * c_in..],
+                &mut xpad[e * lp..(e + 1) * lp],
+                &mut y[e * t * c_out..(e + 1) * t * c_out],
+                t,
+            );
+        }
+    };
+    fwd(&p, &x, &mut wt, &mut xpad, &mut y);
+    let mut g = vec![0.0; np];
+    let mut dx = vec![0.0; b * t * c_in];
+    let mut scratch = vec![0.0; conv.weight_len()];
+    for e in 0..b {
+        conv.backward(
+            &wt,
+            &xpad[e * lp..(e + 1) * lp],
+            &w[e * t * c_out..(e + 1) * t * c_out],
+            &mut g,
+            &mut scratch,
+            Some(&mut dx[e * t * c_in..(e + 1) * t * c_in]),
+            t,
+        );
+    }
+    let cp = pick(np, max_coords, &mut rng);
+    let cx = pick(x.len(), max_coords, &mut rng);
+    let rp = check_coords("conv1d.params", &g, &cp, tol, 0, &mut |i, d| {
+        p[i] += d;
+        fwd(&p, &x, &mut wt, &mut xpad, &mut y);
+        p[i] -= d;
+        (dot(&y, &w), 0)
+    });
+    let rx = check_coords("conv1d.input", &dx, &cx, tol, 0, &mut |i, d| {
+        x[i] += d;
+        fwd(&p, &x, &mut wt, &mut xpad, &mut y);
+        x[i] -= d;
+        (dot(&y, &w), 0)
+    });
+    vec![rp, rx]
+}
+
+/// BatchNorm1d over `n` rows of `c` channels, training (batch statistics) or
+/// eval (running statistics) mode: gamma, beta and input.
+pub fn check_batchnorm(
+    seed: u64,
+    n: usize,
+    c: usize,
+    train: bool,
+    max_coords: usize,
+    tol: Tolerance,
+) -> Vec<CheckResult> {
+    let mut rng = SplitMix(seed);
+    let bn = BatchNorm1d {
+        c,
+        gamma: 0,
+        beta: c,
+        running_mean: 0,
+        running_var: c,
+    };
+    let mut p: Vec<f64> = (0..2 * c)
+        .map(|i| {
+            if i < c {
+                1.0 + 0.5 * rng.uniform()
+            } else {
+                0.5 * rng.uniform()
+            }
+        })
+        .collect();
+    let mut x: Vec<f64> = (0..n * c)
+        .map(|i| 2.0 * rng.uniform() + (i % c) as f64)
+        .collect();
+    let w = rng.vec(n * c, 1.0);
+    let state0: Vec<f64> = (0..2 * c)
+        .map(|i| {
+            if i < c {
+                rng.uniform()
+            } else {
+                0.5 + rng.uniform().abs()
+            }
+        })
+        .collect();
+    let mut state = state0.clone();
+    let (mut y, mut mean, mut rstd) = (vec![0.0; n * c], vec![0.0; c], vec![0.0; c]);
+    let mut fwd = |p: &[f64], x: &[f64], y: &mut [f64], mean: &mut [f64], rstd: &mut [f64]| {
+        if train {
+            state.copy_from_slice(&state0);
+            bn.forward_train(p, &mut state, x, y, mean, rstd, n);
+        } else {
+            bn.forward_eval(p, &state0, x, y, mean, rstd, n);
+        }
+    };
+    fwd(&p, &x, &mut y, &mut mean, &mut rstd);
+    let mut g = vec![0.0; 2 * c];
+    let mut dx = vec![0.0; n * c];
+    let (mut s1, mut s2) = (vec![0.0; c], vec![0.0; c]);
+    bn.backward(
+        &p, &x, &mean, &rstd, &w, &mut g, &mut dx, &mut s1, &mut s2, n, train,
+    );
+    let cp = pick(2 * c, max_coords, &mut rng);
+    let cx = pick(n * c, max_coords, &mut rng);
+    let rp = check_coords("batchnorm.params", &g, &cp, tol, 0, &mut |i, d| {
+        p[i] += d;
+        fwd(&p, &x, &mut y, &mut mean, &mut rstd);
+        p[i] -= d;
+        (dot(&y, &w), 0)
+    });
+    let rx = check_coords("batchnorm.input", &dx, &cx, tol, 0, &mut |i, d| {
+        x[i] += d;
+        fwd(&p, &x, &mut y, &mut mean, &mut rstd);
+        x[i] -= d;
+        (dot(&y, &w), 0)
+    });
+    vec![rp, rx]
+}
+
+/// ReLU over `n` values (inputs drawn away from the kink).
+pub fn check_relu(seed: u64, n: usize, tol: Tolerance) -> Vec<CheckResult> {
+    let mut rng = SplitMix(seed);
+    let mut x: Vec<f64> = (0..n)
+        .map(|_| {
+            let u = rng.uniform();
+            u.signum() * (0.01 + u.abs())
+        })
+        .collect();
+    let w = rng.vec(n, 1.0);
+    let mut y = x.clone();
+    super::relu::forward_inplace(&mut y);
+    let mut dx = vec![0.0; n];
+    super::relu::backward(&y, &w, &mut dx);
+    let coords: Vec<usize> = (0..n).collect();
+    vec![check_coords(
+        "relu.input",
+        &dx,
+        &coords,
+        tol,
+        0,
+        &mut |i, d| {
+            x[i] += d;
+            let mut y = x.clone();
+            x[i] -= d;
+            super::relu::forward_inplace(&mut y);
+            (dot(&y, &w), 0)
+        },
+    )]
+}
+
+/// LSTM (one or two directions) over `b` sequences of `t` steps: every
+/// parameter tensor and the input.
+#[allow(clippy::too_many_arguments)]
+pub fn check_lstm(
+    seed: u64,
+    b: usize,
+    t: usize,
+    c: usize,
+    h: usize,
+    bidirectional: bool,
+    max_coords: usize,
+    tol: Tolerance,
+) -> Vec<CheckResult> {
+    let mut rng = SplitMix(seed);
+    let lstm = Lstm::new(c, h, bidirectional, 0);
+    let np = lstm.num_params();
+    let mut p = rng.vec(np, lstm.init_bound() * 2.0);
+    let mut x = rng.vec(b * t * c, 1.0);
+    let w = rng.vec(b * t * lstm.out_dim(), 1.0);
+    let mut cache = LstmCache::new(&lstm, b, t);
+    let mut y = vec![0.0; b * t * lstm.out_dim()];
+    lstm.forward(&p, &x, &mut y, &mut cache, b, t);
+    let mut g = vec![0.0; np];
+    let mut dx = vec![0.0; x.len()];
+    lstm.backward(&p, &x, &w, &mut cache, &mut g, Some(&mut dx), b, t);
+    let mut out = Vec::new();
+    for (name, _shape, range) in lstm.tensors() {
+        let coords: Vec<usize> = pick(range.len(), max_coords, &mut rng)
+            .into_iter()
+            .map(|i| range.start + i)
+            .collect();
+        out.push(check_coords(
+            &format!("lstm.{name}"),
+            &g,
+            &coords,
+            tol,
+            0,
+            &mut |i, d| {
+                p[i] += d;
+                lstm.forward(&p, &x, &mut y, &mut cache, b, t);
+                p[i] -= d;
+                (dot(&y, &w), 0)
+            },
+        ));
+    }
+    let cx = pick(x.len(), max_coords, &mut rng);
+    out.push(check_coords("lstm.input", &dx, &cx, tol, 0, &mut |i, d| {
+        x[i] += d;
+        lstm.forward(&p, &x, &mut y, &mut cache, b, t);
+        x[i] -= d;
+        (dot(&y, &w), 0)
+    }));
+    out
+}
+
+/// MSE loss: gradient with respect to the prediction.
+pub fn check_mse(seed: u64, n: usize, tol: Tolerance) -> Vec<CheckResult> {
+    let mut rng = SplitMix(seed);
+    let mut pred = rng.vec(n, 1.0);
+    let target = rng.vec(n, 1.0);
+    let mut d = vec![0.0; n];
+    super::loss::mse_backward(&pred, &target, &mut d);
+    let coords: Vec<usize> = (0..n).collect();
+    vec![check_coords(
+        "mse.pred",
+        &d,
+        &coords,
+        tol,
+        0,
+        &mut |i, delta| {
+            pred[i] += delta;
+            let l = super::loss::mse_forward(&pred, &target);
+            pred[i] -= delta;
+            (l, 0)
+        },
+    )]
+}
+
+/// A model of `cfg` with random parameters and running statistics drawn from
+/// `seed` (a spread wider than PyTorch's init, so every term matters).
+pub fn random_model(cfg: ModelConfig, seed: u64) -> Result<Model<f64>, super::model::ConfigError> {
+    let mut m = Model::<f64>::zeroed(cfg)?;
+    let mut rng = SplitMix(seed);
+    for info in m.tensors() {
+        let vals = match info.store {
+            Store::Param => &mut m.params[info.range.clone()],
+            Store::State => &mut m.state[info.range.clone()],
+        };
+        let fan_in: usize = info.shape.iter().skip(1).product::<usize>().max(1);
+        let bn = info.name.starts_with("bn");
+        for v in vals.iter_mut() {
+            let u = rng.uniform();
+            *v = if info.name.ends_with("running_var") {
+                0.5 + u.abs()
+            } else if bn && info.name.ends_with(".weight") {
+                1.0 + 0.5 * u
+            } else if bn {
+                0.5 * u
+            } else {
+                u * 1.5 / (fan_in as f64).sqrt()
+            };
+        }
+    }
+    Ok(m)
+}
+
+/// The whole model over a batch `(b, t)` in `mode`: every parameter tensor and
+/// the input, at most `max_coords` coordinates each. The loss is
+/// `sum(w * out)`; each evaluation restarts from the same running statistics.
+pub fn check_model(
+    seed: u64,
+    cfg: ModelConfig,
+    b: usize,
+    t: usize,
+    mode: Mode,
+    max_coords: usize,
+    tol: Tolerance,
+) -> Result<Vec<CheckResult>, super::model::ConfigError> {
+    let mut m = random_model(cfg, seed)?;
+    let mut rng = SplitMix(splitmix64(seed ^ 0x5eed));
+    let mut x = rng.vec(b * t * m.cfg.c_in, 1.0);
+    let w = rng.vec(b * t * m.cfg.out, 1.0);
+    let mut ws = m.workspace(b, t);
+    let state0 = m.state.clone();
+    let eval =
+        |m: &mut Model<f64>, ws: &mut super::model::Workspace<f64>, x: &[f64]| -> (f64, u64) {
+            m.state.copy_from_slice(&state0);
+            let out = m.forward(ws, x, mode);
+            (dot(out, &w), ws.relu_fingerprint())
+        };
+    let (_, mask) = eval(&mut m, &mut ws, &x);
+    m.zero_grad();
+    m.backward(&mut ws, &w);
+    let grads = m.grads.clone();
+    let dx = ws.dx().to_vec();
+    let mut out = Vec::new();
+    for info in m.tensors().into_iter().filter(|i| i.store == Store::Param) {
+        let coords: Vec<usize> = pick(info.len(), max_coords, &mut rng)
+            .into_iter()
+            .map(|i| info.range.start + i)
+            .collect();
+        out.push(check_coords(
+            &info.name,
+            &grads,
+            &coords,
+            tol,
+            mask,
+            &mut |i, d| {
+                m.params[i] += d;
+                let r = eval(&mut m, &mut ws, &x);
+                m.params[i] -= d;
+                r
+            },
+        ));
+    }
+    let cx = pick(x.len(), max_coords, &mut rng);
+    out.push(check_coords("input", &dx, &cx, tol, mask, &mut |i, d| {
+        x[i] += d;
+        let r = eval(&mut m, &mut ws, &x);
+        x[i] -= d;
+        r
+    }));
+    Ok(out)
+}

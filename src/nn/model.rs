@@ -166,6 +166,29 @@ impl<T> Workspace<T> {
     pub fn dx(&self) -> &[T] {
         &self.dx
     }
+    /// A fingerprint of which ReLU outputs of the last forward are positive
+    /// (for finite-difference checks: a perturbation that changes it crossed a
+    /// kink).
+    pub fn relu_fingerprint(&self) -> u64
+    where
+        T: Real,
+    {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        let bufs = self
+            .convs
+            .iter()
+            .map(|c| &c.h)
+            .chain(core::iter::once(&self.fc1_out));
+        for (k, buf) in bufs.enumerate() {
+            for (i, &v) in buf.iter().enumerate() {
+                if v > T::ZERO {
+                    h = (h ^ (i as u64).wrapping_add((k as u64) << 48))
+                        .wrapping_mul(0x100_0000_01b3);
+                }
+            }
+        }
+        h
+    }
     /// Output `(B, T, out)` of the last forward.
     pub fn out(&self) -> &[T] {
         &self.out
