@@ -1,18 +1,28 @@
 //! The `fivebar` command line. Thin: parsing and printing; the work is in the
 //! library.
 
+pub mod parity;
+
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser, Debug)]
-#[command(name = "fivebar", version, about = "Absolute position of a five-bar robot from force and relative-encoder time series (CNN-BiLSTM), exact kinematics, and a physics simulator of the experiment")]
+#[command(
+    name = "fivebar",
+    version,
+    about = "Absolute position of a five-bar robot from force and relative-encoder time series (CNN-BiLSTM), exact kinematics, and a physics simulator of the experiment"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
 }
 
 #[derive(Subcommand, Debug)]
-pub enum Command {}
+pub enum Command {
+    /// One forward and backward pass of a PaperNet weight file on a batch, written
+    /// for comparison with PyTorch.
+    Parity(parity::ParityArgs),
+}
 
 /// Parses the command line, runs the command, prints any error with its causes,
 /// and returns a non-zero exit code on failure.
@@ -28,5 +38,7 @@ pub fn main() -> ExitCode {
 }
 
 fn run(command: Command) -> anyhow::Result<()> {
-    match command {}
+    match command {
+        Command::Parity(a) => parity::run(a),
+    }
 }
