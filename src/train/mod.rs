@@ -1,1 +1,9 @@
 //! Training: optimiser, gradient clipping, learning-rate schedule, the trainer.
+
+pub mod adam;
+pub mod clip;
+pub mod schedule;
+
+pub use adam::Adam;
+pub use clip::{clip, ClipMethod};
+pub use schedule::Piecewise;
