@@ -3,6 +3,7 @@
 
 pub mod kinematics;
 pub mod simulate;
+pub mod parity;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -32,6 +33,9 @@ pub enum Command {
     Kinematics(kinematics::KinematicsArgs),
     /// The paper's Figure 4: force-manipulability ellipses and maps of w.
     Manipulability(kinematics::ManipulabilityArgs),
+    /// One forward and backward pass of a PaperNet weight file on a batch, written
+    /// for comparison with PyTorch.
+    Parity(parity::ParityArgs),
 }
 
 /// Parses the command line, runs the command, prints any error with its causes,
@@ -55,5 +59,6 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::PlotTrials(a) => simulate::run_plot_trials(a),
         Command::Kinematics(a) => kinematics::run(a),
         Command::Manipulability(a) => kinematics::run_manipulability(a),
+        Command::Parity(a) => parity::run(a),
     }
 }
