@@ -4,3 +4,7 @@
 pub mod csv;
 pub mod store;
 pub mod trial;
+pub mod dataset;
+pub mod features;
+pub mod normalise;
+pub mod resample;

@@ -1,1 +1,6 @@
 //! Evaluation: RMSE, the paper's tables, reports and figures.
+
+pub mod metrics;
+pub mod paper;
+pub mod plots;
+pub mod report;

@@ -1,5 +1,7 @@
 //! Training: optimiser, gradient clipping, learning-rate schedule, the trainer.
 
+pub mod checkpoint;
+pub mod config;
 pub mod adam;
 pub mod clip;
 pub mod schedule;
