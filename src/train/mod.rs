@@ -2,3 +2,10 @@
 
 pub mod checkpoint;
 pub mod config;
+pub mod adam;
+pub mod clip;
+pub mod schedule;
+
+pub use adam::Adam;
+pub use clip::{clip, ClipMethod};
+pub use schedule::Piecewise;
