@@ -1,8 +1,13 @@
 //! The `fivebar` command line. Thin: parsing and printing; the work is in the
 //! library.
 
+pub mod ablate;
+pub mod evaluate;
 pub mod kinematics;
+pub mod predict;
+pub mod reproduce;
 pub mod simulate;
+pub mod train;
 pub mod parity;
 
 use clap::{Parser, Subcommand};
@@ -21,6 +26,16 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    /// Train the CNN-BiLSTM on a data set (paper protocol by default).
+    Train(train::TrainArgs),
+    /// Table 1, pooled RMSE, error map and Figures 6-8 of a model on a test set.
+    Evaluate(evaluate::EvaluateArgs),
+    /// Table 2: train and evaluate with 2, 4 and 12 inputs.
+    Ablate(ablate::AblateArgs),
+    /// Predict X(t), Y(t) for every sequence of a data set or CSV log.
+    Predict(predict::PredictArgs),
+    /// Simulate, train, evaluate, ablate and write the report (the paper end to end).
+    Reproduce(reproduce::ReproduceArgs),
     /// Simulate the paper's experiment: train and test data sets (safetensors).
     Simulate(simulate::SimulateArgs),
     /// Export a data set's trials as CSV.
@@ -53,6 +68,11 @@ pub fn main() -> ExitCode {
 
 fn run(command: Command) -> anyhow::Result<()> {
     match command {
+        Command::Train(a) => train::run(a),
+        Command::Evaluate(a) => evaluate::run(a),
+        Command::Ablate(a) => ablate::run(a),
+        Command::Predict(a) => predict::run(a),
+        Command::Reproduce(a) => reproduce::run(a),
         Command::Simulate(a) => simulate::run(a),
         Command::ExportCsv(a) => simulate::run_export_csv(a),
         Command::Import(a) => simulate::run_import(a),

@@ -38,6 +38,13 @@ pub struct ReproduceArgs {
 
 /// Reads the trials of a data set (.safetensors) or a CSV log.
 pub fn read_trials(path: &Path) -> anyhow::Result<Vec<RawTrial>> {
+    let is_csv = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+    if is_csv {
+        return crate::data::csv::read_csv_file(path)
+            .with_context(|| format!("reading CSV {}", path.display()));
+    }
     let ds = crate::data::store::Dataset::read(path)
         .with_context(|| format!("reading {}", path.display()))?;
     Ok(ds.trials)

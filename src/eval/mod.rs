@@ -4,3 +4,4 @@ pub mod metrics;
 pub mod paper;
 pub mod plots;
 pub mod report;
+pub mod pipeline;

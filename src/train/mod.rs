@@ -5,6 +5,7 @@ pub mod config;
 pub mod adam;
 pub mod clip;
 pub mod schedule;
+pub mod trainer;
 
 pub use adam::Adam;
 pub use clip::{clip, ClipMethod};

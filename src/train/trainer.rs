@@ -500,19 +500,3 @@ mod tests {
         assert_eq!(order_for(&c, 4, 3), vec![0, 1, 2, 3]);
     }
 }
-#[cfg(test)]
-mod timing_scratch {
-    #[test]
-    #[ignore]
-    fn print_step_time() {
-        let c = crate::train::config::TrainConfig::default();
-        let s = super::time_per_step(&c, 10).unwrap();
-        eprintln!("STEP {s}");
-        let mut c4 = c.clone();
-        c4.data.features = crate::data::features::FeatureSet::Two;
-        eprintln!("STEP2 {}", super::time_per_step(&c4, 10).unwrap());
-        let mut c5 = c.clone();
-        c5.batch_size = 32;
-        eprintln!("STEP_B32 {}", super::time_per_step(&c5, 5).unwrap());
-    }
-}
