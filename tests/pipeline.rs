@@ -128,10 +128,16 @@ fn tiny_reproduction_has_every_table_and_figure() {
 
     // A second run reuses the data sets and the finished models: same numbers.
     let again = reproduce(&p, dir.path()).unwrap();
-    assert_eq!(again.ours_simulator.sequences, report.ours_simulator.sequences);
+    assert_eq!(
+        again.ours_simulator.sequences,
+        report.ours_simulator.sequences
+    );
     assert_eq!(again.ours_simulator.table1, report.ours_simulator.table1);
     for k in 0..2 {
-        let (a, b) = (again.ours_simulator.pooled_rmse_mm[k], report.ours_simulator.pooled_rmse_mm[k]);
+        let (a, b) = (
+            again.ours_simulator.pooled_rmse_mm[k],
+            report.ours_simulator.pooled_rmse_mm[k],
+        );
         assert!((a - b).abs() <= 1e-9 * b, "{a} vs {b}");
     }
     assert_eq!(again.run.wall_time_s["simulate train"], 0.0);

@@ -4,11 +4,11 @@
 pub mod ablate;
 pub mod evaluate;
 pub mod kinematics;
+pub mod parity;
 pub mod predict;
 pub mod reproduce;
 pub mod simulate;
 pub mod train;
-pub mod parity;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;

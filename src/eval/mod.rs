@@ -2,6 +2,6 @@
 
 pub mod metrics;
 pub mod paper;
+pub mod pipeline;
 pub mod plots;
 pub mod report;
-pub mod pipeline;

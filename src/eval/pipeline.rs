@@ -302,12 +302,12 @@ impl Protocol {
 }
 
 /// Quick mode: trials per training position.
-pub const QUICK_TRIALS: usize = 2;
+pub const QUICK_TRIALS: usize = 1;
 /// Quick mode: epochs.
-pub const QUICK_EPOCHS: usize = 4;
+pub const QUICK_EPOCHS: usize = 6;
 /// Quick mode: the learning rate halves every this many epochs (the full
-/// protocol's 25 of 100, scaled).
-pub const QUICK_DROP_PERIOD: usize = 1;
+/// protocol halves it 3 times in 100 epochs; 6 epochs halve it twice).
+pub const QUICK_DROP_PERIOD: usize = 2;
 
 /// Loads `path` if it holds the trials this protocol asks for, else simulates
 /// and writes them there.

@@ -113,7 +113,7 @@ fn draw_loss<DB: DrawingBackend>(
         .x_label_area_size(45)
         .y_label_area_size(70)
         .build_cartesian_2d(1f64..epochs as f64, lo..hi)
-        .map_err(draw_err(&name))?;
+        .map_err(draw_err(name))?;
     chart
         .configure_mesh()
         .x_desc("epoch")
@@ -121,7 +121,7 @@ fn draw_loss<DB: DrawingBackend>(
         .label_style(font(14))
         .axis_desc_style(font(16))
         .draw()
-        .map_err(draw_err(&name))?;
+        .map_err(draw_err(name))?;
     for (i, (label, v)) in series.iter().enumerate() {
         let color = Palette99::pick(i).to_rgba();
         chart
@@ -129,7 +129,7 @@ fn draw_loss<DB: DrawingBackend>(
                 v.iter().enumerate().map(|(e, &l)| ((e + 1) as f64, l)),
                 color.stroke_width(2),
             ))
-            .map_err(draw_err(&name))?
+            .map_err(draw_err(name))?
             .label(label.as_str())
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
@@ -140,7 +140,7 @@ fn draw_loss<DB: DrawingBackend>(
                     .enumerate()
                     .map(|(e, &l)| Circle::new(((e + 1) as f64, l), 3, color.filled())),
             )
-            .map_err(draw_err(&name))?;
+            .map_err(draw_err(name))?;
     }
     chart
         .configure_series_labels()
@@ -149,7 +149,7 @@ fn draw_loss<DB: DrawingBackend>(
         .border_style(BLACK)
         .position(SeriesLabelPosition::UpperRight)
         .draw()
-        .map_err(draw_err(&name))?;
+        .map_err(draw_err(name))?;
     Ok(())
 }
 
@@ -181,7 +181,7 @@ fn draw_trace<DB: DrawingBackend>(
     let t = pred.len() / 2;
     let (top, body) = root.split_vertically(40);
     top.draw(&Text::new(title.to_string(), (20, 10), font(20)))
-        .map_err(draw_err(&name))?;
+        .map_err(draw_err(name))?;
     let panels = body.split_evenly((2, 1));
     for (axis, panel) in panels.iter().enumerate() {
         let p: Vec<f64> = pred.iter().skip(axis).step_by(2).copied().collect();
@@ -199,7 +199,7 @@ fn draw_trace<DB: DrawingBackend>(
             .x_label_area_size(40)
             .y_label_area_size(70)
             .build_cartesian_2d(0f64..(t - 1) as f64, (lo - pad)..(hi + pad))
-            .map_err(draw_err(&name))?;
+            .map_err(draw_err(name))?;
         chart
             .configure_mesh()
             .x_desc("sample (of the resampled sequence)")
@@ -207,7 +207,7 @@ fn draw_trace<DB: DrawingBackend>(
             .label_style(font(14))
             .axis_desc_style(font(16))
             .draw()
-            .map_err(draw_err(&name))?;
+            .map_err(draw_err(name))?;
         let blue = RGBColor(31, 119, 180);
         let orange = RGBColor(230, 85, 13);
         chart
@@ -215,7 +215,7 @@ fn draw_trace<DB: DrawingBackend>(
                 m.iter().enumerate().map(|(i, &v)| (i as f64, v)),
                 blue.stroke_width(3),
             ))
-            .map_err(draw_err(&name))?
+            .map_err(draw_err(name))?
             .label("measured (simulator reference)")
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(3))
@@ -227,7 +227,7 @@ fn draw_trace<DB: DrawingBackend>(
                 4,
                 orange.stroke_width(2),
             ))
-            .map_err(draw_err(&name))?
+            .map_err(draw_err(name))?
             .label("predicted")
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], orange.stroke_width(2))
@@ -239,7 +239,7 @@ fn draw_trace<DB: DrawingBackend>(
             .border_style(BLACK)
             .position(SeriesLabelPosition::LowerRight)
             .draw()
-            .map_err(draw_err(&name))?;
+            .map_err(draw_err(name))?;
     }
     Ok(())
 }
@@ -315,7 +315,7 @@ fn draw_map<DB: DrawingBackend>(
         (20, 10),
         font(20),
     ))
-    .map_err(draw_err(&name))?;
+    .map_err(draw_err(name))?;
     let (maps, bar) = body.split_horizontally(body.dim_in_pixel().0 as i32 - 90);
     let panels = maps.split_evenly((1, 2));
     for (axis, panel) in panels.iter().enumerate() {
@@ -332,7 +332,7 @@ fn draw_map<DB: DrawingBackend>(
             .x_label_area_size(40)
             .y_label_area_size(55)
             .build_cartesian_2d(x_lo..x_hi, y_lo..y_hi)
-            .map_err(draw_err(&name))?;
+            .map_err(draw_err(name))?;
         chart
             .configure_mesh()
             .disable_mesh()
@@ -341,7 +341,7 @@ fn draw_map<DB: DrawingBackend>(
             .label_style(font(12))
             .axis_desc_style(font(14))
             .draw()
-            .map_err(draw_err(&name))?;
+            .map_err(draw_err(name))?;
         chart
             .draw_series(cells.iter().map(|c| {
                 let v = if axis == 0 { c.rmse_x_mm } else { c.rmse_y_mm };
@@ -353,7 +353,7 @@ fn draw_map<DB: DrawingBackend>(
                     viridis(v / vmax).filled(),
                 )
             }))
-            .map_err(draw_err(&name))?;
+            .map_err(draw_err(name))?;
         if cells.len() <= 200 {
             chart
                 .draw_series(cells.iter().map(|c| {
@@ -365,7 +365,7 @@ fn draw_map<DB: DrawingBackend>(
                         font(11).color(color),
                     )
                 }))
-                .map_err(draw_err(&name))?;
+                .map_err(draw_err(name))?;
         }
     }
     let mut chart = ChartBuilder::on(&bar)
@@ -374,14 +374,14 @@ fn draw_map<DB: DrawingBackend>(
         .margin_right(10)
         .y_label_area_size(45)
         .build_cartesian_2d(0f64..1.0, 0f64..vmax)
-        .map_err(draw_err(&name))?;
+        .map_err(draw_err(name))?;
     chart
         .configure_mesh()
         .disable_mesh()
         .disable_x_axis()
         .label_style(font(12))
         .draw()
-        .map_err(draw_err(&name))?;
+        .map_err(draw_err(name))?;
     let steps = 64;
     chart
         .draw_series((0..steps).map(|i| {
@@ -391,7 +391,7 @@ fn draw_map<DB: DrawingBackend>(
                 viridis((a + b) / 2.0).filled(),
             )
         }))
-        .map_err(draw_err(&name))?;
+        .map_err(draw_err(name))?;
     Ok(())
 }
 
