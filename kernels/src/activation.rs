@@ -38,7 +38,7 @@ pub fn relu_forward<T: Real>(x: &[T], y: &mut [T]) {
 /// y = max(y, 0), in place.
 pub fn relu_inplace<T: Real>(y: &mut [T]) {
     for v in y {
-        if !(*v > T::ZERO) {
+        if *v <= T::ZERO {
             *v = T::ZERO;
         }
     }
@@ -62,7 +62,7 @@ pub fn relu_backward<T: Real>(y: &[T], dy: &[T], dx: &mut [T]) {
 pub fn relu_backward_inplace<T: Real>(y: &[T], dy: &mut [T]) {
     assert_eq!(y.len(), dy.len(), "relu_backward_inplace: length mismatch");
     for (g, &v) in dy.iter_mut().zip(y) {
-        if !(v > T::ZERO) {
+        if v <= T::ZERO {
             *g = T::ZERO;
         }
     }

@@ -2,8 +2,8 @@
 //! library.
 
 pub mod kinematics;
-pub mod simulate;
 pub mod parity;
+pub mod simulate;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;

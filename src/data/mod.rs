@@ -2,9 +2,9 @@
 //! trial and a batch of model inputs.
 
 pub mod csv;
-pub mod store;
-pub mod trial;
 pub mod dataset;
 pub mod features;
 pub mod normalise;
 pub mod resample;
+pub mod store;
+pub mod trial;

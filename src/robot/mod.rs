@@ -2,11 +2,11 @@
 //! simulated experiment.
 
 pub mod dynamics;
-pub mod friction;
+pub mod experiment;
 pub mod figures;
+pub mod friction;
 pub mod kinematics;
 pub mod manipulability;
 pub mod profile;
 pub mod sensor;
-pub mod experiment;
 pub mod trial_figures;

@@ -1,9 +1,9 @@
 //! Training: optimiser, gradient clipping, learning-rate schedule, the trainer.
 
-pub mod checkpoint;
-pub mod config;
 pub mod adam;
+pub mod checkpoint;
 pub mod clip;
+pub mod config;
 pub mod schedule;
 
 pub use adam::Adam;
