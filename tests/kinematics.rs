@@ -119,13 +119,12 @@ proptest! {
         let closed = det_j(&g, &q).unwrap();
         prop_assert!((det - closed).abs() <= 1e-12 * closed.abs().max(1e-3), "{} vs {}", det, closed);
         let ji = inverse_jacobian(&g, &q).unwrap();
-        for r in 0..2 {
-            for c in 0..2 {
-                let v = ji[r][0] * j[0][c] + ji[r][1] * j[1][c];
-                let eye = if r == c { 1.0 } else { 0.0 };
-                prop_assert!((v - eye).abs() < 1e-10, "J^-1 J [{}][{}] = {}", r, c, v);
-            }
-        }
+        let prod = [
+            [ji[0][0] * j[0][0] + ji[0][1] * j[1][0], ji[0][0] * j[0][1] + ji[0][1] * j[1][1]],
+            [ji[1][0] * j[0][0] + ji[1][1] * j[1][0], ji[1][0] * j[0][1] + ji[1][1] * j[1][1]],
+        ];
+        let off_identity = (prod[0][0] - 1.0).abs().max(prod[0][1].abs()).max(prod[1][0].abs()).max((prod[1][1] - 1.0).abs());
+        prop_assert!(off_identity < 1e-10, "J^-1 J = {:?}", prod);
         let m = manipulability::at_joints(&g, &q).unwrap();
         prop_assert!((m.w - closed.abs()).abs() <= 1e-12 * closed.abs().max(1e-3));
     }

@@ -372,12 +372,15 @@ fn equal_aspect_size(o: &Figure4Options, main_w: u32, extra_w: u32) -> (u32, u32
     )
 }
 
+/// A pixel-addressed drawing area.
+type Area<DB> = DrawingArea<DB, Shift>;
+
 /// Splits the root into title strip, chart area and legend strip, and writes the
 /// title.
 fn frame<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     title: &str,
-) -> Result<(DrawingArea<DB, Shift>, DrawingArea<DB, Shift>), String> {
+) -> Result<(Area<DB>, Area<DB>), String> {
     root.fill(&WHITE).map_err(draw_err)?;
     let (_, h) = root.dim_in_pixel();
     let (top, rest) = root.split_vertically(TITLE_H);
@@ -484,12 +487,14 @@ fn draw_unreachable<DB: DrawingBackend>(
 ) -> Result<(), String> {
     let h = 0.5 * mm(step);
     let cells = map.ys.iter().enumerate().flat_map(|(r, &y)| {
-        map.xs.iter().enumerate().filter_map(move |(c, &x)| {
-            map.w[r * map.xs.len() + c].is_none().then(|| {
+        map.xs
+            .iter()
+            .enumerate()
+            .filter(move |&(c, _)| map.w[r * map.xs.len() + c].is_none())
+            .map(move |(_, &x)| {
                 let (x, y) = (mm(x), mm(y));
                 Rectangle::new([(x - h, y - h), (x + h, y + h)], UNREACHABLE.filled())
             })
-        })
     });
     chart.draw_series(cells).map_err(draw_err)?;
     Ok(())
