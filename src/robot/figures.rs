@@ -245,6 +245,64 @@ impl MapData {
     }
 }
 
+impl MapData {
+    /// Marching squares over the cell-centre grid: the segments where w crosses
+    /// `level`, in metres. Squares with an invalid corner are skipped; a saddle
+    /// (four crossings) joins them in edge order.
+    fn iso_segments(&self, level: f64) -> Vec<[[f64; 2]; 2]> {
+        let (nx, ny) = (self.xs.len(), self.ys.len());
+        let mut out = Vec::new();
+        for r in 0..ny.saturating_sub(1) {
+            for c in 0..nx.saturating_sub(1) {
+                let corner = |dr: usize, dc: usize| {
+                    self.w[(r + dr) * nx + c + dc].map(|w| ([self.xs[c + dc], self.ys[r + dr]], w))
+                };
+                let (Some(a), Some(b), Some(d), Some(e)) =
+                    (corner(0, 0), corner(0, 1), corner(1, 1), corner(1, 0))
+                else {
+                    continue;
+                };
+                let mut pts = Vec::with_capacity(4);
+                for (p, q) in [(a, b), (b, d), (d, e), (e, a)] {
+                    if (p.1 - level) * (q.1 - level) < 0.0 {
+                        let t = (level - p.1) / (q.1 - p.1);
+                        pts.push([
+                            p.0[0] + t * (q.0[0] - p.0[0]),
+                            p.0[1] + t * (q.0[1] - p.0[1]),
+                        ]);
+                    }
+                }
+                for pair in pts.chunks_exact(2) {
+                    out.push([pair[0], pair[1]]);
+                }
+            }
+        }
+        out
+    }
+}
+
+/// A round step near `v`: 1, 2 or 5 times a power of ten.
+fn nice_step(v: f64) -> f64 {
+    if !(v.is_finite() && v > 0.0) {
+        return 1.0;
+    }
+    let p = 10f64.powf(v.log10().floor());
+    let m = v / p;
+    let k = if m < 1.5 {
+        1.0
+    } else if m < 3.5 {
+        2.0
+    } else if m < 7.5 {
+        5.0
+    } else {
+        10.0
+    };
+    // Round to the step's own decimals so it prints cleanly.
+    let decimals = (-(k * p).log10().floor()).max(0.0) as i32;
+    let f = 10f64.powi(decimals);
+    (k * p * f).round() / f
+}
+
 trait Figure {
     fn name(&self) -> String;
     fn size(&self) -> (u32, u32);
@@ -421,6 +479,8 @@ enum Sym {
     Dot(RGBColor),
     X(RGBColor),
     Ring(RGBColor),
+    /// A line sample on a mid-grey swatch (for white contour lines).
+    Line(RGBColor),
 }
 
 /// Draws legend entries left to right in the bottom strip, wrapping to a second
@@ -447,6 +507,17 @@ fn draw_legend_strip<DB: DrawingBackend>(
             )),
             Sym::Dot(col) => area.draw(&Circle::new(c, 3, col.filled())),
             Sym::X(col) => area.draw(&Cross::new(c, 4, col.stroke_width(2))),
+            Sym::Line(col) => {
+                area.draw(&Rectangle::new(
+                    [(c.0 - 8, c.1 - 7), (c.0 + 8, c.1 + 7)],
+                    viridis(0.45).filled(),
+                ))
+                .map_err(draw_err)?;
+                area.draw(&PathElement::new(
+                    vec![(c.0 - 8, c.1), (c.0 + 8, c.1)],
+                    col.stroke_width(2),
+                ))
+            }
             Sym::Ring(col) => {
                 area.draw(&Circle::new(c, 7, col.mix(0.25).filled()))
                     .map_err(draw_err)?;
@@ -691,6 +762,20 @@ impl Figure for WMapFigure<'_> {
             })
         });
         chart.draw_series(cells).map_err(draw_err)?;
+        let level_step = nice_step(hi / 6.0);
+        let levels: Vec<f64> = (1..)
+            .map(|k| k as f64 * level_step)
+            .take_while(|&l| l < hi)
+            .collect();
+        let segments: Vec<_> = levels.iter().flat_map(|&l| map.iso_segments(l)).collect();
+        chart
+            .draw_series(segments.into_iter().map(|[a, b]| {
+                PathElement::new(
+                    vec![(mm(a[0]), mm(a[1])), (mm(b[0]), mm(b[1]))],
+                    WHITE.mix(0.85).stroke_width(1),
+                )
+            }))
+            .map_err(draw_err)?;
         draw_unreachable(&mut chart, map, o.map_step)?;
         draw_grids(&mut chart)?;
 
@@ -732,6 +817,10 @@ impl Figure for WMapFigure<'_> {
             "unreachable in this working/assembly mode".to_string(),
         )];
         entries.extend(grid_entries());
+        entries.push((
+            Sym::Line(WHITE),
+            format!("iso-w lines every {level_step} m\u{b2}/rad\u{b2}"),
+        ));
         if map.saturated {
             entries.push((
                 Sym::Block(viridis(1.0)),
@@ -746,6 +835,26 @@ impl Figure for WMapFigure<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn iso_lines_of_a_plane_are_straight_and_in_place() {
+        // w = x on a 3x3 grid: the 0.5 level is the vertical line x = 0.5.
+        let xs = vec![0.0, 1.0, 2.0];
+        let ys = vec![0.0, 1.0, 2.0];
+        let w = (0..9).map(|i| Some(xs[i % 3])).collect();
+        let map = MapData {
+            xs,
+            ys,
+            w,
+            w_hi: 2.0,
+            saturated: false,
+        };
+        let segs = map.iso_segments(0.5);
+        assert_eq!(segs.len(), 2);
+        assert!(segs.iter().flatten().all(|p| (p[0] - 0.5).abs() < 1e-15));
+        assert_eq!(nice_step(0.0055), 0.005);
+        assert_eq!(nice_step(0.0021), 0.002);
+    }
 
     #[test]
     fn grids_have_the_paper_sizes_and_are_disjoint() {
