@@ -513,3 +513,47 @@ fn cli_manipulability_writes_the_figures() {
     // Nothing but the eight figures (no temporaries left behind).
     assert_eq!(std::fs::read_dir(&out_dir).unwrap().count(), 8);
 }
+
+#[test]
+fn paper_profile_and_paper_geometry_agree() {
+    let p = fivebar::robot::profile::Profile::paper();
+    assert_eq!(p.kinematic_geometry(), Geometry::paper());
+    assert_eq!(p.working_mode().unwrap(), WorkingMode::default());
+    assert_eq!(p.assembly_mode().unwrap(), AssemblyMode::default());
+}
+
+#[test]
+fn cli_reads_links_from_a_profile() {
+    let profile = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/profiles/paper.toml");
+    let out = fivebar(&[
+        "kinematics",
+        "ik",
+        "--x",
+        "0",
+        "--y",
+        "-0.3",
+        "--profile",
+        profile,
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!((v["w"].as_f64().unwrap() - 0.031278).abs() < 1e-6);
+    let out = fivebar(&[
+        "kinematics",
+        "ik",
+        "--x",
+        "0",
+        "--y",
+        "-0.3",
+        "--profile",
+        "/nonexistent.toml",
+    ]);
+    assert!(
+        !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("/nonexistent.toml")
+    );
+}

@@ -3,9 +3,10 @@
 use crate::robot::figures::{self, Figure4Options};
 use crate::robot::kinematics::{self, AssemblyMode, Geometry, Joints, WorkingMode};
 use crate::robot::manipulability::{self, Ellipse};
+use crate::robot::profile::Profile;
 use anyhow::{bail, Context};
 use serde::Serialize;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Exact five-bar kinematics at one pose.
 #[derive(clap::Args, Debug)]
@@ -37,14 +38,18 @@ pub enum KinematicsCommand {
 /// Options every kinematics command shares.
 #[derive(clap::Args, Debug)]
 pub struct CommonArgs {
-    /// Link lengths L1,L2,L3,L4,L5,L6 in metres (default: the paper profile).
+    /// Link lengths L1,L2,L3,L4,L5,L6 in metres (default: the paper profile,
+    /// 0.18,0.28,0.28,0.18,0.14,0.06).
     #[arg(
         long,
         value_delimiter = ',',
         value_name = "L1,L2,L3,L4,L5,L6",
-        default_value = "0.18,0.28,0.28,0.18,0.14,0.06"
+        conflicts_with = "profile"
     )]
-    pub links: Vec<f64>,
+    pub links: Option<Vec<f64>>,
+    /// Take the link lengths from a simulator profile (TOML) instead.
+    #[arg(long, value_name = "FILE")]
+    pub profile: Option<PathBuf>,
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
@@ -96,14 +101,18 @@ pub struct ManipulabilityArgs {
     /// Output directory (created if missing).
     #[arg(long)]
     pub out: PathBuf,
-    /// Link lengths L1,L2,L3,L4,L5,L6 in metres (default: the paper profile).
+    /// Link lengths L1,L2,L3,L4,L5,L6 in metres (default: the paper profile,
+    /// 0.18,0.28,0.28,0.18,0.14,0.06).
     #[arg(
         long,
         value_delimiter = ',',
         value_name = "L1,L2,L3,L4,L5,L6",
-        default_value = "0.18,0.28,0.28,0.18,0.14,0.06"
+        conflicts_with = "profile"
     )]
-    pub links: Vec<f64>,
+    pub links: Option<Vec<f64>>,
+    /// Take the link lengths from a simulator profile (TOML) instead.
+    #[arg(long, value_name = "FILE")]
+    pub profile: Option<PathBuf>,
     /// Working mode (as for `kinematics ik`).
     #[arg(long, default_value = "-+", allow_hyphen_values = true)]
     pub working_mode: WorkingMode,
@@ -118,14 +127,29 @@ pub struct ManipulabilityArgs {
     pub map_step: f64,
 }
 
-fn geometry(links: &[f64]) -> anyhow::Result<Geometry> {
-    let [l1, l2, l3, l4, l5, l6] = links else {
-        bail!(
-            "--links needs six lengths L1,L2,L3,L4,L5,L6, got {}",
-            links.len()
-        );
-    };
-    Geometry::new(*l1, *l2, *l3, *l4, *l5, *l6).context("--links")
+/// The geometry from `--links`, else `--profile`, else the paper profile (the one
+/// place its lengths are defined).
+fn geometry(links: Option<&[f64]>, profile: Option<&Path>) -> anyhow::Result<Geometry> {
+    match (links, profile) {
+        (Some(links), _) => {
+            let [l1, l2, l3, l4, l5, l6] = links else {
+                bail!(
+                    "--links needs six lengths L1,L2,L3,L4,L5,L6, got {}",
+                    links.len()
+                );
+            };
+            Geometry::new(*l1, *l2, *l3, *l4, *l5, *l6).context("--links")
+        }
+        (None, Some(path)) => {
+            let p = Profile::from_toml_file(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            let g = p.kinematic_geometry();
+            g.validate()
+                .with_context(|| format!("geometry in {}", path.display()))?;
+            Ok(g)
+        }
+        (None, None) => Ok(Profile::paper().kinematic_geometry()),
+    }
 }
 
 /// What `kinematics --json` prints (angles rad, lengths m).
@@ -255,7 +279,7 @@ pub fn run(args: KinematicsArgs) -> anyhow::Result<()> {
         KinematicsCommand::Ik(a) => point(a, false),
         KinematicsCommand::Jacobian(a) => point(a, true),
         KinematicsCommand::Fk(a) => {
-            let g = geometry(&a.common.links)?;
+            let g = geometry(a.common.links.as_deref(), a.common.profile.as_deref())?;
             let (p, q) = kinematics::forward(&g, a.theta1, a.theta4, a.assembly_mode)
                 .with_context(|| {
                     format!("forward kinematics, assembly mode {}", a.assembly_mode)
@@ -266,7 +290,7 @@ pub fn run(args: KinematicsArgs) -> anyhow::Result<()> {
 }
 
 fn point(a: PointArgs, full: bool) -> anyhow::Result<()> {
-    let g = geometry(&a.common.links)?;
+    let g = geometry(a.common.links.as_deref(), a.common.profile.as_deref())?;
     let p = [a.x, a.y];
     let q = kinematics::inverse(&g, p, a.working_mode)
         .with_context(|| format!("inverse kinematics, working mode {}", a.working_mode))?;
@@ -286,7 +310,7 @@ fn point(a: PointArgs, full: bool) -> anyhow::Result<()> {
 
 /// Runs `fivebar manipulability --out DIR`.
 pub fn run_manipulability(args: ManipulabilityArgs) -> anyhow::Result<()> {
-    let g = geometry(&args.links)?;
+    let g = geometry(args.links.as_deref(), args.profile.as_deref())?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let opts = Figure4Options {
