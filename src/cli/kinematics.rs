@@ -216,61 +216,77 @@ fn matrix(m: &[[f64; 2]; 2]) -> String {
     )
 }
 
-fn print_text(r: &PoseReport, full: bool) {
-    println!(
+/// The human-readable report, one quantity per line.
+fn text(r: &PoseReport, full: bool) -> String {
+    let mut s = String::new();
+    let mut line = |l: String| {
+        s.push_str(&l);
+        s.push('\n');
+    };
+    line(format!(
         "working mode {}, assembly mode {}",
         r.working_mode, r.assembly_mode
-    );
-    println!("x = {:+.6} m, y = {:+.6} m", r.x, r.y);
+    ));
+    line(format!("x = {:+.6} m, y = {:+.6} m", r.x, r.y));
     for (name, v) in [
         ("theta1", r.theta1),
         ("theta2", r.theta2),
         ("theta4", r.theta4),
         ("theta5", r.theta5),
     ] {
-        println!("{name} = {v:+.6} rad ({:+.3} deg)", deg(v));
+        line(format!("{name} = {v:+.6} rad ({:+.3} deg)", deg(v)));
     }
-    println!("J (m/rad) = {}", matrix(&r.jacobian));
-    println!("w = |det J| = {:.6} m^2/rad^2", r.w);
-    println!(
+    line(format!("J (m/rad) = {}", matrix(&r.jacobian)));
+    line(format!("w = |det J| = {:.6} m^2/rad^2", r.w));
+    line(format!(
         "kappa_parallel = |sin(t5 - t2)| = {:.4}, kappa_serial = {:.4}",
         r.kappa_parallel, r.kappa_serial
-    );
+    ));
     if full {
         match &r.inverse_jacobian {
-            Some(ji) => println!("J^-1 (rad/m) = {}", matrix(ji)),
-            None => println!("J^-1: singular (a leg is straight or folded)"),
+            Some(ji) => line(format!("J^-1 (rad/m) = {}", matrix(ji))),
+            None => line("J^-1: singular (a leg is straight or folded)".to_string()),
         }
-        println!(
+        line(format!(
             "singular values = {:.6}, {:.6} m/rad",
             r.singular_values[0], r.singular_values[1]
-        );
+        ));
         let v = r.velocity_ellipse;
-        println!(
+        line(format!(
             "velocity ellipse: semi-axes {:.6}, {:.6} m/s per rad/s, major at {:+.2} deg",
             v.major,
             v.minor,
             deg(v.angle)
-        );
+        ));
         match r.force_ellipse {
-            Some(f) => println!(
+            Some(f) => line(format!(
                 "force ellipse: semi-axes {:.4}, {:.4} N per N m, major at {:+.2} deg",
                 f.major,
                 f.minor,
                 deg(f.angle)
-            ),
-            None => println!("force ellipse: degenerate (J rank deficient)"),
+            )),
+            None => line("force ellipse: degenerate (J rank deficient)".to_string()),
         }
     }
+    s
 }
 
 fn emit(r: &PoseReport, json: bool, full: bool) -> anyhow::Result<()> {
-    if json {
-        println!("{}", serde_json::to_string(r)?);
+    let out = if json {
+        serde_json::to_string(r)? + "\n"
     } else {
-        print_text(r, full);
+        text(r, full)
+    };
+    write_stdout(&out)
+}
+
+/// Writes to stdout; a closed pipe (`| head`) is not an error.
+fn write_stdout(s: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    match std::io::stdout().lock().write_all(s.as_bytes()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => r.context("writing to stdout"),
     }
-    Ok(())
 }
 
 /// Runs `fivebar kinematics ...`.
@@ -322,8 +338,9 @@ pub fn run_manipulability(args: ManipulabilityArgs) -> anyhow::Result<()> {
     };
     let written = figures::write_figure4(&g, &opts, &args.out)
         .with_context(|| format!("writing figures into {}", args.out.display()))?;
-    for p in written {
-        println!("wrote {}", p.display());
-    }
-    Ok(())
+    let listing: String = written
+        .iter()
+        .map(|p| format!("wrote {}\n", p.display()))
+        .collect();
+    write_stdout(&listing)
 }

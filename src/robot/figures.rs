@@ -82,9 +82,17 @@ pub enum FigureError {
     #[error("drawing {figure}: {message}")]
     Draw { figure: String, message: String },
     /// The options are unusable.
-    #[error("invalid figure option {name} = {value}")]
-    InvalidOption { name: &'static str, value: f64 },
+    #[error("invalid figure option {name} = {value}: {reason}")]
+    InvalidOption {
+        name: &'static str,
+        value: f64,
+        reason: &'static str,
+    },
 }
+
+/// Most ellipses and map cells a figure may have.
+const MAX_ELLIPSES: f64 = 1e4;
+const MAX_MAP_CELLS: f64 = 4e6;
 
 /// One pose of a sampled grid; `m` is `None` where the pose is unreachable in the
 /// chosen working mode, in the other assembly mode, or exactly singular.
@@ -148,19 +156,38 @@ pub fn write_figure4(
     opts: &Figure4Options,
     dir: &Path,
 ) -> Result<Vec<PathBuf>, FigureError> {
-    for (name, value) in [
-        ("ellipse_step", opts.ellipse_step),
-        ("map_step", opts.map_step),
-    ] {
-        if !(value.is_finite() && value > 0.0) {
-            return Err(FigureError::InvalidOption { name, value });
-        }
-    }
-    if !(opts.x_range.0 < opts.x_range.1 && opts.y_range.0 < opts.y_range.1) {
+    let (xr, yr) = (
+        opts.x_range.1 - opts.x_range.0,
+        opts.y_range.1 - opts.y_range.0,
+    );
+    if !(xr.is_finite() && yr.is_finite() && xr > 0.0 && yr > 0.0) {
+        let reason = "the window must have finite, increasing x and y ranges";
         return Err(FigureError::InvalidOption {
             name: "range",
-            value: f64::NAN,
+            value: xr.min(yr),
+            reason,
         });
+    }
+    // Bounds keep a typo (1e-9 for 1e-3) from allocating without end.
+    for (name, value, max_cells) in [
+        ("ellipse_step", opts.ellipse_step, MAX_ELLIPSES),
+        ("map_step", opts.map_step, MAX_MAP_CELLS),
+    ] {
+        if !(value.is_finite() && value > 0.0) {
+            return Err(FigureError::InvalidOption {
+                name,
+                value,
+                reason: "must be positive and finite (m)",
+            });
+        }
+        if (xr / value + 1.0) * (yr / value + 1.0) > max_cells {
+            let reason = "too fine for the window (more than 10^4 ellipses or 4 10^6 map cells)";
+            return Err(FigureError::InvalidOption {
+                name,
+                value,
+                reason,
+            });
+        }
     }
     crate::plot::register_font();
     let mut written = Vec::new();
