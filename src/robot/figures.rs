@@ -82,9 +82,17 @@ pub enum FigureError {
     #[error("drawing {figure}: {message}")]
     Draw { figure: String, message: String },
     /// The options are unusable.
-    #[error("invalid figure option {name} = {value}")]
-    InvalidOption { name: &'static str, value: f64 },
+    #[error("invalid figure option {name} = {value}: {reason}")]
+    InvalidOption {
+        name: &'static str,
+        value: f64,
+        reason: &'static str,
+    },
 }
+
+/// Most ellipses and map cells a figure may have.
+const MAX_ELLIPSES: f64 = 1e4;
+const MAX_MAP_CELLS: f64 = 4e6;
 
 /// One pose of a sampled grid; `m` is `None` where the pose is unreachable in the
 /// chosen working mode, in the other assembly mode, or exactly singular.
@@ -148,19 +156,38 @@ pub fn write_figure4(
     opts: &Figure4Options,
     dir: &Path,
 ) -> Result<Vec<PathBuf>, FigureError> {
-    for (name, value) in [
-        ("ellipse_step", opts.ellipse_step),
-        ("map_step", opts.map_step),
-    ] {
-        if !(value.is_finite() && value > 0.0) {
-            return Err(FigureError::InvalidOption { name, value });
-        }
-    }
-    if !(opts.x_range.0 < opts.x_range.1 && opts.y_range.0 < opts.y_range.1) {
+    let (xr, yr) = (
+        opts.x_range.1 - opts.x_range.0,
+        opts.y_range.1 - opts.y_range.0,
+    );
+    if !(xr.is_finite() && yr.is_finite() && xr > 0.0 && yr > 0.0) {
+        let reason = "the window must have finite, increasing x and y ranges";
         return Err(FigureError::InvalidOption {
             name: "range",
-            value: f64::NAN,
+            value: xr.min(yr),
+            reason,
         });
+    }
+    // Bounds keep a typo (1e-9 for 1e-3) from allocating without end.
+    for (name, value, max_cells) in [
+        ("ellipse_step", opts.ellipse_step, MAX_ELLIPSES),
+        ("map_step", opts.map_step, MAX_MAP_CELLS),
+    ] {
+        if !(value.is_finite() && value > 0.0) {
+            return Err(FigureError::InvalidOption {
+                name,
+                value,
+                reason: "must be positive and finite (m)",
+            });
+        }
+        if (xr / value + 1.0) * (yr / value + 1.0) > max_cells {
+            let reason = "too fine for the window (more than 10^4 ellipses or 4 10^6 map cells)";
+            return Err(FigureError::InvalidOption {
+                name,
+                value,
+                reason,
+            });
+        }
     }
     crate::plot::register_font();
     let mut written = Vec::new();
@@ -243,6 +270,64 @@ impl MapData {
             saturated,
         }
     }
+}
+
+impl MapData {
+    /// Marching squares over the cell-centre grid: the segments where w crosses
+    /// `level`, in metres. Squares with an invalid corner are skipped; a saddle
+    /// (four crossings) joins them in edge order.
+    fn iso_segments(&self, level: f64) -> Vec<[[f64; 2]; 2]> {
+        let (nx, ny) = (self.xs.len(), self.ys.len());
+        let mut out = Vec::new();
+        for r in 0..ny.saturating_sub(1) {
+            for c in 0..nx.saturating_sub(1) {
+                let corner = |dr: usize, dc: usize| {
+                    self.w[(r + dr) * nx + c + dc].map(|w| ([self.xs[c + dc], self.ys[r + dr]], w))
+                };
+                let (Some(a), Some(b), Some(d), Some(e)) =
+                    (corner(0, 0), corner(0, 1), corner(1, 1), corner(1, 0))
+                else {
+                    continue;
+                };
+                let mut pts = Vec::with_capacity(4);
+                for (p, q) in [(a, b), (b, d), (d, e), (e, a)] {
+                    if (p.1 - level) * (q.1 - level) < 0.0 {
+                        let t = (level - p.1) / (q.1 - p.1);
+                        pts.push([
+                            p.0[0] + t * (q.0[0] - p.0[0]),
+                            p.0[1] + t * (q.0[1] - p.0[1]),
+                        ]);
+                    }
+                }
+                for pair in pts.chunks_exact(2) {
+                    out.push([pair[0], pair[1]]);
+                }
+            }
+        }
+        out
+    }
+}
+
+/// A round step near `v`: 1, 2 or 5 times a power of ten.
+fn nice_step(v: f64) -> f64 {
+    if !(v.is_finite() && v > 0.0) {
+        return 1.0;
+    }
+    let p = 10f64.powf(v.log10().floor());
+    let m = v / p;
+    let k = if m < 1.5 {
+        1.0
+    } else if m < 3.5 {
+        2.0
+    } else if m < 7.5 {
+        5.0
+    } else {
+        10.0
+    };
+    // Round to the step's own decimals so it prints cleanly.
+    let decimals = (-(k * p).log10().floor()).max(0.0) as i32;
+    let f = 10f64.powi(decimals);
+    (k * p * f).round() / f
 }
 
 trait Figure {
@@ -372,12 +457,15 @@ fn equal_aspect_size(o: &Figure4Options, main_w: u32, extra_w: u32) -> (u32, u32
     )
 }
 
+/// A pixel-addressed drawing area.
+type Area<DB> = DrawingArea<DB, Shift>;
+
 /// Splits the root into title strip, chart area and legend strip, and writes the
 /// title.
 fn frame<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     title: &str,
-) -> Result<(DrawingArea<DB, Shift>, DrawingArea<DB, Shift>), String> {
+) -> Result<(Area<DB>, Area<DB>), String> {
     root.fill(&WHITE).map_err(draw_err)?;
     let (_, h) = root.dim_in_pixel();
     let (top, rest) = root.split_vertically(TITLE_H);
@@ -418,6 +506,8 @@ enum Sym {
     Dot(RGBColor),
     X(RGBColor),
     Ring(RGBColor),
+    /// A line sample on a mid-grey swatch (for white contour lines).
+    Line(RGBColor),
 }
 
 /// Draws legend entries left to right in the bottom strip, wrapping to a second
@@ -444,6 +534,17 @@ fn draw_legend_strip<DB: DrawingBackend>(
             )),
             Sym::Dot(col) => area.draw(&Circle::new(c, 3, col.filled())),
             Sym::X(col) => area.draw(&Cross::new(c, 4, col.stroke_width(2))),
+            Sym::Line(col) => {
+                area.draw(&Rectangle::new(
+                    [(c.0 - 8, c.1 - 7), (c.0 + 8, c.1 + 7)],
+                    viridis(0.45).filled(),
+                ))
+                .map_err(draw_err)?;
+                area.draw(&PathElement::new(
+                    vec![(c.0 - 8, c.1), (c.0 + 8, c.1)],
+                    col.stroke_width(2),
+                ))
+            }
             Sym::Ring(col) => {
                 area.draw(&Circle::new(c, 7, col.mix(0.25).filled()))
                     .map_err(draw_err)?;
@@ -484,12 +585,14 @@ fn draw_unreachable<DB: DrawingBackend>(
 ) -> Result<(), String> {
     let h = 0.5 * mm(step);
     let cells = map.ys.iter().enumerate().flat_map(|(r, &y)| {
-        map.xs.iter().enumerate().filter_map(move |(c, &x)| {
-            map.w[r * map.xs.len() + c].is_none().then(|| {
+        map.xs
+            .iter()
+            .enumerate()
+            .filter(move |&(c, _)| map.w[r * map.xs.len() + c].is_none())
+            .map(move |(_, &x)| {
                 let (x, y) = (mm(x), mm(y));
                 Rectangle::new([(x - h, y - h), (x + h, y + h)], UNREACHABLE.filled())
             })
-        })
     });
     chart.draw_series(cells).map_err(draw_err)?;
     Ok(())
@@ -686,6 +789,20 @@ impl Figure for WMapFigure<'_> {
             })
         });
         chart.draw_series(cells).map_err(draw_err)?;
+        let level_step = nice_step(hi / 6.0);
+        let levels: Vec<f64> = (1..)
+            .map(|k| k as f64 * level_step)
+            .take_while(|&l| l < hi)
+            .collect();
+        let segments: Vec<_> = levels.iter().flat_map(|&l| map.iso_segments(l)).collect();
+        chart
+            .draw_series(segments.into_iter().map(|[a, b]| {
+                PathElement::new(
+                    vec![(mm(a[0]), mm(a[1])), (mm(b[0]), mm(b[1]))],
+                    WHITE.mix(0.85).stroke_width(1),
+                )
+            }))
+            .map_err(draw_err)?;
         draw_unreachable(&mut chart, map, o.map_step)?;
         draw_grids(&mut chart)?;
 
@@ -727,6 +844,10 @@ impl Figure for WMapFigure<'_> {
             "unreachable in this working/assembly mode".to_string(),
         )];
         entries.extend(grid_entries());
+        entries.push((
+            Sym::Line(WHITE),
+            format!("iso-w lines every {level_step} m\u{b2}/rad\u{b2}"),
+        ));
         if map.saturated {
             entries.push((
                 Sym::Block(viridis(1.0)),
@@ -741,6 +862,26 @@ impl Figure for WMapFigure<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn iso_lines_of_a_plane_are_straight_and_in_place() {
+        // w = x on a 3x3 grid: the 0.5 level is the vertical line x = 0.5.
+        let xs = vec![0.0, 1.0, 2.0];
+        let ys = vec![0.0, 1.0, 2.0];
+        let w = (0..9).map(|i| Some(xs[i % 3])).collect();
+        let map = MapData {
+            xs,
+            ys,
+            w,
+            w_hi: 2.0,
+            saturated: false,
+        };
+        let segs = map.iso_segments(0.5);
+        assert_eq!(segs.len(), 2);
+        assert!(segs.iter().flatten().all(|p| (p[0] - 0.5).abs() < 1e-15));
+        assert_eq!(nice_step(0.0055), 0.005);
+        assert_eq!(nice_step(0.0021), 0.002);
+    }
 
     #[test]
     fn grids_have_the_paper_sizes_and_are_disjoint() {
