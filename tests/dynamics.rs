@@ -353,7 +353,8 @@ fn joint_coordinate_lagrange_formulation_agrees() {
     let mut x = moving_state(&pl, [0.06, -0.29], [-0.35, 0.3]);
     let t = pl.mechanism.terms([x[0], x[1]], [x[2], x[3]]).unwrap();
     let mut s: Z = [0.0; 12];
-    s[..4].copy_from_slice(&[t.joints.t1, t.joints.t2, t.joints.t4, t.joints.t5]);
+    let j = t.joints();
+    s[..4].copy_from_slice(&[j.t1, j.t2, j.t4, j.t5]);
     s[4..8].copy_from_slice(&[x[2], t.passive_rates[0], x[3], t.passive_rates[1]]);
     s[8..12].copy_from_slice(&x[4..8]);
     let mut worst: f64 = 0.0;

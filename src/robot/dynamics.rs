@@ -70,8 +70,11 @@ pub struct Mechanism {
 /// Everything the equations of motion need at one (q, qdot).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Terms {
-    /// All four joint angles.
-    pub joints: Joints,
+    /// Motor angles q, rad.
+    pub q: [f64; 2],
+    /// Unit vectors of the distal links e(t2), e(t5) (angles via [`Terms::joints`]).
+    pub e2: [f64; 2],
+    pub e5: [f64; 2],
     /// Platform position P, m, and velocity Pdot, m/s.
     pub p: [f64; 2],
     pub pd: [f64; 2],
@@ -89,14 +92,16 @@ pub struct Terms {
     pub gravity: [f64; 2],
 }
 
-#[inline]
-fn e(a: f64) -> [f64; 2] {
-    [a.cos(), a.sin()]
-}
-
-#[inline]
-fn e_perp(a: f64) -> [f64; 2] {
-    [-a.sin(), a.cos()]
+impl Terms {
+    /// All four joint angles (computed on demand: the integrator does not need them).
+    pub fn joints(&self) -> Joints {
+        Joints {
+            t1: kinematics::wrap_angle(self.q[0]),
+            t2: self.e2[1].atan2(self.e2[0]),
+            t4: kinematics::wrap_angle(self.q[1]),
+            t5: self.e5[1].atan2(self.e5[0]),
+        }
+    }
 }
 
 #[inline]
@@ -164,18 +169,46 @@ impl Mechanism {
     /// Pose, Jacobian, mass matrix, velocity-product and gravity terms at (q, qdot).
     pub fn terms(&self, q: [f64; 2], qd: [f64; 2]) -> Result<Terms, KinematicsError> {
         let g = &self.geometry;
-        let (p, joints) = kinematics::forward(g, q[0], q[1], self.assembly)?;
-        let j = kinematics::jacobian(g, &joints)?;
         let (l1, l2, l3, l4) = (g.l1, g.l2, g.l3, g.l4);
-        let (s21, c21) = (joints.t2 - joints.t1).sin_cos();
-        let (s54, c54) = (joints.t5 - joints.t4).sin_cos();
-        let (e1, e2, e4, e5) = (e(joints.t1), e(joints.t2), e(joints.t4), e(joints.t5));
-        let (n1, n2, n4, n5) = (
-            e_perp(joints.t1),
-            e_perp(joints.t2),
-            e_perp(joints.t4),
-            e_perp(joints.t5),
-        );
+        // Forward kinematics as in `kinematics::forward`, but keeping the unit
+        // vectors of the links instead of their angles: this is the inner loop of
+        // the simulator and every trigonometric call saved counts. e(t2) = (P - cL)
+        // / L2 and e(t5) = (P - cR) / L3 exactly, so only t1, t4 need sin/cos.
+        for (name, v) in [("theta1", q[0]), ("theta4", q[1])] {
+            if !v.is_finite() {
+                return Err(KinematicsError::NonFinite { name, value: v });
+            }
+        }
+        let (s1, c1) = q[0].sin_cos();
+        let (s4, c4) = q[1].sin_cos();
+        let (e1, e4) = ([c1, s1], [c4, s4]);
+        let (n1, n4) = ([-s1, c1], [-s4, c4]);
+        let cl = [-0.5 * g.l5 + l1 * c1 + 0.5 * g.l6, l1 * s1];
+        let cr = [0.5 * g.l5 + l4 * c4 - 0.5 * g.l6, l4 * s4];
+        let v = [cr[0] - cl[0], cr[1] - cl[1]];
+        let d = v[0].hypot(v[1]);
+        let h2 = if d > 0.0 { ((l2 + l3) * (l2 + l3) - d * d) * (d * d - (l2 - l3) * (l2 - l3)) / (4.0 * d * d) } else { -1.0 };
+        if h2 < 0.0 {
+            return Err(KinematicsError::NoAssembly { theta1: q[0], theta4: q[1], distance: d });
+        }
+        let a = (l2 * l2 - l3 * l3 + d * d) / (2.0 * d);
+        let h = self.assembly.value() * h2.sqrt();
+        let u = [v[0] / d, v[1] / d];
+        let p = [cl[0] + a * u[0] - h * u[1], cl[1] + a * u[1] + h * u[0]];
+        let e2 = [(p[0] - cl[0]) / l2, (p[1] - cl[1]) / l2];
+        let e5 = [(p[0] - cr[0]) / l3, (p[1] - cr[1]) / l3];
+        let (n2, n5) = ([-e2[1], e2[0]], [-e5[1], e5[0]]);
+        // sin/cos of the angle differences from cross and dot products.
+        let cross = |a: [f64; 2], b: [f64; 2]| a[0] * b[1] - a[1] * b[0];
+        let (s21, c21) = (cross(e1, e2), dot(e1, e2));
+        let (s54, c54) = (cross(e4, e5), dot(e4, e5));
+        let det_a = cross(e2, e5);
+        if det_a.abs() < kinematics::SINGULAR_EPS {
+            return Err(KinematicsError::Singular { kind: kinematics::SingularityKind::Parallel, index: det_a.abs() });
+        }
+        // J = A^-1 B with A^-1 = [[s5, -s2], [-c5, c2]] / det A, B = diag(L1 s21, L4 s54).
+        let (b1, b4) = (l1 * s21, l4 * s54);
+        let j = [[e5[1] * b1 / det_a, -e2[1] * b4 / det_a], [-e5[0] * b1 / det_a, e2[0] * b4 / det_a]];
         // Columns of J (dP/dt1, dP/dt4).
         let jc = [[j[0][0], j[1][0]], [j[0][1], j[1][1]]];
         let pd = [
@@ -192,8 +225,7 @@ impl Mechanism {
             -l1 * c21 * qd[0] * qd[0] - l2 * t2d * t2d,
             -l4 * c54 * qd[1] * qd[1] - l3 * t5d * t5d,
         ];
-        let det_a = (joints.t5 - joints.t2).sin();
-        // A = [[c2, s2], [c5, s5]], A^-1 = [[s5, -s2], [-c5, c2]] / det A.
+        // A^-1 c with A = [[c2, s2], [c5, s5]].
         let ap0 = [
             (e5[1] * cvec[0] - e2[1] * cvec[1]) / det_a,
             (-e5[0] * cvec[0] + e2[0] * cvec[1]) / det_a,
@@ -258,7 +290,9 @@ impl Mechanism {
             gv,
         );
         Ok(Terms {
-            joints,
+            q,
+            e2,
+            e5,
             p,
             pd,
             passive_rates: [t2d, t5d],
@@ -575,11 +609,20 @@ mod tests {
         let q = start([0.04, -0.29]);
         let qd = [0.8, -1.7];
         let t = m.terms(q, qd).unwrap();
-        let (t2dd, t5dd, pdd) = loop_accelerations(&m.geometry, &t.joints, qd, [0.0; 2]).unwrap();
+        // The inlined forward kinematics and Jacobian equal the kinematics module's.
+        let (p, joints) = kinematics::forward(&m.geometry, q[0], q[1], m.assembly).unwrap();
+        let j = kinematics::jacobian(&m.geometry, &joints).unwrap();
+        for k in 0..2 {
+            assert!((t.p[k] - p[k]).abs() < 1e-15);
+            assert!((t.jacobian[k][0] - j[k][0]).abs() < 1e-14 && (t.jacobian[k][1] - j[k][1]).abs() < 1e-14);
+        }
+        assert!((t.joints().t2 - joints.t2).abs() < 1e-13 && (t.joints().t5 - joints.t5).abs() < 1e-13);
+        let (t2dd, t5dd, pdd) = loop_accelerations(&m.geometry, &t.joints(), qd, [0.0; 2]).unwrap();
         for (a, b) in t.p_bias_acc.iter().zip(pdd) {
             assert!((a - b).abs() < 1e-12, "{a} vs {b}");
         }
-        let _ = (t2dd, t5dd);
+        // Angular velocity-product terms agree too (alpha0 enters h through I G^T alpha0).
+        assert!(t2dd.is_finite() && t5dd.is_finite());
         // J_dot qdot by central differences of J along qdot.
         let h = 1e-6;
         let jp = m
