@@ -129,3 +129,19 @@ fn malformed_csv_names_file_line_and_column() {
     let msg = e.to_string();
     assert!(msg.starts_with("logs/run7.csv:3"), "{msg}");
 }
+
+#[test]
+fn substeps_only_in_the_stiff_region_change_nothing_measurable() {
+    // Substeps everywhere versus only while a joint is near rest: same end position
+    // to far below the encoder and label resolution.
+    let p = Profile::paper();
+    let mut always = p.clone();
+    always.trial.substep_below_speed_rad_s = f64::INFINITY;
+    for (pos, k) in [((-100.0, -300.0), 0), ((0.0, -300.0), 0), ((160.0, -360.0), 1)] {
+        let a = simulate_trial(&p, 0, k, pos, 3).unwrap();
+        let b = simulate_trial(&always, 0, k, pos, 3).unwrap();
+        let l = a.len() - 1;
+        let d = (a.x[l] - b.x[l]).hypot(a.y[l] - b.y[l]);
+        assert!(d < 1e-4, "{pos:?}: end positions differ by {d} mm");
+    }
+}

@@ -43,9 +43,10 @@ fn load_profile(path: &Option<PathBuf>) -> anyhow::Result<Profile> {
 
 fn print_summary(name: &str, s: &Summary) {
     println!(
-        "{name}: {} trials, {} stopped by the watchdog; displacement min/mean/max {:.1}/{:.1}/{:.1} mm, mean (dx, dy) = ({:.1}, {:.1}) mm; force RMS Fx {:.3} N, Fy {:.3} N, max |F| {:.2} N",
+        "{name}: {} trials, {} stopped by the watchdog, {} moved less than 1 mm; displacement min/mean/max {:.1}/{:.1}/{:.1} mm, mean (dx, dy) = ({:.1}, {:.1}) mm; force RMS Fx {:.3} N, Fy {:.3} N, max |F| {:.2} N",
         s.trials,
         s.stopped,
+        s.barely_moved,
         s.displacement_mm[0],
         s.displacement_mm[1],
         s.displacement_mm[2],

@@ -6,9 +6,10 @@
 //! N(0, start_sigma) error per axis), then from t = 0 the drives apply
 //! tau1 = -T, tau4 = +T (output side, with this trial's gain errors and the ripple)
 //! for the trial duration with no position control. The state is integrated with
-//! RK4 at the profile's integration rate (times `substeps`) and recorded at the
-//! recording rate, sample k at t = k / rate. The watchdog checks every integration
-//! step; a trial that comes within its margins (or loses the assembly) is cut
+//! RK4 at the profile's integration rate (times `substeps` while a joint is in
+//! the friction's stiff region near rest, see `trial.substeps`) and recorded at
+//! the recording rate, sample k at t = k / rate. The watchdog checks every
+//! integration step; a trial that comes within its margins (or loses the assembly) is cut
 //! there, keeps the samples recorded so far and is marked `meta.stopped`.
 //!
 //! Randomness: one ChaCha8 generator per trial, seeded with
@@ -166,7 +167,8 @@ pub fn simulate_trial(
     let n = profile.samples_per_trial();
     let steps = profile.steps_per_sample();
     let substeps = profile.trial.substeps as usize;
-    let h = 1.0 / (profile.trial.integration_rate_hz * substeps as f64);
+    let h_step = 1.0 / profile.trial.integration_rate_hz;
+    let h_sub = h_step / substeps as f64;
     let t_cmd = profile.drive.command_torque_nm;
     let mut trial = RawTrial {
         meta: TrialMeta {
@@ -201,7 +203,10 @@ pub fn simulate_trial(
             break;
         }
         for _ in 0..steps {
-            for _ in 0..substeps {
+            // Substeps only in the friction's stiff region (see the profile).
+            let slow = x[2].abs().min(x[3].abs()) < profile.trial.substep_below_speed_rad_s;
+            let (n_sub, h) = if slow { (substeps, h_sub) } else { (1, h_step) };
+            for _ in 0..n_sub {
                 if plant.rk4_step(&mut x, h).is_err() {
                     stopped = true;
                     continue 'record;
@@ -266,6 +271,8 @@ pub struct Summary {
     /// Number of trials and of stopped trials.
     pub trials: usize,
     pub stopped: usize,
+    /// Kept trials whose net displacement is below 1 mm (held by stiction).
+    pub barely_moved: usize,
     /// Net displacement |P(end) - P(0)| over the kept trials: min, mean, max, mm.
     pub displacement_mm: [f64; 3],
     /// Mean net displacement components (dx, dy), mm.
@@ -308,6 +315,7 @@ pub fn summarize(ds: &Dataset) -> Summary {
     Summary {
         trials: ds.trials.len(),
         stopped: ds.trials.iter().filter(|t| t.meta.stopped).count(),
+        barely_moved: d.iter().filter(|&&v| v < 1.0).count(),
         displacement_mm: stats,
         mean_delta_mm: [delta[0] / kept, delta[1] / kept],
         force_rms_n: [(sx / nn).sqrt(), (sy / nn).sqrt()],

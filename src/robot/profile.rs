@@ -187,8 +187,11 @@ pub struct TrialProfile {
     pub record_rate_hz: f64,
     /// Fixed RK4 step rate, Hz.
     pub integration_rate_hz: f64,
-    /// RK4 substeps per integration step.
+    /// RK4 substeps per integration step while a joint is slower than
+    /// `substep_below_speed_rad_s` (the friction's stiff region).
     pub substeps: u32,
+    /// Joint speed below which the substeps are used, rad/s.
+    pub substep_below_speed_rad_s: f64,
     /// Initial position error per axis, mm (standard deviation).
     pub start_sigma_mm: f64,
 }
@@ -421,6 +424,7 @@ impl Profile {
             t.substeps >= 1,
             "must be at least 1",
         )?;
+        non_negative("trial.substep_below_speed_rad_s", t.substep_below_speed_rad_s)?;
         non_negative("trial.start_sigma_mm", t.start_sigma_mm)?;
         let w = &self.watchdog;
         fraction("watchdog.min_parallel_sin", w.min_parallel_sin)?;

@@ -21,8 +21,8 @@ pub enum FigureError {
     Backend { path: String, message: String },
 }
 
-/// Up to five trials spread over the data set (first trial of evenly spaced
-/// positions), for a representative figure.
+/// Up to five trials spread over the data set (the first trial of positions spread
+/// over the grid), for a representative figure.
 pub fn default_picks(ds: &Dataset) -> Vec<usize> {
     let firsts: Vec<usize> = ds.trials.iter().enumerate().filter(|(_, t)| t.meta.trial_index == 0).map(|(i, _)| i).collect();
     if firsts.is_empty() {
@@ -30,7 +30,9 @@ pub fn default_picks(ds: &Dataset) -> Vec<usize> {
     }
     let n = firsts.len();
     let m = n.min(5);
-    let mut picks: Vec<usize> = if m == 1 { vec![firsts[0]] } else { (0..m).map(|k| firsts[k * (n - 1) / (m - 1)]).collect() };
+    // Evenly spaced in grid order plus a growing offset, so that on a row-major grid
+    // the picks walk diagonally (different x and y) instead of down one column.
+    let mut picks: Vec<usize> = (0..m).map(|k| firsts[(k * n / m + 3 * k).min(n - 1)]).collect();
     picks.dedup();
     picks
 }
