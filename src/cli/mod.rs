@@ -1,6 +1,7 @@
 //! The `fivebar` command line. Thin: parsing and printing; the work is in the
 //! library.
 
+pub mod gradcheck;
 pub mod parity;
 
 use clap::{Parser, Subcommand};
@@ -22,6 +23,8 @@ pub enum Command {
     /// One forward and backward pass of a PaperNet weight file on a batch, written
     /// for comparison with PyTorch.
     Parity(parity::ParityArgs),
+    /// Finite-difference checks of every layer's backward and of the whole model.
+    Gradcheck(gradcheck::GradcheckArgs),
 }
 
 /// Parses the command line, runs the command, prints any error with its causes,
@@ -40,5 +43,6 @@ pub fn main() -> ExitCode {
 fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Parity(a) => parity::run(a),
+        Command::Gradcheck(a) => gradcheck::run(a),
     }
 }

@@ -1,0 +1,124 @@
+//! `fivebar gradcheck`: the finite-difference checks of every layer and of the
+//! whole model, in f64 on the same generic code training runs in f32.
+
+use crate::nn::gradcheck::{self, CheckResult, Tolerance};
+use crate::nn::{Mode, ModelConfig};
+use anyhow::bail;
+
+/// Arguments of `fivebar gradcheck`.
+#[derive(clap::Args, Debug)]
+#[command(
+    after_help = "Example:\n  fivebar gradcheck --seed 7 --max-coords 32\n\n\
+Prints one row per layer and for the model (max absolute error, max relative error,\n\
+pass/fail) and exits non-zero if any check fails."
+)]
+pub struct GradcheckArgs {
+    /// Seed of the random parameters, inputs and loss weights.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// At most this many coordinates per tensor (random ones when larger).
+    #[arg(long, default_value_t = 24)]
+    pub max_coords: usize,
+    /// Relative tolerance.
+    #[arg(long, default_value_t = 1e-6)]
+    pub rel: f64,
+    /// Absolute floor of the tolerance.
+    #[arg(long, default_value_t = 1e-8)]
+    pub abs: f64,
+    /// Central-difference step.
+    #[arg(long, default_value_t = 1e-5)]
+    pub step: f64,
+}
+
+/// Runs every check and prints the table.
+pub fn run(args: GradcheckArgs) -> anyhow::Result<()> {
+    let tol = Tolerance {
+        step: args.step,
+        rel: args.rel,
+        abs: args.abs,
+    };
+    let (s, mc) = (args.seed, args.max_coords);
+    let small = ModelConfig {
+        c_in: 12,
+        conv_layers: 2,
+        filters: 8,
+        kernel: 5,
+        hidden: 7,
+        fc: 9,
+        out: 2,
+    };
+    let rows = vec![
+        CheckResult::summary(
+            "Linear (n 37, 13 -> 9)",
+            &gradcheck::check_linear(s, 37, 13, 9, mc, tol),
+        ),
+        CheckResult::summary(
+            "Conv1D (B 3, T 21, 7 -> 5, K 5)",
+            &gradcheck::check_conv1d(s, 3, 21, 7, 5, 5, mc, tol),
+        ),
+        CheckResult::summary(
+            "BatchNorm1d train (n 60, C 6)",
+            &gradcheck::check_batchnorm(s, 60, 6, true, mc, tol),
+        ),
+        CheckResult::summary(
+            "BatchNorm1d eval (n 60, C 6)",
+            &gradcheck::check_batchnorm(s, 60, 6, false, mc, tol),
+        ),
+        CheckResult::summary("ReLU (n 50)", &gradcheck::check_relu(s, 50, tol)),
+        CheckResult::summary(
+            "LSTM forward (B 2, T 13, 5 -> 6)",
+            &gradcheck::check_lstm(s, 2, 13, 5, 6, false, mc, tol),
+        ),
+        CheckResult::summary(
+            "BiLSTM (B 2, T 13, 5 -> 2x6)",
+            &gradcheck::check_lstm(s, 2, 13, 5, 6, true, mc, tol),
+        ),
+        CheckResult::summary("MSE loss (n 40)", &gradcheck::check_mse(s, 40, tol)),
+        CheckResult::summary(
+            "Model train (B 3, T 19)",
+            &gradcheck::check_model(s, small.clone(), 3, 19, Mode::Train, mc, tol)?,
+        ),
+        CheckResult::summary(
+            "Model eval (B 3, T 19)",
+            &gradcheck::check_model(s, small, 3, 19, Mode::Eval, mc, tol)?,
+        ),
+        CheckResult::summary(
+            "Paper model train (B 2, T 12)",
+            &gradcheck::check_model(s, ModelConfig::default(), 2, 12, Mode::Train, mc, tol)?,
+        ),
+    ];
+    println!(
+        "{:<34} {:>8} {:>8} {:>12} {:>12}  result",
+        "check", "coords", "skipped", "max abs", "max rel"
+    );
+    for r in &rows {
+        println!(
+            "{:<34} {:>8} {:>8} {:>12.3e} {:>12.3e}  {}",
+            r.name,
+            r.checked,
+            r.skipped,
+            r.max_abs,
+            r.max_rel,
+            if r.pass { "pass" } else { "FAIL" }
+        );
+    }
+    let failed: Vec<&str> = rows
+        .iter()
+        .filter(|r| !r.pass)
+        .map(|r| r.name.as_str())
+        .collect();
+    if !failed.is_empty() {
+        bail!(
+            "{} gradient check(s) failed: {}",
+            failed.len(),
+            failed.join(", ")
+        );
+    }
+    println!(
+        "all {} checks passed (|analytic - fd| <= {:e} * max(|analytic|, |fd|) + {:e})",
+        rows.len(),
+        tol.rel,
+        tol.abs
+    );
+    Ok(())
+}
