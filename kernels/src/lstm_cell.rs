@@ -4,7 +4,7 @@
 //! The caller adds the input projection, the recurrent projection and both
 //! biases into the gate row before calling [`forward`].
 
-use crate::activation::sigmoid;
+use crate::activation::{as_f32, as_f32_mut, sigmoid, sigmoid_f32, tanh_f32};
 use crate::Real;
 
 /// One step for one row. On entry `gates` (4H) holds the pre-activations; on exit
@@ -17,6 +17,16 @@ pub fn forward<T: Real>(gates: &mut [T], c_prev: &[T], c: &mut [T], tanh_c: &mut
         gates.len() == 4 * hd && c_prev.len() == hd && tanh_c.len() == hd && h.len() == hd,
         "lstm_cell::forward: gates must be 4H and states H"
     );
+    if let (Some(gates), Some(c_prev), Some(c), Some(tanh_c), Some(h)) = (
+        as_f32_mut(gates),
+        as_f32(c_prev),
+        as_f32_mut(c),
+        as_f32_mut(tanh_c),
+        as_f32_mut(h),
+    ) {
+        forward_f32(gates, c_prev, c, tanh_c, h);
+        return;
+    }
     let (gi, rest) = gates.split_at_mut(hd);
     let (gf, rest) = rest.split_at_mut(hd);
     let (gg, go) = rest.split_at_mut(hd);
@@ -34,6 +44,34 @@ pub fn forward<T: Real>(gates: &mut [T], c_prev: &[T], c: &mut [T], tanh_c: &mut
         c[j] = cj;
         tanh_c[j] = tc;
         h[j] = o * tc;
+    }
+}
+
+/// [`forward`] in f32 with the vectorisable activations: each loop runs over
+/// contiguous slices with no calls or branches, so LLVM emits SIMD code.
+fn forward_f32(
+    gates: &mut [f32],
+    c_prev: &[f32],
+    c: &mut [f32],
+    tanh_c: &mut [f32],
+    h: &mut [f32],
+) {
+    let hd = c.len();
+    let (ifg, go) = gates.split_at_mut(3 * hd);
+    let (if_, gg) = ifg.split_at_mut(2 * hd);
+    for v in if_.iter_mut().chain(go.iter_mut()) {
+        *v = sigmoid_f32(*v);
+    }
+    for v in gg.iter_mut() {
+        *v = tanh_f32(*v);
+    }
+    let (gi, gf) = if_.split_at(hd);
+    for j in 0..hd {
+        let cj = gf[j] * c_prev[j] + gi[j] * gg[j];
+        let tc = tanh_f32(cj);
+        c[j] = cj;
+        tanh_c[j] = tc;
+        h[j] = go[j] * tc;
     }
 }
 
@@ -95,6 +133,28 @@ mod tests {
         forward(&mut g, c_prev, &mut c, &mut tc, &mut h);
         h.iter().zip(wh).map(|(a, b)| a * b).sum::<f64>()
             + c.iter().zip(wc).map(|(a, b)| a * b).sum::<f64>()
+    }
+
+    #[test]
+    fn f32_forward_matches_f64_forward() {
+        // H = 37 so the vector loops have a remainder.
+        let hd = 37;
+        let pre: Vec<f64> = (0..4 * hd).map(|i| 4.0 * (i as f64 * 0.37).sin()).collect();
+        let c_prev: Vec<f64> = (0..hd).map(|i| 2.0 * (i as f64 * 1.3).cos()).collect();
+        let mut g64 = pre.clone();
+        let (mut c, mut tc, mut h) = (vec![0.0; hd], vec![0.0; hd], vec![0.0; hd]);
+        forward(&mut g64, &c_prev, &mut c, &mut tc, &mut h);
+        let mut g32: Vec<f32> = pre.iter().map(|&v| v as f32).collect();
+        let cp32: Vec<f32> = c_prev.iter().map(|&v| v as f32).collect();
+        let (mut c3, mut tc3, mut h3) = (vec![0.0f32; hd], vec![0.0f32; hd], vec![0.0f32; hd]);
+        forward(&mut g32, &cp32, &mut c3, &mut tc3, &mut h3);
+        let pairs = g32.iter().zip(&g64).chain(c3.iter().zip(&c));
+        for (a, b) in pairs.chain(tc3.iter().zip(&tc)).chain(h3.iter().zip(&h)) {
+            assert!(
+                (*a as f64 - b).abs() <= 1e-6 * b.abs().max(1e-2),
+                "{a} vs {b}"
+            );
+        }
     }
 
     #[test]
