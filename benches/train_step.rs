@@ -1,0 +1,51 @@
+//! One full training step of the paper's model at the paper's shapes (B=6,
+//! T=256, f32): forward in training mode, MSE, backward, per-tensor L2 clipping
+//! at 1, Adam; plus inference (eval-mode forward) at B=1 and B=6.
+//! Run: `cargo bench --bench train_step` (compare with benches/peers/).
+
+use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use fivebar::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
+use fivebar::train::{clip, Adam, ClipMethod};
+
+const T: usize = 256;
+
+/// Deterministic values in [-1, 1).
+fn fill(n: usize, seed: u64) -> Vec<f32> {
+    let mut rng = fivebar::nn::gradcheck::SplitMix(seed);
+    (0..n).map(|_| rng.uniform() as f32).collect()
+}
+
+fn bench_train_step(cr: &mut Criterion) {
+    let cfg = ModelConfig::default();
+    let b = 6;
+    let mut model = Model::<f32>::new(cfg.clone(), 1);
+    let x = fill(b * T * cfg.c_in, 2);
+    let y = fill(b * T * cfg.out, 3);
+    let mut ws = model.workspace(b, T);
+    let mut dout = vec![0.0f32; b * T * cfg.out];
+    let mut adam = Adam::<f32>::new(model.num_params(), 3e-4);
+    let tensors = model.tensors();
+    let method = ClipMethod::PerTensorL2 { threshold: 1.0 };
+    cr.bench_function("train_step_b6_t256_paper", |bn| {
+        bn.iter(|| {
+            let out = model.forward(&mut ws, black_box(&x), Mode::Train);
+            let loss = mse_forward(out, &y);
+            mse_backward(out, &y, &mut dout);
+            model.zero_grad();
+            model.backward(&mut ws, &dout);
+            clip(&mut model.grads, &tensors, method);
+            adam.step(&mut model.params, &model.grads);
+            black_box(loss)
+        })
+    });
+    for b in [1usize, 6] {
+        let x = fill(b * T * cfg.c_in, 4);
+        let mut ws = model.workspace(b, T);
+        cr.bench_function(&format!("inference_b{b}_t256_paper"), |bn| {
+            bn.iter(|| black_box(model.forward(&mut ws, black_box(&x), Mode::Eval)[0]))
+        });
+    }
+}
+
+criterion_group!(benches, bench_train_step);
+criterion_main!(benches);
