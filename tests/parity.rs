@@ -6,20 +6,24 @@
 //! PyTorch `state_dict` is loaded through [`fivebar::nn::weights::load_model`],
 //! then, in training mode (batch statistics) and inference mode (running
 //! statistics): output, MSE loss, every parameter gradient, the input gradient and
-//! the running statistics after the forward; and 5 Adam steps (lr 1e-2) with
-//! per-tensor L2 clipping at 1: the loss after each step and the final state.
+//! the running statistics after the forward; and 5 Adam steps (lr 1e-3) with
+//! per-tensor L2 clipping at 1: the loss after each step, every tensor's gradient
+//! norm before clipping (the targets are offset so that some tensors are clipped
+//! and others not) and the final state.
 //! f32, element-wise `|ours - torch| <= max(1e-4 |torch|, floor)`, except
 //! `adam.final.*` (see [`ADAM_FINAL_SLACK`]). The floor is 1e-5 in units of the
-//! quantity's scale, capped at 1e-5 absolute (see [`floor`]): at B=6, T=256 the
-//! mean-squared-error gradients are ~1e-5..1e-2, so a bare 1e-5 absolute floor
-//! would pass a zero gradient.
+//! quantity's scale, capped at 1e-5 absolute (see [`floor`]): the mean over
+//! B*T*out elements makes gradients small (at B=6, T=256 the input gradient is
+//! below 1e-4 everywhere), and a bare 1e-5 floor would pass a zero gradient.
 //!
 //! Also runs the `fivebar parity` command on a fixture and checks what it writes.
 
-use fivebar::nn::layout::Store;
+use fivebar::nn::layout::{Store, TensorInfo};
 use fivebar::nn::loss::{mse_backward, mse_forward};
 use fivebar::nn::model::{Mode, Model};
 use fivebar::nn::weights::load_model;
+use fivebar::train::adam::Adam;
+use fivebar::train::clip::{clip, ClipMethod};
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 use std::collections::HashMap;
@@ -41,7 +45,16 @@ fn floor(scale: f64) -> f64 {
 fn scale(v: &[f32]) -> f64 {
     v.iter().fold(0.0f64, |m, &x| m.max((x as f64).abs()))
 }
+/// After 5 Adam steps PyTorch's own float32 run differs from its float64 run by
+/// far more than 1e-4 in some tensors (the conv biases have an exactly-zero
+/// gradient in training mode, so Adam steps them by rounding noise, and the
+/// difference spreads). `adam.final.<name>` is therefore held to this many times
+/// the fixture's recorded f32-vs-f64 difference of that tensor (or the usual
+/// floor if larger). The losses after each step get the usual tolerance.
+const ADAM_FINAL_SLACK: f64 = 8.0;
+const ADAM_LR: f64 = 1e-3;
 const ADAM_STEPS: usize = 5;
+const CLIP: f64 = 1.0;
 
 fn fixture_path(case: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -129,6 +142,14 @@ impl Fixture {
             self.case
         );
         (s[0], s[1])
+    }
+
+    /// The largest |f32 - f64| PyTorch itself showed for `name`.
+    fn f32_vs_f64(&self, name: &str) -> f64 {
+        let all: HashMap<String, f64> =
+            serde_json::from_str(self.meta.get("f32_vs_f64").map_or("{}", |s| s.as_str()))
+                .unwrap_or_else(|e| panic!("{}: metadata f32_vs_f64: {e}", self.case));
+        all.get(name).copied().unwrap_or(0.0)
     }
 
     /// The state_dict part of the fixture: names without one of the result
@@ -289,6 +310,14 @@ impl Report {
     }
 }
 
+fn trainable(model: &Model<f32>) -> Vec<TensorInfo> {
+    model
+        .tensors()
+        .into_iter()
+        .filter(|t| t.store == Store::Param)
+        .collect()
+}
+
 /// The largest |gradient| over every trainable tensor `{prefix}<param>` of the
 /// fixture (not `grad.x`).
 fn grad_scale(fx: &Fixture, prefix: &str) -> f64 {
@@ -369,6 +398,75 @@ fn check_mode(case: &str, mode: Mode, prefix: &str) {
     rep.finish(&format!("{case} {prefix}"));
 }
 
+/// The fixture's Adam run: six training-mode forwards on the same batch, the
+/// first five followed by backward, per-tensor clipping and an Adam step.
+fn check_adam(case: &str) {
+    let fx = Fixture::open(case);
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let mut model = fx.model(dir.path());
+    let (b, t) = fx.batch();
+    let (x, y) = (fx.get("x"), fx.get("y"));
+    let mut ws = model.workspace(b, t);
+    let tensors = trainable(&model);
+    let mut adam = Adam::new(model.num_params(), ADAM_LR);
+    assert_eq!(
+        (adam.beta1, adam.beta2, adam.eps),
+        (0.9, 0.999, 1e-8),
+        "Adam defaults must be PyTorch's"
+    );
+    let mut dout = vec![0.0f32; b * t * model.cfg.out];
+    let mut losses = Vec::new();
+    let mut norms = Vec::new();
+    for k in 0..=ADAM_STEPS {
+        model.zero_grad();
+        model.forward(&mut ws, &x, Mode::Train);
+        let loss = mse_forward(ws.out(), &y);
+        if k > 0 {
+            losses.push(loss);
+        }
+        if k < ADAM_STEPS {
+            mse_backward(ws.out(), &y, &mut dout);
+            model.backward(&mut ws, &dout);
+            for info in &tensors {
+                let g = &model.grads[info.range.clone()];
+                norms.push(
+                    g.iter()
+                        .map(|&v| (v as f64) * (v as f64))
+                        .sum::<f64>()
+                        .sqrt() as f32,
+                );
+            }
+            clip(
+                &mut model.grads,
+                &tensors,
+                ClipMethod::PerTensorL2 { threshold: CLIP },
+            );
+            adam.step(&mut model.params, &model.grads);
+        }
+    }
+    let mut rep = Report::default();
+    rep.strict("adam.losses", &losses, &fx.get("adam.losses"));
+    let ref_norms = fx.get("adam.grad_norms");
+    rep.strict("adam.grad_norms", &norms, &ref_norms);
+    let first = &ref_norms[..tensors.len()];
+    assert!(
+        first.iter().any(|&n| n as f64 > CLIP) && first.iter().any(|&n| (n as f64) < CLIP),
+        "{case}: the fixture should clip some tensors at the first step and not others: {first:?}"
+    );
+    for info in model.tensors() {
+        let name = format!("adam.final.{}", info.name);
+        let reference = fx.get(&name);
+        let abs = (ADAM_FINAL_SLACK * fx.f32_vs_f64(&name)).max(floor(scale(&reference)));
+        rep.check(&name, model.values(&info), &reference, REL, abs);
+    }
+    let tracked = fx.scalar("adam.final.bn1.num_batches_tracked") as u64;
+    assert_eq!(
+        model.num_batches_tracked, tracked,
+        "{case}: num_batches_tracked after the Adam run"
+    );
+    rep.finish(&format!("{case} adam"));
+}
+
 macro_rules! parity_cases {
     ($($case:ident),*) => {$(
         mod $case {
@@ -379,6 +477,10 @@ macro_rules! parity_cases {
             #[test]
             fn eval_mode_matches_pytorch() {
                 super::check_mode(stringify!($case), super::Mode::Eval, "eval");
+            }
+            #[test]
+            fn adam_steps_match_pytorch() {
+                super::check_adam(stringify!($case));
             }
         }
     )*};
