@@ -27,7 +27,9 @@ pub struct BatchNorm1d {
 impl BatchNorm1d {
     /// Training mode. Overwrites `y (N, C) = gamma (x - mean) rstd + beta` with the
     /// batch statistics, saves `mean (C)` and `rstd = 1/sqrt(var + eps) (C)` for
-    /// backward, and updates the running statistics in `state`.
+    /// backward, and updates the running statistics in `state`. `acc` (2C) is
+    /// scratch: the per-channel sums are accumulated in f64, because in f32 their
+    /// rounding error would not cancel (see [`Self::backward`]).
     #[allow(clippy::too_many_arguments)]
     pub fn forward_train<T: Real>(
         &self,
@@ -37,31 +39,40 @@ impl BatchNorm1d {
         y: &mut [T],
         mean: &mut [T],
         rstd: &mut [T],
+        acc: &mut [f64],
         n: usize,
     ) {
         let c = self.c;
         let x = &x[..n * c];
-        crate::kernels::reduce::col_sum(x, c, mean);
-        let inv_n = T::ONE / T::from_usize(n.max(1));
-        for m in mean.iter_mut() {
-            *m *= inv_n;
+        let (sum, sq) = acc[..2 * c].split_at_mut(c);
+        sum.fill(0.0);
+        sq.fill(0.0);
+        for row in x.chunks_exact(c) {
+            for (s, &v) in sum.iter_mut().zip(row) {
+                *s += v.to_f64();
+            }
         }
-        // rstd holds the centred sum of squares until it is turned into 1/sqrt(var+eps).
-        crate::kernels::reduce::col_centered_sum_sq(x, mean, rstd);
-        let mom = T::from_f64(MOMENTUM);
+        let inv_n = 1.0 / n.max(1) as f64;
+        for s in sum.iter_mut() {
+            *s *= inv_n;
+        }
+        // Two passes (mean, then centred squares): no cancellation.
+        for row in x.chunks_exact(c) {
+            for ((q, &v), &m) in sq.iter_mut().zip(row).zip(sum.iter()) {
+                let d = v.to_f64() - m;
+                *q += d * d;
+            }
+        }
         // Unbiased variance for the running estimate; with one row it is undefined
         // (PyTorch refuses), so the biased one (zero) is used instead.
-        let unbias = if n > 1 {
-            T::ONE / T::from_usize(n - 1)
-        } else {
-            T::ONE
-        };
+        let unbias = if n > 1 { 1.0 / (n - 1) as f64 } else { 1.0 };
         for ch in 0..c {
             let rm = &mut state[self.running_mean + ch];
-            *rm = (T::ONE - mom) * *rm + mom * mean[ch];
+            *rm = T::from_f64((1.0 - MOMENTUM) * rm.to_f64() + MOMENTUM * sum[ch]);
             let rv = &mut state[self.running_var + ch];
-            *rv = (T::ONE - mom) * *rv + mom * rstd[ch] * unbias;
-            rstd[ch] = T::ONE / (rstd[ch] * inv_n + T::from_f64(EPS)).sqrt();
+            *rv = T::from_f64((1.0 - MOMENTUM) * rv.to_f64() + MOMENTUM * sq[ch] * unbias);
+            mean[ch] = T::from_f64(sum[ch]);
+            rstd[ch] = T::from_f64(1.0 / (sq[ch] * inv_n + EPS).sqrt());
         }
         self.normalise(p, x, y, mean, rstd);
     }
@@ -101,13 +112,16 @@ impl BatchNorm1d {
         }
     }
 
-    /// Backward; adds into `g` (gamma, beta) and `dx (N, C)`. `dsum`, `dxhat_sum`
-    /// (C each) are scratch. `train` must be the mode forward ran in.
+    /// Backward; adds into `g` (gamma, beta) and `dx (N, C)`. `acc` (2C) is
+    /// scratch. `train` must be the mode forward ran in.
     ///
     /// With `xhat = (x - mean) rstd`, `y = gamma xhat + beta`:
     /// `dbeta = sum dy`, `dgamma = sum dy xhat`. Eval (constant statistics):
     /// `dx = gamma rstd dy`. Training (mean and var depend on every row):
     /// `dx = gamma rstd / N (N dy - sum dy - xhat sum(dy xhat))`.
+    /// The sums are accumulated in f64: an f32 error in `sum dy` enters every row
+    /// of `dx` with the same sign, so it does not cancel in the conv bias gradient
+    /// (exactly zero in training mode), which Adam would amplify to full steps.
     #[allow(clippy::too_many_arguments)]
     pub fn backward<T: Real>(
         &self,
@@ -118,28 +132,33 @@ impl BatchNorm1d {
         dy: &[T],
         g: &mut [T],
         dx: &mut [T],
-        dsum: &mut [T],
-        dxhat_sum: &mut [T],
+        acc: &mut [f64],
         n: usize,
         train: bool,
     ) {
         let c = self.c;
         let (x, dy) = (&x[..n * c], &dy[..n * c]);
-        dsum.fill(T::ZERO);
-        dxhat_sum.fill(T::ZERO);
+        let (dsum, dxhat_sum) = acc[..2 * c].split_at_mut(c);
+        dsum.fill(0.0);
+        dxhat_sum.fill(0.0);
         for (xr, dr) in x.chunks_exact(c).zip(dy.chunks_exact(c)) {
             for ch in 0..c {
-                dsum[ch] += dr[ch];
-                dxhat_sum[ch] += dr[ch] * (xr[ch] - mean[ch]) * rstd[ch];
+                let d = dr[ch].to_f64();
+                dsum[ch] += d;
+                dxhat_sum[ch] += d * ((xr[ch] - mean[ch]) * rstd[ch]).to_f64();
             }
         }
         for ch in 0..c {
-            g[self.beta + ch] += dsum[ch];
-            g[self.gamma + ch] += dxhat_sum[ch];
+            g[self.beta + ch] += T::from_f64(dsum[ch]);
+            g[self.gamma + ch] += T::from_f64(dxhat_sum[ch]);
         }
         let gamma = &p[self.gamma..self.gamma + c];
         if train {
-            let inv_n = T::ONE / T::from_usize(n.max(1));
+            let inv_n = 1.0 / n.max(1) as f64;
+            for ch in 0..c {
+                dsum[ch] *= inv_n;
+                dxhat_sum[ch] *= inv_n;
+            }
             for ((dxr, xr), dr) in dx
                 .chunks_exact_mut(c)
                 .zip(x.chunks_exact(c))
@@ -147,9 +166,8 @@ impl BatchNorm1d {
             {
                 for ch in 0..c {
                     let xhat = (xr[ch] - mean[ch]) * rstd[ch];
-                    dxr[ch] += gamma[ch]
-                        * rstd[ch]
-                        * (dr[ch] - inv_n * dsum[ch] - xhat * inv_n * dxhat_sum[ch]);
+                    let (m1, m2) = (T::from_f64(dsum[ch]), T::from_f64(dxhat_sum[ch]));
+                    dxr[ch] += gamma[ch] * rstd[ch] * (dr[ch] - m1 - xhat * m2);
                 }
             }
         } else {
@@ -179,7 +197,7 @@ mod tests {
         let mut state = [0.0, 0.0, 1.0, 1.0];
         let x = [1.0, 10.0, 3.0, 10.0, 5.0, 10.0]; // (3, 2)
         let (mut y, mut m, mut r) = ([0.0; 6], [0.0; 2], [0.0; 2]);
-        bn.forward_train(&p, &mut state, &x, &mut y, &mut m, &mut r, 3);
+        bn.forward_train(&p, &mut state, &x, &mut y, &mut m, &mut r, &mut [0.0; 4], 3);
         assert_eq!(m, [3.0, 10.0]);
         // channel 0: biased var 8/3, unbiased 4.
         let s = 1.0 / (8.0f64 / 3.0 + EPS).sqrt();

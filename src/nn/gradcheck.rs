@@ -309,11 +309,12 @@ pub fn check_batchnorm(
         })
         .collect();
     let mut state = state0.clone();
+    let mut facc = vec![0.0; 2 * c];
     let (mut y, mut mean, mut rstd) = (vec![0.0; n * c], vec![0.0; c], vec![0.0; c]);
     let mut fwd = |p: &[f64], x: &[f64], y: &mut [f64], mean: &mut [f64], rstd: &mut [f64]| {
         if train {
             state.copy_from_slice(&state0);
-            bn.forward_train(p, &mut state, x, y, mean, rstd, n);
+            bn.forward_train(p, &mut state, x, y, mean, rstd, &mut facc, n);
         } else {
             bn.forward_eval(p, &state0, x, y, mean, rstd, n);
         }
@@ -321,9 +322,9 @@ pub fn check_batchnorm(
     fwd(&p, &x, &mut y, &mut mean, &mut rstd);
     let mut g = vec![0.0; 2 * c];
     let mut dx = vec![0.0; n * c];
-    let (mut s1, mut s2) = (vec![0.0; c], vec![0.0; c]);
+    let mut acc = vec![0.0; 2 * c];
     bn.backward(
-        &p, &x, &mean, &rstd, &w, &mut g, &mut dx, &mut s1, &mut s2, n, train,
+        &p, &x, &mean, &rstd, &w, &mut g, &mut dx, &mut acc, n, train,
     );
     let cp = pick(2 * c, max_coords, &mut rng);
     let cx = pick(n * c, max_coords, &mut rng);

@@ -133,8 +133,7 @@ struct ConvWs<T> {
     rstd: Vec<T>,  // (F) 1/sqrt(var + eps)
     dz: Vec<T>,    // (B, T, F) gradient at the conv output
     dh: Vec<T>,    // (B, T, F) gradient at the block output
-    dsum: Vec<T>,  // (F) BatchNorm backward scratch
-    dxhat: Vec<T>, // (F) BatchNorm backward scratch
+    acc: Vec<f64>, // (2F) BatchNorm f64 accumulators
 }
 
 /// Activations, caches and gradient scratch of one `(B, T)`: allocate once with
@@ -375,8 +374,7 @@ impl<T: Real> Model<T> {
                 rstd: z(c.c_out),
                 dz: z(n * c.c_out),
                 dh: z(n * c.c_out),
-                dsum: z(c.c_out),
-                dxhat: z(c.c_out),
+                acc: vec![0.0; 2 * c.c_out],
             })
             .collect();
         let scratch = self.convs.iter().map(Conv1d::weight_len).max().unwrap_or(0);
@@ -441,6 +439,7 @@ impl<T: Real> Model<T> {
                     &mut cw.h,
                     &mut cw.mean,
                     &mut cw.rstd,
+                    &mut cw.acc,
                     b * t,
                 ),
                 Mode::Eval => bn.forward_eval(
@@ -575,8 +574,7 @@ impl<T: Real> Model<T> {
                 &cw.dh,
                 &mut self.grads,
                 &mut cw.dz,
-                &mut cw.dsum,
-                &mut cw.dxhat,
+                &mut cw.acc,
                 b * t,
                 train,
             );
