@@ -49,7 +49,8 @@ pub fn exp_f32(x: f32) -> f32 {
     // libm call (exact for |v| < 2^22).
     const ROUND: f32 = 12_582_912.0;
     let x = x.clamp(-87.0, 88.0);
-    let n = (x * LOG2E + ROUND) - ROUND;
+    let v = x * LOG2E + ROUND;
+    let n = v - ROUND;
     let r = x - n * LN2_HI - n * LN2_LO;
     let z = r * r;
     let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
@@ -57,8 +58,11 @@ pub fn exp_f32(x: f32) -> f32 {
         * r
         + 5.000_000_1e-1;
     let er = p * z + r + 1.0;
-    // n is in [-126, 127] after the clamp, so 2^n is a normal float.
-    let two_n = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    // v = 1.5 * 2^23 + n exactly, so its bits are 0x4B40_0000 + n: integer n
+    // without a (saturating, scalar) float-to-int cast. n is in [-126, 127] after
+    // the clamp, so (n + 127) << 23 is the exponent field of the normal float 2^n.
+    let n_bits = v.to_bits().wrapping_sub(0x4B40_0000);
+    let two_n = f32::from_bits(n_bits.wrapping_add(127) << 23);
     er * two_n
 }
 

@@ -47,8 +47,9 @@ pub fn forward<T: Real>(gates: &mut [T], c_prev: &[T], c: &mut [T], tanh_c: &mut
     }
 }
 
-/// [`forward`] in f32 with the vectorisable activations: each loop runs over
-/// contiguous slices with no calls or branches, so LLVM emits SIMD code.
+/// [`forward`] in f32 with the vectorisable activations, compiled for AVX2 when
+/// the CPU has it (8 lanes instead of SSE2's 4). No FMA contraction happens
+/// (Rust never fuses `a * b + c` on its own), so both paths give the same bits.
 fn forward_f32(
     gates: &mut [f32],
     c_prev: &[f32],
@@ -56,16 +57,55 @@ fn forward_f32(
     tanh_c: &mut [f32],
     h: &mut [f32],
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above), the only
+        // requirement of the target_feature function; it takes the same
+        // borrows as the portable path, so aliasing is unchanged.
+        unsafe { forward_f32_avx2(gates, c_prev, c, tanh_c, h) };
+        return;
+    }
+    forward_f32_body(gates, c_prev, c, tanh_c, h);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn forward_f32_avx2(
+    gates: &mut [f32],
+    c_prev: &[f32],
+    c: &mut [f32],
+    tanh_c: &mut [f32],
+    h: &mut [f32],
+) {
+    forward_f32_body(gates, c_prev, c, tanh_c, h);
+}
+
+/// Each loop runs over contiguous slices with no calls or branches, so LLVM
+/// emits SIMD code for whichever target features the caller enables.
+#[inline(always)]
+fn forward_f32_body(
+    gates: &mut [f32],
+    c_prev: &[f32],
+    c: &mut [f32],
+    tanh_c: &mut [f32],
+    h: &mut [f32],
+) {
     let hd = c.len();
-    let (ifg, go) = gates.split_at_mut(3 * hd);
-    let (if_, gg) = ifg.split_at_mut(2 * hd);
-    for v in if_.iter_mut().chain(go.iter_mut()) {
+    let (if_, rest) = gates.split_at_mut(2 * hd);
+    let (gg, go) = rest.split_at_mut(hd);
+    for v in if_.iter_mut() {
+        *v = sigmoid_f32(*v);
+    }
+    for v in go.iter_mut() {
         *v = sigmoid_f32(*v);
     }
     for v in gg.iter_mut() {
         *v = tanh_f32(*v);
     }
+    // Re-slice to H so the bounds checks fold away and the loop vectorises.
     let (gi, gf) = if_.split_at(hd);
+    let (gi, gf, gg, go) = (&gi[..hd], &gf[..hd], &gg[..hd], &go[..hd]);
+    let (c_prev, tanh_c, h) = (&c_prev[..hd], &mut tanh_c[..hd], &mut h[..hd]);
     for j in 0..hd {
         let cj = gf[j] * c_prev[j] + gi[j] * gg[j];
         let tc = tanh_f32(cj);

@@ -282,6 +282,14 @@ impl Lstm {
             Op::T,
             T::ONE,
         );
+        // W_hh^T (H, 4H) row-major, once per call: as the right operand of the
+        // per-step GEMM this is the layout faer reads without repacking it at
+        // each of the T steps (repacking W_hh was 20% of forward).
+        for (k, row) in dc.w_hh_t.chunks_exact_mut(g4).enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = w.w_hh[j * h + k];
+            }
+        }
         let z = dir.zero_slot(t);
         for bi in 0..b {
             let at = (bi * (t + 1) + z) * h;
@@ -298,8 +306,8 @@ impl Lstm {
                     true,
                     Mat::strided(&dc.h[prev * h..], b, h, /* ld = */ (t + 1) * h),
                     Op::N,
-                    Mat::new(w.w_hh, g4, h),
-                    Op::T,
+                    Mat::new(&dc.w_hh_t, h, g4),
+                    Op::N,
                     T::ONE,
                 );
             }
@@ -527,6 +535,8 @@ pub struct LstmDirCache<T> {
     pub tanh_c: Vec<T>,
     /// (B, T+1, H) shifted hidden states (this direction's outputs).
     pub h: Vec<T>,
+    /// (H, 4H) forward scratch: `W_hh` transposed.
+    pub w_hh_t: Vec<T>,
     /// (B, T, 4H) backward: gradient of the gate pre-activations.
     pub d_pre: Vec<T>,
     /// (B, H) backward: total gradient reaching `h_t` at the current step.
@@ -566,6 +576,7 @@ impl<T: Real> LstmCache<T> {
                 c: vec![T::ZERO; b * (t + 1) * h],
                 tanh_c: vec![T::ZERO; b * t * h],
                 h: vec![T::ZERO; b * (t + 1) * h],
+                w_hh_t: vec![T::ZERO; 4 * h * h],
                 d_pre: vec![T::ZERO; b * t * 4 * h],
                 dh: vec![T::ZERO; b * h],
                 dh_rec: vec![T::ZERO; b * h],
