@@ -110,8 +110,8 @@ pub fn load_model_as<T: Real>(
     model_from_bytes(&bytes, path)
 }
 
-fn shape_of<'a>(
-    st: &'a SafeTensors,
+fn shape_of(
+    st: &SafeTensors,
     name: &str,
     rank: usize,
     path: &Path,
@@ -296,6 +296,19 @@ mod tests {
         assert_eq!(back.state, m.state);
         assert_eq!(back.num_batches_tracked, 17);
         assert_eq!(meta2, meta);
+    }
+
+    #[test]
+    fn file_round_trip_and_missing_file_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.safetensors");
+        let m = small();
+        save_model(&m, &BTreeMap::new(), &path).unwrap();
+        let (back, meta) = load_model(&path).unwrap();
+        assert_eq!(back.params, m.params);
+        assert!(meta.is_empty());
+        let e = load_model(&dir.path().join("nope.safetensors")).unwrap_err();
+        assert!(e.to_string().contains("nope.safetensors"), "{e}");
     }
 
     #[test]
