@@ -1,8 +1,15 @@
 //! The paper's BiLSTM layer (B=6, T=256, C=36, H=64) in f32: forward, backward,
 //! and the fused cell step over one time step's batch (B rows of 4H gates).
 //! Run: `cargo bench --bench lstm`.
+//!
+//! The layer benchmarks run twice: `wall/..` (criterion's wall clock) and
+//! `cpu/..` (CPU time summed over all threads of the process, from
+//! `/proc/self/task/*/schedstat`, which the kernel updates at scheduler ticks:
+//! coarse per sample, fine as a median over many). On a shared 2-core machine
+//! wall time swings with other people's load; CPU time is what our code costs.
 
-use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+use criterion::{black_box, criterion_group, criterion_main, Criterion, Throughput};
 use fivebar::kernels::lstm_cell;
 use fivebar::nn::lstm::{Lstm, LstmCache};
 
@@ -22,7 +29,75 @@ fn fill(n: usize, seed: u64, scale: f32) -> Vec<f32> {
         .collect()
 }
 
-fn bench_lstm(cr: &mut Criterion) {
+/// CPU time of the whole process (all threads), in nanoseconds.
+fn process_cpu_ns() -> u64 {
+    let Ok(dir) = std::fs::read_dir("/proc/self/task") else {
+        return 0;
+    };
+    dir.filter_map(|e| e.ok())
+        .filter_map(|e| std::fs::read_to_string(e.path().join("schedstat")).ok())
+        .filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok())
+        .sum()
+}
+
+/// Criterion measurement: process CPU time instead of wall time.
+struct CpuTime;
+
+impl Measurement for CpuTime {
+    type Intermediate = u64;
+    type Value = u64;
+    fn start(&self) -> u64 {
+        process_cpu_ns()
+    }
+    fn end(&self, i: u64) -> u64 {
+        process_cpu_ns().saturating_sub(i)
+    }
+    fn add(&self, a: &u64, b: &u64) -> u64 {
+        a + b
+    }
+    fn zero(&self) -> u64 {
+        0
+    }
+    fn to_f64(&self, v: &u64) -> f64 {
+        *v as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        &CpuFormatter
+    }
+}
+
+struct CpuFormatter;
+
+impl ValueFormatter for CpuFormatter {
+    fn scale_values(&self, typical: f64, values: &mut [f64]) -> &'static str {
+        let (div, unit) = if typical >= 1e6 {
+            (1e6, "ms cpu")
+        } else if typical >= 1e3 {
+            (1e3, "µs cpu")
+        } else {
+            (1.0, "ns cpu")
+        };
+        values.iter_mut().for_each(|v| *v /= div);
+        unit
+    }
+    fn scale_throughputs(&self, _: f64, _: &Throughput, values: &mut [f64]) -> &'static str {
+        values.iter_mut().for_each(|v| *v = 0.0);
+        "n/a"
+    }
+    fn scale_for_machines(&self, _: &mut [f64]) -> &'static str {
+        "ns"
+    }
+}
+
+fn bench_wall(cr: &mut Criterion<WallTime>) {
+    bench_lstm(cr, "wall");
+}
+
+fn bench_cpu(cr: &mut Criterion<CpuTime>) {
+    bench_lstm(cr, "cpu");
+}
+
+fn bench_lstm<M: Measurement + 'static>(cr: &mut Criterion<M>, tag: &str) {
     let lstm = Lstm::new(C, H, true, 0);
     let p = fill(lstm.num_params(), 1, lstm.init_bound() as f32);
     let x = fill(B * T * C, 2, 1.0);
@@ -32,11 +107,11 @@ fn bench_lstm(cr: &mut Criterion) {
     let mut g = vec![0.0f32; p.len()];
     let mut dx = vec![0.0f32; x.len()];
 
-    cr.bench_function("lstm_forward_b6_t256_c36_h64_bi", |bn| {
+    cr.bench_function(&format!("{tag}/lstm_forward_b6_t256_c36_h64_bi"), |bn| {
         bn.iter(|| lstm.forward(&p, black_box(&x), &mut y, &mut cache, B, T))
     });
     lstm.forward(&p, &x, &mut y, &mut cache, B, T);
-    cr.bench_function("lstm_backward_b6_t256_c36_h64_bi", |bn| {
+    cr.bench_function(&format!("{tag}/lstm_backward_b6_t256_c36_h64_bi"), |bn| {
         bn.iter(|| {
             lstm.backward(
                 &p,
@@ -51,7 +126,11 @@ fn bench_lstm(cr: &mut Criterion) {
         })
     });
 
-    // The cell alone, for one step of the batch: B rows of (4H) gates.
+    // The cell alone (sub-microsecond, below the resolution of the CPU-time
+    // counter, so wall clock only): one step of the batch, B rows of 4H gates.
+    if tag != "wall" {
+        return;
+    }
     let pre = fill(B * 4 * H, 4, 2.0);
     let c_prev = fill(B * H, 5, 1.0);
     let mut gates = pre.clone();
@@ -60,7 +139,7 @@ fn bench_lstm(cr: &mut Criterion) {
         vec![0.0f32; B * H],
         vec![0.0f32; B * H],
     );
-    cr.bench_function("lstm_cell_forward_b6_h64", |bn| {
+    cr.bench_function(&format!("{tag}/lstm_cell_forward_b6_h64"), |bn| {
         bn.iter(|| {
             gates.copy_from_slice(&pre);
             for r in 0..B {
@@ -77,7 +156,7 @@ fn bench_lstm(cr: &mut Criterion) {
     let dh = fill(B * H, 6, 1.0);
     let mut dc = vec![0.0f32; B * H];
     let mut d_pre = vec![0.0f32; B * 4 * H];
-    cr.bench_function("lstm_cell_backward_b6_h64", |bn| {
+    cr.bench_function(&format!("{tag}/lstm_cell_backward_b6_h64"), |bn| {
         bn.iter(|| {
             for r in 0..B {
                 lstm_cell::backward(
@@ -93,5 +172,10 @@ fn bench_lstm(cr: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_lstm);
-criterion_main!(benches);
+criterion_group!(wall, bench_wall);
+criterion_group! {
+    name = cpu;
+    config = Criterion::default().with_measurement(CpuTime);
+    targets = bench_cpu
+}
+criterion_main!(wall, cpu);
