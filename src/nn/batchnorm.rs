@@ -13,6 +13,7 @@ pub const MOMENTUM: f64 = 0.1;
 /// Sizes and offsets of one BatchNorm1d layer; holds no data.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct BatchNorm1d {
+    /// Channels.
     pub c: usize,
     /// Offset of `weight` (gamma, C) in the parameter buffer.
     pub gamma: usize,

@@ -17,7 +17,9 @@ use crate::Real;
 /// Sizes and parameter offsets of one Conv1D layer; holds no data.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Conv1d {
+    /// Input channels.
     pub c_in: usize,
+    /// Output channels (filters).
     pub c_out: usize,
     /// Kernel width, odd.
     pub k: usize,

@@ -17,9 +17,13 @@ pub enum Store {
 /// One named tensor: PyTorch `state_dict` name, shape, range in its buffer.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct TensorInfo {
+    /// PyTorch `state_dict` name, e.g. `lstm.weight_hh_l0_reverse`.
     pub name: String,
+    /// PyTorch shape, e.g. `(C_out, C_in, K)` for a conv weight.
     pub shape: Vec<usize>,
+    /// Elements in the buffer named by `store`.
     pub range: Range<usize>,
+    /// Which buffer.
     pub store: Store,
 }
 
@@ -37,6 +41,7 @@ impl TensorInfo {
 /// Builds a layout tensor by tensor, handing out consecutive ranges.
 #[derive(Clone, Debug, Default)]
 pub struct LayoutBuilder {
+    /// The tensors so far, in push order.
     pub tensors: Vec<TensorInfo>,
     n_param: usize,
     n_state: usize,

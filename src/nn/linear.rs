@@ -6,7 +6,9 @@ use crate::Real;
 /// Sizes and parameter offsets of one Linear layer; holds no data.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Linear {
+    /// Input features.
     pub d_in: usize,
+    /// Output features.
     pub d_out: usize,
     /// Offset of the weight `(out, in)`.
     pub w: usize,

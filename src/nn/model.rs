@@ -61,8 +61,10 @@ impl Default for ModelConfig {
 /// A configuration the model cannot be built from.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ConfigError {
+    /// A size that must be positive is zero.
     #[error("model config: {field} must be at least 1 (got 0)")]
     Zero { field: &'static str },
+    /// "same" padding needs an odd kernel.
     #[error("model config: kernel must be odd for \"same\" padding (got {kernel})")]
     EvenKernel { kernel: usize },
 }
@@ -104,6 +106,7 @@ pub enum Mode {
 /// The model: sizes, layer descriptors and the three flat buffers.
 #[derive(Clone, Debug)]
 pub struct Model<T: Real> {
+    /// The sizes it was built from.
     pub cfg: ModelConfig,
     /// Trainable parameters, [`Model::tensors`] layout (`Store::Param`).
     pub params: Vec<T>,

@@ -19,12 +19,16 @@ use std::path::{Path, PathBuf};
 /// Why a weight file could not be written or read.
 #[derive(Debug, thiserror::Error)]
 pub enum WeightsError {
+    /// The file could not be read or written.
     #[error(transparent)]
     File(#[from] FileError),
+    /// Not parseable as safetensors.
     #[error("{path}: not a safetensors file (truncated or foreign): {reason}")]
     Format { path: PathBuf, reason: String },
+    /// An expected tensor is absent.
     #[error("{path}: tensor {name} is missing")]
     Missing { path: PathBuf, name: String },
+    /// A tensor has the wrong element type.
     #[error("{path}: tensor {name} has dtype {found}, expected {expected}")]
     Dtype {
         path: PathBuf,
@@ -32,6 +36,7 @@ pub enum WeightsError {
         found: String,
         expected: &'static str,
     },
+    /// A tensor has the wrong shape.
     #[error("{path}: tensor {name} has shape {found:?}, expected {expected:?}")]
     Shape {
         path: PathBuf,
@@ -39,8 +44,10 @@ pub enum WeightsError {
         found: Vec<usize>,
         expected: Vec<usize>,
     },
+    /// A tensor the model does not have.
     #[error("{path}: tensor {name} is not part of a PaperNet state_dict")]
     Unexpected { path: PathBuf, name: String },
+    /// The shapes give an unusable configuration.
     #[error("{path}: the tensor shapes describe no valid model: {source}")]
     Config { path: PathBuf, source: ConfigError },
 }

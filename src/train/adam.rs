@@ -9,8 +9,11 @@ use crate::Real;
 pub struct Adam<T> {
     /// Learning rate of the next step (the trainer sets it from the schedule).
     pub lr: f64,
+    /// First-moment decay (0.9).
     pub beta1: f64,
+    /// Second-moment decay (0.999).
     pub beta2: f64,
+    /// Added to the denominator after the square root (1e-8).
     pub eps: f64,
     /// First moment (n).
     pub m: Vec<T>,

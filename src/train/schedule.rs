@@ -5,7 +5,9 @@ use serde::{Deserialize, Serialize};
 /// `lr(epoch) = initial * drop_factor^(epoch / drop_period)` (epochs from 0).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Piecewise {
+    /// Learning rate of the first period.
     pub initial: f64,
+    /// Factor applied at each drop (0.5).
     pub drop_factor: f64,
     /// Epochs between drops; 0 means never drop.
     pub drop_period: usize,
