@@ -1,6 +1,7 @@
 //! The `fivebar` command line. Thin: parsing and printing; the work is in the
 //! library.
 
+pub mod gradcheck;
 pub mod kinematics;
 pub mod parity;
 pub mod simulate;
@@ -36,6 +37,8 @@ pub enum Command {
     /// One forward and backward pass of a PaperNet weight file on a batch, written
     /// for comparison with PyTorch.
     Parity(parity::ParityArgs),
+    /// Finite-difference checks of every layer's backward and of the whole model.
+    Gradcheck(gradcheck::GradcheckArgs),
 }
 
 /// Parses the command line, runs the command, prints any error with its causes,
@@ -60,5 +63,6 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Kinematics(a) => kinematics::run(a),
         Command::Manipulability(a) => kinematics::run_manipulability(a),
         Command::Parity(a) => parity::run(a),
+        Command::Gradcheck(a) => gradcheck::run(a),
     }
 }
