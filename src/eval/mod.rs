@@ -2,5 +2,6 @@
 
 pub mod metrics;
 pub mod paper;
+pub mod pipeline;
 pub mod plots;
 pub mod report;

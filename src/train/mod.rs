@@ -5,6 +5,7 @@ pub mod checkpoint;
 pub mod clip;
 pub mod config;
 pub mod schedule;
+pub mod trainer;
 
 pub use adam::Adam;
 pub use clip::{clip, ClipMethod};
