@@ -119,13 +119,12 @@ proptest! {
         let closed = det_j(&g, &q).unwrap();
         prop_assert!((det - closed).abs() <= 1e-12 * closed.abs().max(1e-3), "{} vs {}", det, closed);
         let ji = inverse_jacobian(&g, &q).unwrap();
-        for r in 0..2 {
-            for c in 0..2 {
-                let v = ji[r][0] * j[0][c] + ji[r][1] * j[1][c];
-                let eye = if r == c { 1.0 } else { 0.0 };
-                prop_assert!((v - eye).abs() < 1e-10, "J^-1 J [{}][{}] = {}", r, c, v);
-            }
-        }
+        let prod = [
+            [ji[0][0] * j[0][0] + ji[0][1] * j[1][0], ji[0][0] * j[0][1] + ji[0][1] * j[1][1]],
+            [ji[1][0] * j[0][0] + ji[1][1] * j[1][0], ji[1][0] * j[0][1] + ji[1][1] * j[1][1]],
+        ];
+        let off_identity = (prod[0][0] - 1.0).abs().max(prod[0][1].abs()).max(prod[1][0].abs()).max((prod[1][1] - 1.0).abs());
+        prop_assert!(off_identity < 1e-10, "J^-1 J = {:?}", prod);
         let m = manipulability::at_joints(&g, &q).unwrap();
         prop_assert!((m.w - closed.abs()).abs() <= 1e-12 * closed.abs().max(1e-3));
     }
@@ -513,4 +512,48 @@ fn cli_manipulability_writes_the_figures() {
     }
     // Nothing but the eight figures (no temporaries left behind).
     assert_eq!(std::fs::read_dir(&out_dir).unwrap().count(), 8);
+}
+
+#[test]
+fn paper_profile_and_paper_geometry_agree() {
+    let p = fivebar::robot::profile::Profile::paper();
+    assert_eq!(p.kinematic_geometry(), Geometry::paper());
+    assert_eq!(p.working_mode().unwrap(), WorkingMode::default());
+    assert_eq!(p.assembly_mode().unwrap(), AssemblyMode::default());
+}
+
+#[test]
+fn cli_reads_links_from_a_profile() {
+    let profile = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/profiles/paper.toml");
+    let out = fivebar(&[
+        "kinematics",
+        "ik",
+        "--x",
+        "0",
+        "--y",
+        "-0.3",
+        "--profile",
+        profile,
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!((v["w"].as_f64().unwrap() - 0.031278).abs() < 1e-6);
+    let out = fivebar(&[
+        "kinematics",
+        "ik",
+        "--x",
+        "0",
+        "--y",
+        "-0.3",
+        "--profile",
+        "/nonexistent.toml",
+    ]);
+    assert!(
+        !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("/nonexistent.toml")
+    );
 }

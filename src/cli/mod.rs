@@ -3,6 +3,7 @@
 
 pub mod ablate;
 pub mod evaluate;
+pub mod gradcheck;
 pub mod kinematics;
 pub mod parity;
 pub mod predict;
@@ -51,6 +52,8 @@ pub enum Command {
     /// One forward and backward pass of a PaperNet weight file on a batch, written
     /// for comparison with PyTorch.
     Parity(parity::ParityArgs),
+    /// Finite-difference checks of every layer's backward and of the whole model.
+    Gradcheck(gradcheck::GradcheckArgs),
 }
 
 /// Parses the command line, runs the command, prints any error with its causes,
@@ -80,5 +83,6 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Kinematics(a) => kinematics::run(a),
         Command::Manipulability(a) => kinematics::run_manipulability(a),
         Command::Parity(a) => parity::run(a),
+        Command::Gradcheck(a) => gradcheck::run(a),
     }
 }

@@ -61,8 +61,10 @@ impl Default for ModelConfig {
 /// A configuration the model cannot be built from.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ConfigError {
+    /// A size that must be positive is zero.
     #[error("model config: {field} must be at least 1 (got 0)")]
     Zero { field: &'static str },
+    /// "same" padding needs an odd kernel.
     #[error("model config: kernel must be odd for \"same\" padding (got {kernel})")]
     EvenKernel { kernel: usize },
 }
@@ -104,6 +106,7 @@ pub enum Mode {
 /// The model: sizes, layer descriptors and the three flat buffers.
 #[derive(Clone, Debug)]
 pub struct Model<T: Real> {
+    /// The sizes it was built from.
     pub cfg: ModelConfig,
     /// Trainable parameters, [`Model::tensors`] layout (`Store::Param`).
     pub params: Vec<T>,
@@ -133,8 +136,7 @@ struct ConvWs<T> {
     rstd: Vec<T>,  // (F) 1/sqrt(var + eps)
     dz: Vec<T>,    // (B, T, F) gradient at the conv output
     dh: Vec<T>,    // (B, T, F) gradient at the block output
-    dsum: Vec<T>,  // (F) BatchNorm backward scratch
-    dxhat: Vec<T>, // (F) BatchNorm backward scratch
+    acc: Vec<f64>, // (2F) BatchNorm f64 accumulators
 }
 
 /// Activations, caches and gradient scratch of one `(B, T)`: allocate once with
@@ -375,8 +377,7 @@ impl<T: Real> Model<T> {
                 rstd: z(c.c_out),
                 dz: z(n * c.c_out),
                 dh: z(n * c.c_out),
-                dsum: z(c.c_out),
-                dxhat: z(c.c_out),
+                acc: vec![0.0; 2 * c.c_out],
             })
             .collect();
         let scratch = self.convs.iter().map(Conv1d::weight_len).max().unwrap_or(0);
@@ -441,6 +442,7 @@ impl<T: Real> Model<T> {
                     &mut cw.h,
                     &mut cw.mean,
                     &mut cw.rstd,
+                    &mut cw.acc,
                     b * t,
                 ),
                 Mode::Eval => bn.forward_eval(
@@ -575,8 +577,7 @@ impl<T: Real> Model<T> {
                 &cw.dh,
                 &mut self.grads,
                 &mut cw.dz,
-                &mut cw.dsum,
-                &mut cw.dxhat,
+                &mut cw.acc,
                 b * t,
                 train,
             );

@@ -19,12 +19,16 @@ use std::path::{Path, PathBuf};
 /// Why a weight file could not be written or read.
 #[derive(Debug, thiserror::Error)]
 pub enum WeightsError {
+    /// The file could not be read or written.
     #[error(transparent)]
     File(#[from] FileError),
+    /// Not parseable as safetensors.
     #[error("{path}: not a safetensors file (truncated or foreign): {reason}")]
     Format { path: PathBuf, reason: String },
+    /// An expected tensor is absent.
     #[error("{path}: tensor {name} is missing")]
     Missing { path: PathBuf, name: String },
+    /// A tensor has the wrong element type.
     #[error("{path}: tensor {name} has dtype {found}, expected {expected}")]
     Dtype {
         path: PathBuf,
@@ -32,6 +36,7 @@ pub enum WeightsError {
         found: String,
         expected: &'static str,
     },
+    /// A tensor has the wrong shape.
     #[error("{path}: tensor {name} has shape {found:?}, expected {expected:?}")]
     Shape {
         path: PathBuf,
@@ -39,8 +44,10 @@ pub enum WeightsError {
         found: Vec<usize>,
         expected: Vec<usize>,
     },
+    /// A tensor the model does not have.
     #[error("{path}: tensor {name} is not part of a PaperNet state_dict")]
     Unexpected { path: PathBuf, name: String },
+    /// The shapes give an unusable configuration.
     #[error("{path}: the tensor shapes describe no valid model: {source}")]
     Config { path: PathBuf, source: ConfigError },
 }
@@ -110,8 +117,8 @@ pub fn load_model_as<T: Real>(
     model_from_bytes(&bytes, path)
 }
 
-fn shape_of<'a>(
-    st: &'a SafeTensors,
+fn shape_of(
+    st: &SafeTensors,
     name: &str,
     rank: usize,
     path: &Path,
@@ -296,6 +303,19 @@ mod tests {
         assert_eq!(back.state, m.state);
         assert_eq!(back.num_batches_tracked, 17);
         assert_eq!(meta2, meta);
+    }
+
+    #[test]
+    fn file_round_trip_and_missing_file_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.safetensors");
+        let m = small();
+        save_model(&m, &BTreeMap::new(), &path).unwrap();
+        let (back, meta) = load_model(&path).unwrap();
+        assert_eq!(back.params, m.params);
+        assert!(meta.is_empty());
+        let e = load_model(&dir.path().join("nope.safetensors")).unwrap_err();
+        assert!(e.to_string().contains("nope.safetensors"), "{e}");
     }
 
     #[test]
