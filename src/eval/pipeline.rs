@@ -302,11 +302,11 @@ impl Protocol {
 }
 
 /// Quick mode: trials per training position.
-pub const QUICK_TRIALS: usize = 1;
+pub const QUICK_TRIALS: usize = 4;
 /// Quick mode: epochs.
-pub const QUICK_EPOCHS: usize = 6;
+pub const QUICK_EPOCHS: usize = 8;
 /// Quick mode: the learning rate halves every this many epochs (the full
-/// protocol halves it 3 times in 100 epochs; 6 epochs halve it twice).
+/// protocol's four phases of 25 epochs, scaled to four phases of 2).
 pub const QUICK_DROP_PERIOD: usize = 2;
 
 /// Loads `path` if it holds the trials this protocol asks for, else simulates
