@@ -15,7 +15,7 @@ use crate::train::checkpoint::TrainedModel;
     after_help = "Example:\n  fivebar evaluate --model runs/paper/model.safetensors --data data --out eval/paper\n  (writes evaluation.md, evaluation.json, test_sequences.csv, fig6-8 and error_map as SVG+PNG)"
 )]
 pub struct EvaluateArgs {
-    /// Trained model (model.safetensors from `fivebar train`).
+    /// Trained model (model.safetensors from `fivebar train`) or a run's checkpoint.safetensors.
     #[arg(long)]
     pub model: PathBuf,
     /// Test data set (.safetensors), or a folder holding test.safetensors.
@@ -26,10 +26,21 @@ pub struct EvaluateArgs {
     pub out: PathBuf,
 }
 
+/// Loads a trained model, or the model inside a run's checkpoint (so a run in
+/// progress can be evaluated at its last finished epoch).
+pub fn load_model_or_checkpoint(path: &std::path::Path) -> anyhow::Result<TrainedModel> {
+    match TrainedModel::load(path) {
+        Ok(m) => Ok(m),
+        Err(model_err) => match crate::train::checkpoint::Checkpoint::load(path) {
+            Ok(c) => Ok(c.trained),
+            Err(_) => Err(model_err).with_context(|| format!("loading model {}", path.display())),
+        },
+    }
+}
+
 /// Runs `fivebar evaluate`.
 pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
-    let mut model = TrainedModel::load(&args.model)
-        .with_context(|| format!("loading model {}", args.model.display()))?;
+    let mut model = load_model_or_checkpoint(&args.model)?;
     let ds = super::train::read_dataset(&args.data, "test.safetensors")?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
