@@ -10,11 +10,19 @@ use fivebar::robot::profile::Profile;
 fn bench(c: &mut Criterion) {
     let profile = Profile::paper();
     // 10 training positions spread over the grid x 10 trials.
-    let positions: Vec<(f64, f64)> = Grid::Train.positions_mm().into_iter().step_by(15).take(10).collect();
+    let positions: Vec<(f64, f64)> = Grid::Train
+        .positions_mm()
+        .into_iter()
+        .step_by(15)
+        .take(10)
+        .collect();
     let mut g = c.benchmark_group("simulate");
     g.sample_size(10);
     g.bench_function("100 paper trials", |b| {
-        b.iter(|| simulate_positions(&profile, &positions, DatasetKind::Train, 10, 1, None).map(|d| d.trials.len()))
+        b.iter(|| {
+            simulate_positions(&profile, &positions, DatasetKind::Train, 10, 1, None)
+                .map(|d| d.trials.len())
+        })
     });
     g.finish();
 }

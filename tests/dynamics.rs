@@ -73,7 +73,10 @@ fn kinetic_energy_is_conserved_without_friction_and_torque() {
         pl.rk4_step(&mut x, H).unwrap();
         worst = worst.max((total_energy(&pl, &x) - e0).abs() / e0);
     }
-    assert!(worst < 1e-8, "relative energy drift with payload {worst:e} over 1 s");
+    assert!(
+        worst < 1e-8,
+        "relative energy drift with payload {worst:e} over 1 s"
+    );
 }
 
 #[test]
@@ -91,7 +94,10 @@ fn constant_torque_conserves_ke_minus_work_potential() {
         worst = worst.max((h_of(&x) - h0).abs());
     }
     let ke = pl.energy(&x).unwrap().kinetic;
-    assert!(ke > 0.01, "the torque should have accelerated the robot, KE = {ke}");
+    assert!(
+        ke > 0.01,
+        "the torque should have accelerated the robot, KE = {ke}"
+    );
     assert!(worst / ke < 1e-8, "H drift {worst:e} J against KE {ke} J");
 }
 
@@ -109,7 +115,10 @@ fn friction_work_balance_holds_and_friction_never_adds_energy() {
         let (q, qd) = ([x[0], x[1]], [x[2], x[3]]);
         let tau = pl.drive.torques(q);
         let tf = pl.friction.torques(qd);
-        (qd[0] * (tau[0] - tf[0]) + qd[1] * (tau[1] - tf[1]), -(qd[0] * tf[0] + qd[1] * tf[1]))
+        (
+            qd[0] * (tau[0] - tf[0]) + qd[1] * (tau[1] - tf[1]),
+            -(qd[0] * tf[0] + qd[1] * tf[1]),
+        )
     };
     let ke0 = pl.energy(&x).unwrap().kinetic;
     let mut work = 0.0;
@@ -137,9 +146,19 @@ fn friction_work_balance_holds_and_friction_never_adds_energy() {
         ke_prev = ke;
     }
     let ke = pl.energy(&x).unwrap().kinetic;
-    assert!(friction_work < -0.01, "friction must have dissipated energy: {friction_work} J");
-    assert!(((ke - ke0) - work).abs() < 1e-9 * (1.0 + work.abs()), "KE change {} vs work {work}", ke - ke0);
-    assert!(worst < 1e-6, "local work balance off by {worst:e} (relative)");
+    assert!(
+        friction_work < -0.01,
+        "friction must have dissipated energy: {friction_work} J"
+    );
+    assert!(
+        ((ke - ke0) - work).abs() < 1e-9 * (1.0 + work.abs()),
+        "KE change {} vs work {work}",
+        ke - ke0
+    );
+    assert!(
+        worst < 1e-6,
+        "local work balance off by {worst:e} (relative)"
+    );
 }
 
 #[test]
@@ -162,7 +181,11 @@ fn pure_y_motion_at_x0_by_symmetry() {
         worst = worst.max(t.p[0].abs()).max(t.pd[0].abs()).max(x[4].abs());
     }
     let y1 = pl.mechanism.terms([x[0], x[1]], [0.0; 2]).unwrap().p[1];
-    assert!(y1 - y0 > 0.005, "the robot should move up by several mm: dy = {} m", y1 - y0);
+    assert!(
+        y1 - y0 > 0.005,
+        "the robot should move up by several mm: dy = {} m",
+        y1 - y0
+    );
     assert!(worst < 1e-12, "x, xdot or payload x left zero: {worst:e}");
 }
 
@@ -190,13 +213,16 @@ type Z = [f64; 12];
 
 fn solve6(mut a: [[f64; 7]; 6]) -> [f64; 6] {
     for c in 0..6 {
-        let piv = (c..6).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs())).unwrap();
+        let piv = (c..6)
+            .max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))
+            .unwrap();
         a.swap(c, piv);
         for r in 0..6 {
             if r != c {
                 let f = a[r][c] / a[c][c];
-                for k in c..7 {
-                    a[r][k] -= f * a[c][k];
+                let pivot_row = a[c];
+                for (x, pv) in a[r][c..].iter_mut().zip(&pivot_row[c..]) {
+                    *x -= f * pv;
                 }
             }
         }
@@ -212,7 +238,10 @@ impl Lagrange {
         Lagrange {
             g,
             mp: b.proximal_mass_kg,
-            rp: [b.proximal_com_fraction * g.l1, b.proximal_com_fraction * g.l4],
+            rp: [
+                b.proximal_com_fraction * g.l1,
+                b.proximal_com_fraction * g.l4,
+            ],
             ip: b.proximal_inertia_kg_m2,
             md: b.distal_mass_kg,
             rd: [b.distal_com_fraction * g.l2, b.distal_com_fraction * g.l3],
@@ -370,7 +399,10 @@ fn joint_coordinate_lagrange_formulation_agrees() {
         worst = worst.max((a[0] - b[0]).hypot(a[1] - b[1]));
         travelled = travelled.max((a[0] - p0[0]).hypot(a[1] - p0[1]));
     }
-    assert!(travelled > 0.005, "platform should travel several mm, got {travelled} m");
+    assert!(
+        travelled > 0.005,
+        "platform should travel several mm, got {travelled} m"
+    );
     assert!(worst < 1e-9, "formulations differ by {worst:e} m");
 }
 
@@ -379,17 +411,37 @@ fn rk4_step_is_stable_for_the_friction_stiffness_with_the_profile_substeps() {
     let p = Profile::paper();
     // Worst case over trials: Coulomb scaled by 1 + 5 sigma on both joints.
     let scale = 1.0 + 5.0 * p.friction.coulomb_sigma;
-    let pl = plant(&p, Drive::constant([0.0; 2]), Friction::from_profile(&p, [scale, scale]));
+    let pl = plant(
+        &p,
+        Drive::constant([0.0; 2]),
+        Friction::from_profile(&p, [scale, scale]),
+    );
     let h = 1.0 / p.trial.integration_rate_hz;
     let mut worst: f64 = 0.0;
-    for (x, y) in Grid::Train.positions_mm().into_iter().chain(Grid::Test.positions_mm()) {
-        let j = kinematics::inverse(&pl.mechanism.geometry, [x * 1e-3, y * 1e-3], WorkingMode::ELBOWS_OUT).unwrap();
+    for (x, y) in Grid::Train
+        .positions_mm()
+        .into_iter()
+        .chain(Grid::Test.positions_mm())
+    {
+        let j = kinematics::inverse(
+            &pl.mechanism.geometry,
+            [x * 1e-3, y * 1e-3],
+            WorkingMode::ELBOWS_OUT,
+        )
+        .unwrap();
         worst = worst.max(pl.friction_stiffness(j.actuated()).unwrap());
     }
     // RK4's stability interval on the negative real axis ends at -2.785.
-    assert!(worst * h > 2.785, "a single RK4 step at 10 kHz would be stable ({}); substeps unnecessary", worst * h);
+    assert!(
+        worst * h > 2.785,
+        "a single RK4 step at 10 kHz would be stable ({}); substeps unnecessary",
+        worst * h
+    );
     let margin = worst * h / p.trial.substeps as f64;
-    assert!(margin < 2.785 / 2.0, "lambda h per substep = {margin}: RK4 unstable or without margin");
+    assert!(
+        margin < 2.785 / 2.0,
+        "lambda h per substep = {margin}: RK4 unstable or without margin"
+    );
 }
 
 #[test]
@@ -404,7 +456,11 @@ fn force_sensor_statistics_match_the_profile() {
         let r = s.sample(truth, &mut rng);
         for k in 0..2 {
             let code = r[k] / s.step;
-            assert!((code - code.round()).abs() < 1e-9, "{} is not on the ADC grid", r[k]);
+            assert!(
+                (code - code.round()).abs() < 1e-9,
+                "{} is not on the ADC grid",
+                r[k]
+            );
             sum[k] += r[k] - truth[k];
             sum2[k] += (r[k] - truth[k]) * (r[k] - truth[k]);
         }
@@ -413,13 +469,21 @@ fn force_sensor_statistics_match_the_profile() {
     for k in 0..2 {
         let mean = sum[k] / n as f64;
         let rms = (sum2[k] / n as f64 - mean * mean).sqrt();
-        assert!((rms - 0.02).abs() < 0.002, "axis {k}: noise RMS {rms} N, profile 0.02 N");
+        assert!(
+            (rms - 0.02).abs() < 0.002,
+            "axis {k}: noise RMS {rms} N, profile 0.02 N"
+        );
         assert!(mean.abs() < 0.001, "axis {k}: mean error {mean} N");
     }
     // The per-trial bias is N(0, 0.01 N).
-    let b: Vec<f64> = (0..4000).flat_map(|_| ForceSensor::draw_bias(&p, &mut rng)).collect();
+    let b: Vec<f64> = (0..4000)
+        .flat_map(|_| ForceSensor::draw_bias(&p, &mut rng))
+        .collect();
     let rms = (b.iter().map(|v| v * v).sum::<f64>() / b.len() as f64).sqrt();
-    assert!((rms - 0.01).abs() < 0.001, "bias RMS {rms} N, profile 0.01 N");
+    assert!(
+        (rms - 0.01).abs() < 0.001,
+        "bias RMS {rms} N, profile 0.01 N"
+    );
     // Encoders: zero at the start, multiples of 2 pi / 2^20 / 10 at the link.
     let e = Encoder::from_profile(&p);
     assert_eq!(e.reading(-1.234, -1.234), 0.0);
@@ -442,6 +506,9 @@ fn a_resting_trial_records_only_sensor_noise_and_bias() {
         assert!((rms - 0.02).abs() < 0.002, "noise RMS {rms} N at rest");
         assert!(mean.abs() < 0.05, "bias {mean} N is far beyond 5 sigma");
     }
-    assert!(t.enc1.iter().chain(&t.enc2).all(|&v| v == 0.0), "encoders moved at rest");
+    assert!(
+        t.enc1.iter().chain(&t.enc2).all(|&v| v == 0.0),
+        "encoders moved at rest"
+    );
     assert!((t.x[499] - t.x[0]).abs() < 1e-9 && (t.y[499] - t.y[0]).abs() < 1e-9);
 }

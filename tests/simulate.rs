@@ -4,7 +4,9 @@
 
 use fivebar::data::csv::{parse_csv, trial_to_csv, trials_to_csv, CsvError};
 use fivebar::data::store::{Dataset, DatasetKind};
-use fivebar::robot::experiment::{simulate_dataset, simulate_positions, simulate_trial, summarize, Grid};
+use fivebar::robot::experiment::{
+    simulate_dataset, simulate_positions, simulate_trial, summarize, Grid,
+};
 use fivebar::robot::profile::Profile;
 use std::path::Path;
 
@@ -24,11 +26,16 @@ fn a_trial_regenerated_alone_equals_its_copy_in_the_set() {
     assert_eq!(ds.trials.len(), 6);
     assert_eq!(ds.trials[0].len(), 40);
     let alone = simulate_trial(&p, 2, 1, POSITIONS[2], 11).unwrap();
-    assert!(ds.trials[5] == alone, "trial regenerated alone differs from its copy in the set");
+    assert!(
+        ds.trials[5] == alone,
+        "trial regenerated alone differs from its copy in the set"
+    );
     assert_eq!((alone.meta.position_index, alone.meta.trial_index), (2, 1));
     // Different trials at one position differ (their own random draws).
     assert_ne!(ds.trials[0].fx, ds.trials[1].fx);
-    assert!((ds.trials[0].meta.start_x_mm - 0.0).abs() < 0.5 && ds.trials[0].meta.start_x_mm != 0.0);
+    assert!(
+        (ds.trials[0].meta.start_x_mm - 0.0).abs() < 0.5 && ds.trials[0].meta.start_x_mm != 0.0
+    );
 }
 
 #[test]
@@ -43,7 +50,10 @@ fn the_same_bits_with_one_and_two_threads() {
     };
     let (a, b) = (run(1), run(2));
     assert!(a == b, "data sets differ between 1 and 2 threads");
-    assert!(a.to_bytes().unwrap() == b.to_bytes().unwrap(), "files differ between 1 and 2 threads");
+    assert!(
+        a.to_bytes().unwrap() == b.to_bytes().unwrap(),
+        "files differ between 1 and 2 threads"
+    );
 }
 
 #[test]
@@ -70,7 +80,12 @@ fn the_watchdog_stops_trials_near_singularities() {
     let mut p = short();
     p.watchdog.min_parallel_sin = 0.9999;
     let t = simulate_trial(&p, 0, 0, (60.0, -300.0), 1).unwrap();
-    assert!(t.meta.stopped && t.is_empty(), "stopped {} with {} samples", t.meta.stopped, t.len());
+    assert!(
+        t.meta.stopped && t.is_empty(),
+        "stopped {} with {} samples",
+        t.meta.stopped,
+        t.len()
+    );
     // A strong torque drives the robot into the margin during the trial: the trial
     // is cut there, with the samples so far.
     let mut p = Profile::paper();
@@ -89,7 +104,10 @@ fn dataset_file_round_trip() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("train.safetensors");
     ds.write(&path).unwrap();
-    assert!(Dataset::read(&path).unwrap() == ds, "data set changed on the way through the file");
+    assert!(
+        Dataset::read(&path).unwrap() == ds,
+        "data set changed on the way through the file"
+    );
     std::fs::write(&path, b"not a data set").unwrap();
     let e = Dataset::read(&path).unwrap_err().to_string();
     assert!(e.contains("train.safetensors"), "{e}");
@@ -100,11 +118,21 @@ fn csv_export_import_round_trip() {
     let ds = simulate_positions(&short(), &POSITIONS, DatasetKind::Train, 1, 2, None).unwrap();
     let f = Path::new("t.csv");
     let one = parse_csv(&trial_to_csv(&ds.trials[1]), f).unwrap();
-    assert!(one == vec![ds.trials[1].clone()], "single-trial CSV round trip changed the trial");
+    assert!(
+        one == vec![ds.trials[1].clone()],
+        "single-trial CSV round trip changed the trial"
+    );
     let all = parse_csv(&trials_to_csv(&ds.trials), f).unwrap();
-    assert!(all == ds.trials, "multi-trial CSV round trip changed the trials");
+    assert!(
+        all == ds.trials,
+        "multi-trial CSV round trip changed the trials"
+    );
     // Without metadata comments (a real robot log), the start is the first sample.
-    let text: String = trial_to_csv(&ds.trials[0]).lines().filter(|l| !l.starts_with('#')).map(|l| format!("{l}\n")).collect();
+    let text: String = trial_to_csv(&ds.trials[0])
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| format!("{l}\n"))
+        .collect();
     let t = &parse_csv(&text, f).unwrap()[0];
     assert_eq!(t.fx, ds.trials[0].fx);
     assert_eq!(t.meta.start_x_mm, ds.trials[0].x[0]);
@@ -116,16 +144,50 @@ fn malformed_csv_names_file_line_and_column() {
     let header = "time,tau1,tau4,Fx,Fy,enc1,enc2,x,y";
     let ok_row = "0,-0.9,0.9,0.1,0.2,0,0,10,-300";
     let e = parse_csv("time,tau1,tau4,Fx,enc1,enc2,x,y\n0,0,0,0,0,0,0,0\n", f).unwrap_err();
-    assert!(matches!(&e, CsvError::MissingColumn { line: 1, column, .. } if column == "Fy"), "{e}");
+    assert!(
+        matches!(&e, CsvError::MissingColumn { line: 1, column, .. } if column == "Fy"),
+        "{e}"
+    );
     assert!(e.to_string().contains("logs/run7.csv"));
-    let e = parse_csv(&format!("{header}\n{ok_row}\n0.001,-0.9,0.9,abc,0.2,0,0,10,-300\n"), f).unwrap_err();
-    assert!(matches!(&e, CsvError::NotNumeric { line: 3, column, .. } if column == "Fx"), "{e}");
-    let e = parse_csv(&format!("{header}\n{ok_row}\n0,-0.9,0.9,0.1,0.2,0,0,10,-300\n"), f).unwrap_err();
-    assert!(matches!(&e, CsvError::TimeNotIncreasing { line: 3, column, .. } if column == "time"), "{e}");
-    let e = parse_csv(&format!("{header}\n{ok_row}\n0.001,-0.9,0.9,0.1,0.2,NaN,0,10,-300\n"), f).unwrap_err();
-    assert!(matches!(&e, CsvError::NonFinite { line: 3, column, .. } if column == "enc1"), "{e}");
+    let e = parse_csv(
+        &format!("{header}\n{ok_row}\n0.001,-0.9,0.9,abc,0.2,0,0,10,-300\n"),
+        f,
+    )
+    .unwrap_err();
+    assert!(
+        matches!(&e, CsvError::NotNumeric { line: 3, column, .. } if column == "Fx"),
+        "{e}"
+    );
+    let e = parse_csv(
+        &format!("{header}\n{ok_row}\n0,-0.9,0.9,0.1,0.2,0,0,10,-300\n"),
+        f,
+    )
+    .unwrap_err();
+    assert!(
+        matches!(&e, CsvError::TimeNotIncreasing { line: 3, column, .. } if column == "time"),
+        "{e}"
+    );
+    let e = parse_csv(
+        &format!("{header}\n{ok_row}\n0.001,-0.9,0.9,0.1,0.2,NaN,0,10,-300\n"),
+        f,
+    )
+    .unwrap_err();
+    assert!(
+        matches!(&e, CsvError::NonFinite { line: 3, column, .. } if column == "enc1"),
+        "{e}"
+    );
     let e = parse_csv(&format!("{header}\n{ok_row}\n0.001,-0.9\n"), f).unwrap_err();
-    assert!(matches!(&e, CsvError::RowLength { line: 3, got: 2, .. }), "{e}");
+    assert!(
+        matches!(
+            &e,
+            CsvError::RowLength {
+                line: 3,
+                got: 2,
+                ..
+            }
+        ),
+        "{e}"
+    );
     let msg = e.to_string();
     assert!(msg.starts_with("logs/run7.csv:3"), "{msg}");
 }
@@ -137,7 +199,11 @@ fn substeps_only_in_the_stiff_region_change_nothing_measurable() {
     let p = Profile::paper();
     let mut always = p.clone();
     always.trial.substep_below_speed_rad_s = f64::INFINITY;
-    for (pos, k) in [((-100.0, -300.0), 0), ((0.0, -300.0), 0), ((160.0, -360.0), 1)] {
+    for (pos, k) in [
+        ((-100.0, -300.0), 0),
+        ((0.0, -300.0), 0),
+        ((160.0, -360.0), 1),
+    ] {
         let a = simulate_trial(&p, 0, k, pos, 3).unwrap();
         let b = simulate_trial(&always, 0, k, pos, 3).unwrap();
         let l = a.len() - 1;

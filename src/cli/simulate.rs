@@ -11,8 +11,10 @@ use std::path::{Path, PathBuf};
 
 /// Arguments of `fivebar simulate`.
 #[derive(clap::Args, Debug)]
-#[command(after_help = "Example: fivebar simulate --out data/paper --seed 1 --train-trials 50 --test-trials 1\n\
-The training set uses --seed, the test set --seed + 1, so the two never share random draws.")]
+#[command(
+    after_help = "Example: fivebar simulate --out data/paper --seed 1 --train-trials 50 --test-trials 1\n\
+The training set uses --seed, the test set --seed + 1, so the two never share random draws."
+)]
 pub struct SimulateArgs {
     /// Simulator profile (TOML); default: the built-in paper profile.
     #[arg(long)]
@@ -36,7 +38,9 @@ pub struct SimulateArgs {
 
 fn load_profile(path: &Option<PathBuf>) -> anyhow::Result<Profile> {
     match path {
-        Some(p) => Profile::from_toml_file(p).with_context(|| format!("reading profile {}", p.display())),
+        Some(p) => {
+            Profile::from_toml_file(p).with_context(|| format!("reading profile {}", p.display()))
+        }
         None => Ok(Profile::paper()),
     }
 }
@@ -58,16 +62,25 @@ fn print_summary(name: &str, s: &Summary) {
     );
 }
 
-fn simulate_with_bar(profile: &Profile, grid: Grid, trials: usize, seed: u64, label: &str) -> anyhow::Result<Dataset> {
+fn simulate_with_bar(
+    profile: &Profile,
+    grid: Grid,
+    trials: usize,
+    seed: u64,
+    label: &str,
+) -> anyhow::Result<Dataset> {
     let total = grid.positions_mm().len() * trials;
     let bar = indicatif::ProgressBar::new(total as u64);
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{msg:>6} [{elapsed_precise}] {wide_bar} {pos}/{len} trials (eta {eta})")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        indicatif::ProgressStyle::with_template(
+            "{msg:>6} [{elapsed_precise}] {wide_bar} {pos}/{len} trials (eta {eta})",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     bar.set_message(label.to_string());
     let progress = |done: usize, _total: usize| bar.set_position(done as u64);
-    let ds = simulate_dataset(profile, grid, trials, seed, Some(&progress)).with_context(|| format!("simulating the {label} set"))?;
+    let ds = simulate_dataset(profile, grid, trials, seed, Some(&progress))
+        .with_context(|| format!("simulating the {label} set"))?;
     bar.finish();
     Ok(ds)
 }
@@ -75,17 +88,28 @@ fn simulate_with_bar(profile: &Profile, grid: Grid, trials: usize, seed: u64, la
 /// Runs `fivebar simulate`.
 pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let profile = load_profile(&args.profile)?;
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
     let start = std::time::Instant::now();
     let train = simulate_with_bar(&profile, Grid::Train, args.train_trials, args.seed, "train")?;
-    let test = simulate_with_bar(&profile, Grid::Test, args.test_trials, args.seed.wrapping_add(1), "test")?;
+    let test = simulate_with_bar(
+        &profile,
+        Grid::Test,
+        args.test_trials,
+        args.seed.wrapping_add(1),
+        "test",
+    )?;
     let elapsed = start.elapsed().as_secs_f64();
     for (ds, name) in [(&train, "train"), (&test, "test")] {
         let path = args.out.join(format!("{name}.safetensors"));
-        ds.write(&path).with_context(|| format!("writing {}", path.display()))?;
+        ds.write(&path)
+            .with_context(|| format!("writing {}", path.display()))?;
         println!("wrote {}", path.display());
     }
-    println!("simulated {} trials in {elapsed:.1} s", train.trials.len() + test.trials.len());
+    println!(
+        "simulated {} trials in {elapsed:.1} s",
+        train.trials.len() + test.trials.len()
+    );
     print_summary("train", &summarize(&train));
     print_summary("test", &summarize(&test));
     if args.figures {
@@ -100,8 +124,10 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
 
 /// Arguments of `fivebar export-csv`.
 #[derive(clap::Args, Debug)]
-#[command(after_help = "Example: fivebar export-csv --data data/paper/test.safetensors --out data/test-csv\n\
-Writes one file per trial (trial_PPPP_TTT.csv), or with --single-file one trials.csv with a trial column.")]
+#[command(
+    after_help = "Example: fivebar export-csv --data data/paper/test.safetensors --out data/test-csv\n\
+Writes one file per trial (trial_PPPP_TTT.csv), or with --single-file one trials.csv with a trial column."
+)]
 pub struct ExportCsvArgs {
     /// Data set (safetensors) to export.
     #[arg(long)]
@@ -116,28 +142,40 @@ pub struct ExportCsvArgs {
 
 /// Runs `fivebar export-csv`.
 pub fn run_export_csv(args: ExportCsvArgs) -> anyhow::Result<()> {
-    let ds = Dataset::read(&args.data).with_context(|| format!("reading {}", args.data.display()))?;
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let ds =
+        Dataset::read(&args.data).with_context(|| format!("reading {}", args.data.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
     let write = |path: &Path, text: String| {
-        crate::fsio::write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
+        crate::fsio::write_atomic(path, text.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))
     };
     if args.single_file {
         write(&args.out.join("trials.csv"), trials_to_csv(&ds.trials))?;
     } else {
         for t in &ds.trials {
-            let name = format!("trial_{:04}_{:03}.csv", t.meta.position_index, t.meta.trial_index);
+            let name = format!(
+                "trial_{:04}_{:03}.csv",
+                t.meta.position_index, t.meta.trial_index
+            );
             write(&args.out.join(name), trial_to_csv(t))?;
         }
     }
-    println!("exported {} trials to {}", ds.trials.len(), args.out.display());
+    println!(
+        "exported {} trials to {}",
+        ds.trials.len(),
+        args.out.display()
+    );
     Ok(())
 }
 
 /// Arguments of `fivebar import`.
 #[derive(clap::Args, Debug)]
-#[command(after_help = "Example: fivebar import logs/*.csv --out data/robot.safetensors\n\
+#[command(
+    after_help = "Example: fivebar import logs/*.csv --out data/robot.safetensors\n\
 Columns: time,tau1,tau4,Fx,Fy,enc1,enc2,x,y (s, N m, N m, N, N, rad, rad, mm, mm), optional trial column.\n\
-A directory argument imports every *.csv in it (sorted by name).")]
+A directory argument imports every *.csv in it (sorted by name)."
+)]
 pub struct ImportArgs {
     /// CSV files or directories of CSV files.
     #[arg(required = true)]
@@ -170,15 +208,28 @@ pub fn run_import(args: ImportArgs) -> anyhow::Result<()> {
     for f in &files {
         trials.extend(read_csv_file(f)?);
     }
-    let ds = Dataset { kind: DatasetKind::Imported, profile: None, seed: 0, trials };
-    ds.write(&args.out).with_context(|| format!("writing {}", args.out.display()))?;
-    println!("imported {} trials from {} files into {}", ds.trials.len(), files.len(), args.out.display());
+    let ds = Dataset {
+        kind: DatasetKind::Imported,
+        profile: None,
+        seed: 0,
+        trials,
+    };
+    ds.write(&args.out)
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    println!(
+        "imported {} trials from {} files into {}",
+        ds.trials.len(),
+        files.len(),
+        args.out.display()
+    );
     Ok(())
 }
 
 /// Arguments of `fivebar plot-trials`.
 #[derive(clap::Args, Debug)]
-#[command(after_help = "Example: fivebar plot-trials --data data/paper/train.safetensors --out trials.png --trials 0,400,3750")]
+#[command(
+    after_help = "Example: fivebar plot-trials --data data/paper/train.safetensors --out trials.png --trials 0,400,3750"
+)]
 pub struct PlotTrialsArgs {
     /// Data set (safetensors).
     #[arg(long)]
@@ -193,9 +244,15 @@ pub struct PlotTrialsArgs {
 
 /// Runs `fivebar plot-trials`.
 pub fn run_plot_trials(args: PlotTrialsArgs) -> anyhow::Result<()> {
-    let ds = Dataset::read(&args.data).with_context(|| format!("reading {}", args.data.display()))?;
-    let picks = if args.trials.is_empty() { crate::robot::trial_figures::default_picks(&ds) } else { args.trials };
-    crate::robot::trial_figures::plot_trials(&ds, &picks, &args.out).with_context(|| format!("drawing {}", args.out.display()))?;
+    let ds =
+        Dataset::read(&args.data).with_context(|| format!("reading {}", args.data.display()))?;
+    let picks = if args.trials.is_empty() {
+        crate::robot::trial_figures::default_picks(&ds)
+    } else {
+        args.trials
+    };
+    crate::robot::trial_figures::plot_trials(&ds, &picks, &args.out)
+        .with_context(|| format!("drawing {}", args.out.display()))?;
     println!("wrote {}", args.out.display());
     Ok(())
 }

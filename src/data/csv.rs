@@ -29,22 +29,51 @@ pub enum CsvError {
     Empty { file: PathBuf },
     /// A required column is missing from the header.
     #[error("{file}:{line}: missing column {column:?} in the header")]
-    MissingColumn { file: PathBuf, line: usize, column: String },
+    MissingColumn {
+        file: PathBuf,
+        line: usize,
+        column: String,
+    },
     /// A row has a different number of cells than the header.
     #[error("{file}:{line}: {got} cells, the header has {expected}")]
-    RowLength { file: PathBuf, line: usize, got: usize, expected: usize },
+    RowLength {
+        file: PathBuf,
+        line: usize,
+        got: usize,
+        expected: usize,
+    },
     /// A cell is not a number.
     #[error("{file}:{line}: column {column:?}: {cell:?} is not a number")]
-    NotNumeric { file: PathBuf, line: usize, column: String, cell: String },
+    NotNumeric {
+        file: PathBuf,
+        line: usize,
+        column: String,
+        cell: String,
+    },
     /// A cell is NaN or infinite.
     #[error("{file}:{line}: column {column:?}: {cell:?} is not finite")]
-    NonFinite { file: PathBuf, line: usize, column: String, cell: String },
+    NonFinite {
+        file: PathBuf,
+        line: usize,
+        column: String,
+        cell: String,
+    },
     /// Time does not increase within a trial.
     #[error("{file}:{line}: column \"time\": {value} s does not increase after {previous} s")]
-    TimeNotIncreasing { file: PathBuf, line: usize, column: String, previous: f64, value: f64 },
+    TimeNotIncreasing {
+        file: PathBuf,
+        line: usize,
+        column: String,
+        previous: f64,
+        value: f64,
+    },
     /// A `fivebar-meta` comment is malformed.
     #[error("{file}:{line}: bad fivebar-meta comment: {message}")]
-    BadMeta { file: PathBuf, line: usize, message: String },
+    BadMeta {
+        file: PathBuf,
+        line: usize,
+        message: String,
+    },
 }
 
 fn push_row(out: &mut String, trial: Option<usize>, t: &RawTrial, i: usize) {
@@ -111,8 +140,12 @@ pub fn parse_csv(text: &str, file: &Path) -> Result<Vec<RawTrial>, CsvError> {
         }
         if let Some(rest) = l.strip_prefix('#') {
             if let Some(json) = l.strip_prefix(META_PREFIX.trim_end()) {
-                let m: TrialMeta = serde_json::from_str(json.trim())
-                    .map_err(|e| CsvError::BadMeta { file: file_buf(), line, message: e.to_string() })?;
+                let m: TrialMeta =
+                    serde_json::from_str(json.trim()).map_err(|e| CsvError::BadMeta {
+                        file: file_buf(),
+                        line,
+                        message: e.to_string(),
+                    })?;
                 metas.push(m);
             }
             let _ = rest;
@@ -122,10 +155,12 @@ pub fn parse_csv(text: &str, file: &Path) -> Result<Vec<RawTrial>, CsvError> {
         let Some((_, names)) = &header else {
             let names: Vec<String> = cells.iter().map(|c| c.to_string()).collect();
             for (k, want) in SIGNALS.iter().enumerate() {
-                cols[k] = names.iter().position(|n| n == want).ok_or_else(|| CsvError::MissingColumn {
-                    file: file_buf(),
-                    line,
-                    column: want.to_string(),
+                cols[k] = names.iter().position(|n| n == want).ok_or_else(|| {
+                    CsvError::MissingColumn {
+                        file: file_buf(),
+                        line,
+                        column: want.to_string(),
+                    }
                 })?;
             }
             trial_col = names.iter().position(|n| n == "trial");
@@ -133,7 +168,12 @@ pub fn parse_csv(text: &str, file: &Path) -> Result<Vec<RawTrial>, CsvError> {
             continue;
         };
         if cells.len() != names.len() {
-            return Err(CsvError::RowLength { file: file_buf(), line, got: cells.len(), expected: names.len() });
+            return Err(CsvError::RowLength {
+                file: file_buf(),
+                line,
+                got: cells.len(),
+                expected: names.len(),
+            });
         }
         let id = trial_col.map(|c| cells[c].to_string()).unwrap_or_default();
         if current_id.as_deref() != Some(id.as_str()) {
@@ -159,7 +199,9 @@ pub fn parse_csv(text: &str, file: &Path) -> Result<Vec<RawTrial>, CsvError> {
             }
             v[k] = x;
         }
-        let t = trials.last_mut().ok_or_else(|| CsvError::Empty { file: file_buf() })?;
+        let t = trials
+            .last_mut()
+            .ok_or_else(|| CsvError::Empty { file: file_buf() })?;
         if let Some(&prev) = t.time.last() {
             if v[0] <= prev {
                 return Err(CsvError::TimeNotIncreasing {
@@ -171,9 +213,19 @@ pub fn parse_csv(text: &str, file: &Path) -> Result<Vec<RawTrial>, CsvError> {
                 });
             }
         }
-        for (sig, x) in [&mut t.time, &mut t.tau1, &mut t.tau4, &mut t.fx, &mut t.fy, &mut t.enc1, &mut t.enc2, &mut t.x, &mut t.y]
-            .into_iter()
-            .zip(v)
+        for (sig, x) in [
+            &mut t.time,
+            &mut t.tau1,
+            &mut t.tau4,
+            &mut t.fx,
+            &mut t.fy,
+            &mut t.enc1,
+            &mut t.enc2,
+            &mut t.x,
+            &mut t.y,
+        ]
+        .into_iter()
+        .zip(v)
         {
             sig.push(x);
         }
@@ -186,7 +238,10 @@ pub fn parse_csv(text: &str, file: &Path) -> Result<Vec<RawTrial>, CsvError> {
         t.meta = if use_meta {
             metas[k].clone()
         } else {
-            let (x0, y0) = (t.x.first().copied().unwrap_or(0.0), t.y.first().copied().unwrap_or(0.0));
+            let (x0, y0) = (
+                t.x.first().copied().unwrap_or(0.0),
+                t.y.first().copied().unwrap_or(0.0),
+            );
             TrialMeta {
                 position_index: k,
                 trial_index: 0,
@@ -217,6 +272,9 @@ mod tests {
     fn header_only_and_empty_files() {
         let f = Path::new("a.csv");
         assert!(parse_csv(&SIGNALS.join(","), f).unwrap().is_empty());
-        assert!(matches!(parse_csv("# just a comment\n", f), Err(CsvError::Empty { .. })));
+        assert!(matches!(
+            parse_csv("# just a comment\n", f),
+            Err(CsvError::Empty { .. })
+        ));
     }
 }

@@ -84,7 +84,12 @@ pub enum DataError {
     Format { path: PathBuf, message: String },
     /// A trial's signals have different lengths.
     #[error("trial {index}: signal {signal} has {got} samples, time has {expected}")]
-    Ragged { index: usize, signal: &'static str, got: usize, expected: usize },
+    Ragged {
+        index: usize,
+        signal: &'static str,
+        got: usize,
+        expected: usize,
+    },
 }
 
 fn f64_bytes(v: &[f64]) -> Vec<u8> {
@@ -103,7 +108,12 @@ impl Dataset {
             let n = t.len();
             for (signal, s) in SIGNALS.iter().zip(t.signals()) {
                 if s.len() != n {
-                    return Err(DataError::Ragged { index, signal, got: s.len(), expected: n });
+                    return Err(DataError::Ragged {
+                        index,
+                        signal,
+                        got: s.len(),
+                        expected: n,
+                    });
                 }
             }
         }
@@ -133,9 +143,14 @@ impl Dataset {
         if let Some(p) = &self.profile {
             md.insert("profile".into(), s(p));
         }
-        md.insert("signals".into(), s(&serde_json::to_string(&SIGNALS).unwrap_or_default()));
-        let trials_json = serde_json::to_string(&metas)
-            .map_err(|e| DataError::Format { path: PathBuf::new(), message: format!("trial metadata: {e}") })?;
+        md.insert(
+            "signals".into(),
+            s(&serde_json::to_string(&SIGNALS).unwrap_or_default()),
+        );
+        let trials_json = serde_json::to_string(&metas).map_err(|e| DataError::Format {
+            path: PathBuf::new(),
+            message: format!("trial metadata: {e}"),
+        })?;
         md.insert("trials".into(), serde_json::Value::String(trials_json));
         let mut header = serde_json::Map::new();
         header.insert("__metadata__".into(), serde_json::Value::Object(md));
@@ -149,9 +164,15 @@ impl Dataset {
         for (name, bytes) in SIGNALS.iter().zip(&columns) {
             header.insert(name.to_string(), entry("F64", total, bytes.len()));
         }
-        header.insert("offsets".into(), entry("I64", offsets.len(), offset_bytes.len()));
+        header.insert(
+            "offsets".into(),
+            entry("I64", offsets.len(), offset_bytes.len()),
+        );
         let mut head = serde_json::to_string(&serde_json::Value::Object(header))
-            .map_err(|e| DataError::Format { path: PathBuf::new(), message: format!("header: {e}") })?
+            .map_err(|e| DataError::Format {
+                path: PathBuf::new(),
+                message: format!("header: {e}"),
+            })?
             .into_bytes();
         // safetensors pads the header with spaces to a multiple of 8 bytes.
         while head.len() % 8 != 0 {
@@ -182,28 +203,55 @@ impl Dataset {
 
     /// Parses safetensors bytes (errors carry an empty path; [`Dataset::read`] fills it).
     pub fn from_bytes(bytes: &[u8]) -> Result<Dataset, DataError> {
-        let fmt = |message: String| DataError::Format { path: PathBuf::new(), message };
-        let st = SafeTensors::deserialize(bytes)
-            .map_err(|e| DataError::Safetensors { path: PathBuf::new(), message: e.to_string() })?;
-        let (_, header) = SafeTensors::read_metadata(bytes)
-            .map_err(|e| DataError::Safetensors { path: PathBuf::new(), message: e.to_string() })?;
+        let fmt = |message: String| DataError::Format {
+            path: PathBuf::new(),
+            message,
+        };
+        let st = SafeTensors::deserialize(bytes).map_err(|e| DataError::Safetensors {
+            path: PathBuf::new(),
+            message: e.to_string(),
+        })?;
+        let (_, header) =
+            SafeTensors::read_metadata(bytes).map_err(|e| DataError::Safetensors {
+                path: PathBuf::new(),
+                message: e.to_string(),
+            })?;
         let md = header.metadata().clone().unwrap_or_default();
-        let get = |k: &str| md.get(k).ok_or_else(|| fmt(format!("metadata key {k:?} missing")));
+        let get = |k: &str| {
+            md.get(k)
+                .ok_or_else(|| fmt(format!("metadata key {k:?} missing")))
+        };
         if get("format")? != FORMAT {
-            return Err(fmt(format!("format is {:?}, expected {FORMAT:?}", md["format"])));
+            return Err(fmt(format!(
+                "format is {:?}, expected {FORMAT:?}",
+                md["format"]
+            )));
         }
-        let version: u32 = get("version")?.parse().map_err(|_| fmt("version is not a number".into()))?;
+        let version: u32 = get("version")?
+            .parse()
+            .map_err(|_| fmt("version is not a number".into()))?;
         if version != VERSION {
-            return Err(fmt(format!("unsupported version {version} (this build reads {VERSION})")));
+            return Err(fmt(format!(
+                "unsupported version {version} (this build reads {VERSION})"
+            )));
         }
-        let kind = DatasetKind::parse(get("kind")?).ok_or_else(|| fmt(format!("unknown kind {:?}", md["kind"])))?;
-        let seed: u64 = get("seed")?.parse().map_err(|_| fmt("seed is not a u64".into()))?;
-        let metas: Vec<TrialMeta> =
-            serde_json::from_str(get("trials")?).map_err(|e| fmt(format!("metadata \"trials\": {e}")))?;
+        let kind = DatasetKind::parse(get("kind")?)
+            .ok_or_else(|| fmt(format!("unknown kind {:?}", md["kind"])))?;
+        let seed: u64 = get("seed")?
+            .parse()
+            .map_err(|_| fmt("seed is not a u64".into()))?;
+        let metas: Vec<TrialMeta> = serde_json::from_str(get("trials")?)
+            .map_err(|e| fmt(format!("metadata \"trials\": {e}")))?;
         let tensor = |name: &str, dtype: Dtype| -> Result<Vec<u8>, DataError> {
-            let t = st.tensor(name).map_err(|_| fmt(format!("tensor {name:?} missing")))?;
+            let t = st
+                .tensor(name)
+                .map_err(|_| fmt(format!("tensor {name:?} missing")))?;
             if t.dtype() != dtype || t.shape().len() != 1 {
-                return Err(fmt(format!("tensor {name:?} must be 1-D {dtype:?}, is {:?} {:?}", t.dtype(), t.shape())));
+                return Err(fmt(format!(
+                    "tensor {name:?} must be 1-D {dtype:?}, is {:?} {:?}",
+                    t.dtype(),
+                    t.shape()
+                )));
             }
             Ok(t.data().to_vec())
         };
@@ -212,7 +260,11 @@ impl Dataset {
             .map(|c| i64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
             .collect();
         if offsets.len() != metas.len() + 1 {
-            return Err(fmt(format!("{} offsets for {} trials", offsets.len(), metas.len())));
+            return Err(fmt(format!(
+                "{} offsets for {} trials",
+                offsets.len(),
+                metas.len()
+            )));
         }
         let mut cols: Vec<Vec<f64>> = Vec::with_capacity(SIGNALS.len());
         for name in SIGNALS {
@@ -227,8 +279,13 @@ impl Dataset {
         if cols.iter().any(|c| c.len() != total) {
             return Err(fmt("signal tensors differ in length".into()));
         }
-        if offsets[0] != 0 || offsets.windows(2).any(|w| w[1] < w[0]) || offsets[offsets.len() - 1] as usize != total {
-            return Err(fmt(format!("offsets are not a partition of the {total} samples")));
+        if offsets[0] != 0
+            || offsets.windows(2).any(|w| w[1] < w[0])
+            || offsets[offsets.len() - 1] as usize != total
+        {
+            return Err(fmt(format!(
+                "offsets are not a partition of the {total} samples"
+            )));
         }
         let mut trials = Vec::with_capacity(metas.len());
         for (i, meta) in metas.into_iter().enumerate() {
@@ -247,14 +304,25 @@ impl Dataset {
                 y: s(8),
             });
         }
-        Ok(Dataset { kind, profile: md.get("profile").cloned(), seed, trials })
+        Ok(Dataset {
+            kind,
+            profile: md.get("profile").cloned(),
+            seed,
+            trials,
+        })
     }
 }
 
 fn with_path(e: DataError, path: &Path) -> DataError {
     match e {
-        DataError::Safetensors { message, .. } => DataError::Safetensors { path: path.to_path_buf(), message },
-        DataError::Format { message, .. } => DataError::Format { path: path.to_path_buf(), message },
+        DataError::Safetensors { message, .. } => DataError::Safetensors {
+            path: path.to_path_buf(),
+            message,
+        },
+        DataError::Format { message, .. } => DataError::Format {
+            path: path.to_path_buf(),
+            message,
+        },
         other => other,
     }
 }
@@ -264,9 +332,20 @@ mod tests {
     use super::*;
 
     fn trial(i: usize, n: usize) -> RawTrial {
-        let v = |k: f64| (0..n).map(|j| k + j as f64 * 0.1 + i as f64).collect::<Vec<_>>();
+        let v = |k: f64| {
+            (0..n)
+                .map(|j| k + j as f64 * 0.1 + i as f64)
+                .collect::<Vec<_>>()
+        };
         RawTrial {
-            meta: TrialMeta { position_index: i, trial_index: 1, grid_x_mm: -10.0, seed: 99, stopped: i == 1, ..Default::default() },
+            meta: TrialMeta {
+                position_index: i,
+                trial_index: 1,
+                grid_x_mm: -10.0,
+                seed: 99,
+                stopped: i == 1,
+                ..Default::default()
+            },
             time: v(0.0),
             tau1: v(1.0),
             tau4: v(2.0),
@@ -288,12 +367,26 @@ mod tests {
             trials: vec![trial(0, 5), trial(1, 0), trial(2, 3)],
         };
         let bytes = ds.to_bytes().unwrap();
-        assert_eq!(bytes, ds.clone().to_bytes().unwrap(), "serialisation must be deterministic");
+        assert_eq!(
+            bytes,
+            ds.clone().to_bytes().unwrap(),
+            "serialisation must be deterministic"
+        );
         let back = Dataset::from_bytes(&bytes).unwrap();
         assert_eq!(back, ds);
-        assert!(matches!(Dataset::from_bytes(b"garbage"), Err(DataError::Safetensors { .. })));
+        assert!(matches!(
+            Dataset::from_bytes(b"garbage"),
+            Err(DataError::Safetensors { .. })
+        ));
         let mut ragged = ds.clone();
         ragged.trials[0].fy.pop();
-        assert!(matches!(ragged.to_bytes(), Err(DataError::Ragged { index: 0, signal: "Fy", .. })));
+        assert!(matches!(
+            ragged.to_bytes(),
+            Err(DataError::Ragged {
+                index: 0,
+                signal: "Fy",
+                ..
+            })
+        ));
     }
 }

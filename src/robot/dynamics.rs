@@ -20,16 +20,17 @@
 //!                            -L4 cos(t5 - t4) t4d^2 - L3 t5d^2),
 //! so the platform's a0 = A^-1 c, and projecting on e_perp(t2):
 //!   alpha0_2 = (e_perp(t2) . A^-1 c - L1 sin(t2 - t1) t1d^2) / L2 (likewise t5).
-//! A distal link's centre E1 + r e(t2) then has a0 = -L1 t1d^2 e(t1)
-//! + r (alpha0_2 e_perp(t2) - t2d^2 e(t2)); a proximal link's a0 is centripetal,
+//! A distal link's centre E1 + r e(t2) then has
+//! a0 = -L1 t1d^2 e(t1) + r (alpha0_2 e_perp(t2) - t2d^2 e(t2)); a proximal link's a0 is centripetal,
 //! orthogonal to its partial velocity, so it adds nothing to h.
 //!
 //! The payload is its own point mass x_pl on a spring-damper to the platform P:
-//! F_s = k (P - x_pl) + c (Pdot - v_pl) accelerates the payload (m_pl vdot_pl = F_s
-//! + table friction) and acts back on the platform as -F_s (so J^T F_platform =
-//! -J^T F_s). k = m_pl (2 pi f)^2, c = 2 zeta sqrt(k m_pl).
+//! F_s = k (P - x_pl) + c (Pdot - v_pl) accelerates the payload
+//! (m_pl vdot_pl = F_s plus table friction) and acts back on the platform as -F_s
+//! (so J^T F_platform = -J^T F_s). k = m_pl (2 pi f)^2, c = 2 zeta sqrt(k m_pl).
 //!
-//! Integration: classical RK4 at a fixed step. The friction's tanh has slope
+//! Integration: classical RK4 at a fixed step (see `robot::experiment` for the
+//! substeps). The friction's tanh has slope
 //! tau_s / w_0 (~900 N m s/rad for the paper profile) at rest, so near zero joint
 //! speed the equations have a fast real eigenvalue lambda ~ -(tau_s / w_0) / M;
 //! RK4 is stable for |lambda h| < 2.785. [`Plant::friction_stiffness`] computes the
@@ -187,9 +188,17 @@ impl Mechanism {
         let cr = [0.5 * g.l5 + l4 * c4 - 0.5 * g.l6, l4 * s4];
         let v = [cr[0] - cl[0], cr[1] - cl[1]];
         let d = v[0].hypot(v[1]);
-        let h2 = if d > 0.0 { ((l2 + l3) * (l2 + l3) - d * d) * (d * d - (l2 - l3) * (l2 - l3)) / (4.0 * d * d) } else { -1.0 };
+        let h2 = if d > 0.0 {
+            ((l2 + l3) * (l2 + l3) - d * d) * (d * d - (l2 - l3) * (l2 - l3)) / (4.0 * d * d)
+        } else {
+            -1.0
+        };
         if h2 < 0.0 {
-            return Err(KinematicsError::NoAssembly { theta1: q[0], theta4: q[1], distance: d });
+            return Err(KinematicsError::NoAssembly {
+                theta1: q[0],
+                theta4: q[1],
+                distance: d,
+            });
         }
         let a = (l2 * l2 - l3 * l3 + d * d) / (2.0 * d);
         let h = self.assembly.value() * h2.sqrt();
@@ -204,11 +213,17 @@ impl Mechanism {
         let (s54, c54) = (cross(e4, e5), dot(e4, e5));
         let det_a = cross(e2, e5);
         if det_a.abs() < kinematics::SINGULAR_EPS {
-            return Err(KinematicsError::Singular { kind: kinematics::SingularityKind::Parallel, index: det_a.abs() });
+            return Err(KinematicsError::Singular {
+                kind: kinematics::SingularityKind::Parallel,
+                index: det_a.abs(),
+            });
         }
         // J = A^-1 B with A^-1 = [[s5, -s2], [-c5, c2]] / det A, B = diag(L1 s21, L4 s54).
         let (b1, b4) = (l1 * s21, l4 * s54);
-        let j = [[e5[1] * b1 / det_a, -e2[1] * b4 / det_a], [-e5[0] * b1 / det_a, e2[0] * b4 / det_a]];
+        let j = [
+            [e5[1] * b1 / det_a, -e2[1] * b4 / det_a],
+            [-e5[0] * b1 / det_a, e2[0] * b4 / det_a],
+        ];
         // Columns of J (dP/dt1, dP/dt4).
         let jc = [[j[0][0], j[1][0]], [j[0][1], j[1][1]]];
         let pd = [
@@ -614,9 +629,14 @@ mod tests {
         let j = kinematics::jacobian(&m.geometry, &joints).unwrap();
         for k in 0..2 {
             assert!((t.p[k] - p[k]).abs() < 1e-15);
-            assert!((t.jacobian[k][0] - j[k][0]).abs() < 1e-14 && (t.jacobian[k][1] - j[k][1]).abs() < 1e-14);
+            assert!(
+                (t.jacobian[k][0] - j[k][0]).abs() < 1e-14
+                    && (t.jacobian[k][1] - j[k][1]).abs() < 1e-14
+            );
         }
-        assert!((t.joints().t2 - joints.t2).abs() < 1e-13 && (t.joints().t5 - joints.t5).abs() < 1e-13);
+        assert!(
+            (t.joints().t2 - joints.t2).abs() < 1e-13 && (t.joints().t5 - joints.t5).abs() < 1e-13
+        );
         let (t2dd, t5dd, pdd) = loop_accelerations(&m.geometry, &t.joints(), qd, [0.0; 2]).unwrap();
         for (a, b) in t.p_bias_acc.iter().zip(pdd) {
             assert!((a - b).abs() < 1e-12, "{a} vs {b}");

@@ -39,11 +39,23 @@ pub enum SimError {
     Profile(#[from] ProfileError),
     /// A start position cannot be reached (or is singular) in the profile's
     /// working mode.
-    #[error("position {position_index} trial {trial_index}: start ({x_mm} mm, {y_mm} mm): {source}")]
-    Start { position_index: usize, trial_index: usize, x_mm: f64, y_mm: f64, source: KinematicsError },
+    #[error(
+        "position {position_index} trial {trial_index}: start ({x_mm} mm, {y_mm} mm): {source}"
+    )]
+    Start {
+        position_index: usize,
+        trial_index: usize,
+        x_mm: f64,
+        y_mm: f64,
+        source: KinematicsError,
+    },
     /// The inverse kinematics of a start position lands in the other assembly mode.
     #[error("position {position_index}: start ({x_mm} mm, {y_mm} mm) is not in the profile's assembly mode")]
-    AssemblyMismatch { position_index: usize, x_mm: f64, y_mm: f64 },
+    AssemblyMismatch {
+        position_index: usize,
+        x_mm: f64,
+        y_mm: f64,
+    },
 }
 
 /// Which positions to simulate.
@@ -111,13 +123,21 @@ impl TrialDraws {
     /// Draws a trial's parameters from its generator.
     pub fn draw<R: Rng>(profile: &Profile, rng: &mut R) -> TrialDraws {
         let s = profile.trial.start_sigma_mm;
-        let start_error_mm = [s * rng.sample::<f64, _>(StandardNormal), s * rng.sample::<f64, _>(StandardNormal)];
+        let start_error_mm = [
+            s * rng.sample::<f64, _>(StandardNormal),
+            s * rng.sample::<f64, _>(StandardNormal),
+        ];
         let gs = profile.drive.torque_gain_sigma;
         let gain = [draw_factor(gs, rng), draw_factor(gs, rng)];
         let cs = profile.friction.coulomb_sigma;
         let coulomb_scale = [draw_factor(cs, rng), draw_factor(cs, rng)];
         let force_bias = ForceSensor::draw_bias(profile, rng);
-        TrialDraws { start_error_mm, gain, coulomb_scale, force_bias }
+        TrialDraws {
+            start_error_mm,
+            gain,
+            coulomb_scale,
+            force_bias,
+        }
     }
 }
 
@@ -136,7 +156,8 @@ pub fn trial_plant(profile: &Profile, draws: &TrialDraws) -> Result<Plant, Profi
 
 /// Whether joint angles are within the watchdog's margins (true = safe).
 pub fn watchdog_ok(profile: &Profile, j: &Joints) -> bool {
-    j.kappa_parallel() >= profile.watchdog.min_parallel_sin && j.kappa_serial() >= profile.watchdog.min_serial_sin
+    j.kappa_parallel() >= profile.watchdog.min_parallel_sin
+        && j.kappa_serial() >= profile.watchdog.min_serial_sin
 }
 
 /// Simulates trial `trial_index` at grid position `position_index` (nominal point
@@ -153,12 +174,25 @@ pub fn simulate_trial(
     let draws = TrialDraws::draw(profile, &mut rng);
     let plant = trial_plant(profile, &draws)?;
     let g = plant.mechanism.geometry;
-    let start_mm = (grid_mm.0 + draws.start_error_mm[0], grid_mm.1 + draws.start_error_mm[1]);
-    let start_err = |source| SimError::Start { position_index, trial_index, x_mm: start_mm.0, y_mm: start_mm.1, source };
+    let start_mm = (
+        grid_mm.0 + draws.start_error_mm[0],
+        grid_mm.1 + draws.start_error_mm[1],
+    );
+    let start_err = |source| SimError::Start {
+        position_index,
+        trial_index,
+        x_mm: start_mm.0,
+        y_mm: start_mm.1,
+        source,
+    };
     let p0 = [start_mm.0 * 1e-3, start_mm.1 * 1e-3];
     let joints0 = kinematics::inverse(&g, p0, profile.working_mode()?).map_err(start_err)?;
     if kinematics::AssemblyMode::of(&joints0) != plant.mechanism.assembly {
-        return Err(SimError::AssemblyMismatch { position_index, x_mm: start_mm.0, y_mm: start_mm.1 });
+        return Err(SimError::AssemblyMismatch {
+            position_index,
+            x_mm: start_mm.0,
+            y_mm: start_mm.1,
+        });
     }
     let q0 = joints0.actuated();
     let mut x: State = Plant::rest_state(q0, p0);
@@ -213,7 +247,9 @@ pub fn simulate_trial(
                 }
             }
             match kinematics::forward(&g, x[0], x[1], plant.mechanism.assembly) {
-                Ok(pj) if watchdog_ok(profile, &pj.1) && x.iter().all(|v| v.is_finite()) => pose = pj,
+                Ok(pj) if watchdog_ok(profile, &pj.1) && x.iter().all(|v| v.is_finite()) => {
+                    pose = pj
+                }
                 _ => {
                     stopped = true;
                     continue 'record;
@@ -237,7 +273,9 @@ pub fn simulate_positions(
     progress: Option<&(dyn Fn(usize, usize) + Sync)>,
 ) -> Result<Dataset, SimError> {
     profile.validate()?;
-    let jobs: Vec<(usize, usize)> = (0..positions_mm.len()).flat_map(|p| (0..trials).map(move |t| (p, t))).collect();
+    let jobs: Vec<(usize, usize)> = (0..positions_mm.len())
+        .flat_map(|p| (0..trials).map(move |t| (p, t)))
+        .collect();
     let total = jobs.len();
     let done = AtomicUsize::new(0);
     let out: Result<Vec<RawTrial>, SimError> = jobs
@@ -251,7 +289,12 @@ pub fn simulate_positions(
             r
         })
         .collect();
-    Ok(Dataset { kind, profile: Some(profile.to_toml()), seed, trials: out? })
+    Ok(Dataset {
+        kind,
+        profile: Some(profile.to_toml()),
+        seed,
+        trials: out?,
+    })
 }
 
 /// Simulates a whole grid: `trials_per_position` trials at each of its positions.
@@ -262,7 +305,14 @@ pub fn simulate_dataset(
     seed: u64,
     progress: Option<&(dyn Fn(usize, usize) + Sync)>,
 ) -> Result<Dataset, SimError> {
-    simulate_positions(profile, &grid.positions_mm(), grid.kind(), trials_per_position, seed, progress)
+    simulate_positions(
+        profile,
+        &grid.positions_mm(),
+        grid.kind(),
+        trials_per_position,
+        seed,
+        progress,
+    )
 }
 
 /// Summary statistics of a data set, for judging its physics at a glance.
@@ -309,7 +359,11 @@ pub fn summarize(ds: &Dataset) -> Summary {
     let stats = if d.is_empty() {
         [0.0; 3]
     } else {
-        [d.iter().cloned().fold(f64::INFINITY, f64::min), d.iter().sum::<f64>() / kept, d.iter().cloned().fold(0.0, f64::max)]
+        [
+            d.iter().cloned().fold(f64::INFINITY, f64::min),
+            d.iter().sum::<f64>() / kept,
+            d.iter().cloned().fold(0.0, f64::max),
+        ]
     };
     let nn = n.max(1) as f64;
     Summary {

@@ -424,7 +424,10 @@ impl Profile {
             t.substeps >= 1,
             "must be at least 1",
         )?;
-        non_negative("trial.substep_below_speed_rad_s", t.substep_below_speed_rad_s)?;
+        non_negative(
+            "trial.substep_below_speed_rad_s",
+            t.substep_below_speed_rad_s,
+        )?;
         non_negative("trial.start_sigma_mm", t.start_sigma_mm)?;
         let w = &self.watchdog;
         fraction("watchdog.min_parallel_sin", w.min_parallel_sin)?;

@@ -32,19 +32,30 @@ impl ForceSensor {
     pub fn from_profile(profile: &Profile, bias: [f64; 2]) -> ForceSensor {
         let s = &profile.force_sensor;
         let half = 2f64.powi(s.bits as i32 - 1);
-        ForceSensor { noise_rms: s.noise_rms_n, bias, step: s.range_n / half, max_code: half - 1.0 }
+        ForceSensor {
+            noise_rms: s.noise_rms_n,
+            bias,
+            step: s.range_n / half,
+            max_code: half - 1.0,
+        }
     }
 
     /// Draws this trial's bias, N(0, sigma) per axis.
     pub fn draw_bias<R: Rng>(profile: &Profile, rng: &mut R) -> [f64; 2] {
         let s = profile.force_sensor.bias_sigma_n;
-        [s * rng.sample::<f64, _>(StandardNormal), s * rng.sample::<f64, _>(StandardNormal)]
+        [
+            s * rng.sample::<f64, _>(StandardNormal),
+            s * rng.sample::<f64, _>(StandardNormal),
+        ]
     }
 
     /// Quantises a force to the ADC grid, N.
     #[inline]
     pub fn quantise(&self, f: f64) -> f64 {
-        (f / self.step).round().clamp(-self.max_code - 1.0, self.max_code) * self.step
+        (f / self.step)
+            .round()
+            .clamp(-self.max_code - 1.0, self.max_code)
+            * self.step
     }
 
     /// One sample of both axes from the filter output `filtered` (N).
@@ -98,7 +109,9 @@ impl Encoder {
 pub fn draw_factor<R: Rng>(sigma: f64, rng: &mut R) -> f64 {
     // Normal::new only fails for a negative or non-finite sigma, which profile
     // validation excludes; fall back to exactly 1 rather than panicking.
-    Normal::new(1.0, sigma).map(|d| d.sample(rng)).unwrap_or(1.0)
+    Normal::new(1.0, sigma)
+        .map(|d| d.sample(rng))
+        .unwrap_or(1.0)
 }
 
 #[cfg(test)]

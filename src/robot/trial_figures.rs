@@ -24,7 +24,13 @@ pub enum FigureError {
 /// Up to five trials spread over the data set (the first trial of positions spread
 /// over the grid), for a representative figure.
 pub fn default_picks(ds: &Dataset) -> Vec<usize> {
-    let firsts: Vec<usize> = ds.trials.iter().enumerate().filter(|(_, t)| t.meta.trial_index == 0).map(|(i, _)| i).collect();
+    let firsts: Vec<usize> = ds
+        .trials
+        .iter()
+        .enumerate()
+        .filter(|(_, t)| t.meta.trial_index == 0)
+        .map(|(i, _)| i)
+        .collect();
     if firsts.is_empty() {
         return (0..ds.trials.len().min(5)).collect();
     }
@@ -32,7 +38,9 @@ pub fn default_picks(ds: &Dataset) -> Vec<usize> {
     let m = n.min(5);
     // Evenly spaced in grid order plus a growing offset, so that on a row-major grid
     // the picks walk diagonally (different x and y) instead of down one column.
-    let mut picks: Vec<usize> = (0..m).map(|k| firsts[(k * n / m + 3 * k).min(n - 1)]).collect();
+    let mut picks: Vec<usize> = (0..m)
+        .map(|k| firsts[(k * n / m + 3 * k).min(n - 1)])
+        .collect();
     picks.dedup();
     picks
 }
@@ -44,12 +52,18 @@ pub fn plot_trials(ds: &Dataset, picks: &[usize], path: &Path) -> Result<(), Fig
     }
     for &i in picks {
         if i >= ds.trials.len() {
-            return Err(FigureError::NoSuchTrial { index: i, len: ds.trials.len() });
+            return Err(FigureError::NoSuchTrial {
+                index: i,
+                len: ds.trials.len(),
+            });
         }
     }
     register_font();
     let size = (1500, 1000);
-    let err = |message: String| FigureError::Backend { path: path.display().to_string(), message };
+    let err = |message: String| FigureError::Backend {
+        path: path.display().to_string(),
+        message,
+    };
     if path.extension().is_some_and(|e| e == "svg") {
         let root = SVGBackend::new(path, size).into_drawing_area();
         draw(&root, ds, picks).map_err(err)?;
@@ -104,11 +118,19 @@ fn panel<DB: DrawingBackend>(
     for (si, (_, per_trial)) in series.iter().enumerate() {
         for (k, pts) in per_trial.iter().enumerate() {
             let c = Palette99::pick(k).to_rgba();
-            let style = if si == 0 { c.stroke_width(2) } else { c.mix(0.6).stroke_width(1) };
-            let s = chart.draw_series(LineSeries::new(pts.iter().copied(), style)).map_err(|e| e.to_string())?;
+            let style = if si == 0 {
+                c.stroke_width(2)
+            } else {
+                c.mix(0.6).stroke_width(1)
+            };
+            let s = chart
+                .draw_series(LineSeries::new(pts.iter().copied(), style))
+                .map_err(|e| e.to_string())?;
             if si == 0 {
                 let label = labels.get(k).cloned().unwrap_or_default();
-                s.label(label).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+                s.label(label).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
             }
         }
     }
@@ -122,14 +144,21 @@ fn panel<DB: DrawingBackend>(
     Ok(())
 }
 
-fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, ds: &Dataset, picks: &[usize]) -> Result<(), String> {
+fn draw<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    ds: &Dataset,
+    picks: &[usize],
+) -> Result<(), String> {
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let trials: Vec<_> = picks.iter().map(|&i| &ds.trials[i]).collect();
     let labels: Vec<String> = trials
         .iter()
         .map(|t| {
             let stop = if t.meta.stopped { ", stopped" } else { "" };
-            format!("({:.0}, {:.0}) mm #{}{stop}", t.meta.grid_x_mm, t.meta.grid_y_mm, t.meta.trial_index)
+            format!(
+                "({:.0}, {:.0}) mm #{}{stop}",
+                t.meta.grid_x_mm, t.meta.grid_y_mm, t.meta.trial_index
+            )
         })
         .collect();
     let (top, bottom) = root.split_vertically(500);
@@ -140,7 +169,11 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, ds: &Dataset, picks: 
             .iter()
             .map(|t| {
                 let (v, scale) = f(t);
-                t.time.iter().zip(v).map(|(&ti, &vi)| (ti, vi * scale)).collect()
+                t.time
+                    .iter()
+                    .zip(v)
+                    .map(|(&ti, &vi)| (ti, vi * scale))
+                    .collect()
             })
             .collect()
     };
@@ -149,7 +182,10 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, ds: &Dataset, picks: 
         "Force sensor (thick Fx, thin Fy)",
         "time (s)",
         "force (N)",
-        &[("Fx", sig(&|t| (&t.fx, 1.0))), ("Fy", sig(&|t| (&t.fy, 1.0)))],
+        &[
+            ("Fx", sig(&|t| (&t.fx, 1.0))),
+            ("Fy", sig(&|t| (&t.fy, 1.0))),
+        ],
         &labels,
     )?;
     panel(
@@ -157,7 +193,10 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, ds: &Dataset, picks: 
         "Relative encoders at the link (thick enc1, thin enc2)",
         "time (s)",
         "angle change (mrad)",
-        &[("enc1", sig(&|t| (&t.enc1, 1e3))), ("enc2", sig(&|t| (&t.enc2, 1e3)))],
+        &[
+            ("enc1", sig(&|t| (&t.enc1, 1e3))),
+            ("enc2", sig(&|t| (&t.enc2, 1e3))),
+        ],
         &labels,
     )?;
     let rel = |f: &dyn Fn(&crate::data::trial::RawTrial) -> &[f64]| -> Vec<Vec<(f64, f64)>> {
@@ -166,7 +205,11 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, ds: &Dataset, picks: 
             .map(|t| {
                 let v = f(t);
                 let v0 = v.first().copied().unwrap_or(0.0);
-                t.time.iter().zip(v).map(|(&ti, &vi)| (ti, vi - v0)).collect()
+                t.time
+                    .iter()
+                    .zip(v)
+                    .map(|(&ti, &vi)| (ti, vi - v0))
+                    .collect()
             })
             .collect()
     };
@@ -179,11 +222,27 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, ds: &Dataset, picks: 
         &labels,
     )?;
     // Workspace: all grid points of the data set in grey, the paths in colour.
-    let paths: Vec<Vec<(f64, f64)>> =
-        trials.iter().map(|t| t.x.iter().zip(&t.y).map(|(&x, &y)| (x, y)).collect()).collect();
-    let grid_pts: Vec<(f64, f64)> = ds.trials.iter().map(|t| (t.meta.grid_x_mm, t.meta.grid_y_mm)).collect();
-    let (x0, x1) = range(grid_pts.iter().map(|p| p.0).chain(paths.iter().flatten().map(|p| p.0)));
-    let (y0, y1) = range(grid_pts.iter().map(|p| p.1).chain(paths.iter().flatten().map(|p| p.1)));
+    let paths: Vec<Vec<(f64, f64)>> = trials
+        .iter()
+        .map(|t| t.x.iter().zip(&t.y).map(|(&x, &y)| (x, y)).collect())
+        .collect();
+    let grid_pts: Vec<(f64, f64)> = ds
+        .trials
+        .iter()
+        .map(|t| (t.meta.grid_x_mm, t.meta.grid_y_mm))
+        .collect();
+    let (x0, x1) = range(
+        grid_pts
+            .iter()
+            .map(|p| p.0)
+            .chain(paths.iter().flatten().map(|p| p.0)),
+    );
+    let (y0, y1) = range(
+        grid_pts
+            .iter()
+            .map(|p| p.1)
+            .chain(paths.iter().flatten().map(|p| p.1)),
+    );
     let mut chart = ChartBuilder::on(&d)
         .caption("End-effector paths on the workspace", (FONT, 20))
         .margin(10)
@@ -191,15 +250,29 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, ds: &Dataset, picks: 
         .y_label_area_size(60)
         .build_cartesian_2d((x0 - 10.0)..(x1 + 10.0), (y0 - 10.0)..(y1 + 10.0))
         .map_err(|e| e.to_string())?;
-    chart.configure_mesh().x_desc("x (mm)").y_desc("y (mm)").label_style((FONT, 14)).draw().map_err(|e| e.to_string())?;
     chart
-        .draw_series(grid_pts.iter().map(|&p| Circle::new(p, 2, RGBColor(170, 170, 170).filled())))
+        .configure_mesh()
+        .x_desc("x (mm)")
+        .y_desc("y (mm)")
+        .label_style((FONT, 14))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    chart
+        .draw_series(
+            grid_pts
+                .iter()
+                .map(|&p| Circle::new(p, 2, RGBColor(170, 170, 170).filled())),
+        )
         .map_err(|e| e.to_string())?;
     for (k, pts) in paths.iter().enumerate() {
         let col = Palette99::pick(k).to_rgba();
-        chart.draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(3))).map_err(|e| e.to_string())?;
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(3)))
+            .map_err(|e| e.to_string())?;
         if let Some(&p0) = pts.first() {
-            chart.draw_series(std::iter::once(Circle::new(p0, 4, col.filled()))).map_err(|e| e.to_string())?;
+            chart
+                .draw_series(std::iter::once(Circle::new(p0, 4, col.filled())))
+                .map_err(|e| e.to_string())?;
         }
     }
     Ok(())
