@@ -211,3 +211,84 @@ fn substeps_only_in_the_stiff_region_change_nothing_measurable() {
         assert!(d < 1e-4, "{pos:?}: end positions differ by {d} mm");
     }
 }
+
+#[test]
+fn a_bad_profile_file_is_an_error_naming_the_file_and_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("heavy.toml");
+    let text = fivebar::robot::profile::PAPER_TOML
+        .replace("distal_mass_kg = 0.5", "distal_mass_kg = -0.5");
+    std::fs::write(&path, text).unwrap();
+    let e = Profile::from_toml_file(&path).unwrap_err().to_string();
+    assert!(e.contains("bodies.distal_mass_kg"), "{e}");
+    let e = Profile::from_toml_file(&dir.path().join("missing.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("missing.toml"), "{e}");
+}
+
+#[test]
+fn cli_export_csv_import_and_plot_round_trip() {
+    let ds = simulate_positions(&short(), &POSITIONS, DatasetKind::Test, 1, 4, None).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("test.safetensors");
+    ds.write(&data).unwrap();
+    let bin = env!("CARGO_BIN_EXE_fivebar");
+    let run = |args: &[&std::ffi::OsStr]| {
+        let out = std::process::Command::new(bin).args(args).output().unwrap();
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    let csv_dir = dir.path().join("csv");
+    let back = dir.path().join("back.safetensors");
+    let png = dir.path().join("trials.png");
+    run(&[
+        "export-csv".as_ref(),
+        "--data".as_ref(),
+        data.as_os_str(),
+        "--out".as_ref(),
+        csv_dir.as_os_str(),
+    ]);
+    assert_eq!(std::fs::read_dir(&csv_dir).unwrap().count(), 3);
+    run(&[
+        "import".as_ref(),
+        csv_dir.as_os_str(),
+        "--out".as_ref(),
+        back.as_os_str(),
+    ]);
+    let imported = Dataset::read(&back).unwrap();
+    assert_eq!(imported.kind, DatasetKind::Imported);
+    assert!(
+        imported.trials == ds.trials,
+        "CLI export/import changed the trials"
+    );
+    run(&[
+        "plot-trials".as_ref(),
+        "--data".as_ref(),
+        data.as_os_str(),
+        "--out".as_ref(),
+        png.as_os_str(),
+    ]);
+    assert!(std::fs::metadata(&png).unwrap().len() > 10_000);
+    // A malformed CSV makes `import` fail with the file and line in the message.
+    let bad = dir.path().join("bad.csv");
+    std::fs::write(
+        &bad,
+        "time,tau1,tau4,Fx,Fy,enc1,enc2,x,y\n0,0,0,0,0,0,0,0,0\n0,0,0,0,0,0,0,0,0\n",
+    )
+    .unwrap();
+    let out = std::process::Command::new(bin)
+        .args([
+            "import".as_ref(),
+            bad.as_os_str(),
+            "--out".as_ref(),
+            back.as_os_str(),
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("bad.csv:3"), "{err}");
+}

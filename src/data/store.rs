@@ -92,10 +92,6 @@ pub enum DataError {
     },
 }
 
-fn f64_bytes(v: &[f64]) -> Vec<u8> {
-    v.iter().flat_map(|x| x.to_le_bytes()).collect()
-}
-
 impl Dataset {
     /// Total number of samples over all trials.
     pub fn total_samples(&self) -> usize {
@@ -117,14 +113,9 @@ impl Dataset {
                 }
             }
         }
-        let mut columns: Vec<Vec<u8>> = Vec::with_capacity(SIGNALS.len());
-        for k in 0..SIGNALS.len() {
-            let mut all = Vec::with_capacity(self.total_samples() * 8);
-            for t in &self.trials {
-                all.extend(f64_bytes(t.signals()[k]));
-            }
-            columns.push(all);
-        }
+        // Signal bytes are streamed into the output after the header (no per-column
+        // copies: a paper training set is ~270 MB).
+        let column_bytes = self.total_samples() * 8;
         let mut offsets = vec![0i64];
         for t in &self.trials {
             offsets.push(offsets[offsets.len() - 1] + t.len() as i64);
@@ -161,8 +152,8 @@ impl Dataset {
             at += bytes;
             v
         };
-        for (name, bytes) in SIGNALS.iter().zip(&columns) {
-            header.insert(name.to_string(), entry("F64", total, bytes.len()));
+        for name in SIGNALS {
+            header.insert(name.to_string(), entry("F64", total, column_bytes));
         }
         header.insert(
             "offsets".into(),
@@ -181,8 +172,12 @@ impl Dataset {
         let mut out = Vec::with_capacity(8 + head.len() + at);
         out.extend((head.len() as u64).to_le_bytes());
         out.extend(head);
-        for c in &columns {
-            out.extend(c);
+        for k in 0..SIGNALS.len() {
+            for t in &self.trials {
+                for v in t.signals()[k] {
+                    out.extend_from_slice(&v.to_le_bytes());
+                }
+            }
         }
         out.extend(offset_bytes);
         Ok(out)
