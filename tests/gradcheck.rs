@@ -70,7 +70,7 @@ proptest! {
         b in 1usize..=4,
         t in 1usize..=40,
         c_in in 1usize..=20,
-        conv_layers in 1usize..=2,
+        conv_layers in 1usize..=3,
         filters in 1usize..=20,
         k in kernel(),
         hidden in 1usize..=20,
