@@ -2,8 +2,15 @@
 //! T=256, f32): forward in training mode, MSE, backward, per-tensor L2 clipping
 //! at 1, Adam; plus inference (eval-mode forward) at B=1 and B=6.
 //! Run: `cargo bench --bench train_step` (compare with benches/peers/).
+//!
+//! Each bench runs twice: under its plain id with criterion's wall clock (the
+//! ids `benches/peers/side_by_side.py` reads), and as `cpu/<id>` with the CPU
+//! time of the whole process (all threads, from `/proc/self/task/*/schedstat`):
+//! on the shared 2-core machine wall time swings with other people's load, CPU
+//! time is what our code costs (it includes rayon's brief spin-waits).
 
-use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+use criterion::{black_box, criterion_group, criterion_main, Criterion, Throughput};
 use fivebar::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
 use fivebar::train::{clip, Adam, ClipMethod};
 
@@ -15,7 +22,75 @@ fn fill(n: usize, seed: u64) -> Vec<f32> {
     (0..n).map(|_| rng.uniform() as f32).collect()
 }
 
-fn bench_train_step(cr: &mut Criterion) {
+/// CPU time of the whole process (all threads), in nanoseconds.
+fn process_cpu_ns() -> u64 {
+    let Ok(dir) = std::fs::read_dir("/proc/self/task") else {
+        return 0;
+    };
+    dir.filter_map(|e| e.ok())
+        .filter_map(|e| std::fs::read_to_string(e.path().join("schedstat")).ok())
+        .filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok())
+        .sum()
+}
+
+/// Criterion measurement: process CPU time instead of wall time.
+struct CpuTime;
+
+impl Measurement for CpuTime {
+    type Intermediate = u64;
+    type Value = u64;
+    fn start(&self) -> u64 {
+        process_cpu_ns()
+    }
+    fn end(&self, i: u64) -> u64 {
+        process_cpu_ns().saturating_sub(i)
+    }
+    fn add(&self, a: &u64, b: &u64) -> u64 {
+        a + b
+    }
+    fn zero(&self) -> u64 {
+        0
+    }
+    fn to_f64(&self, v: &u64) -> f64 {
+        *v as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        &CpuFormatter
+    }
+}
+
+struct CpuFormatter;
+
+impl ValueFormatter for CpuFormatter {
+    fn scale_values(&self, typical: f64, values: &mut [f64]) -> &'static str {
+        let (div, unit) = if typical >= 1e6 {
+            (1e6, "ms cpu")
+        } else if typical >= 1e3 {
+            (1e3, "µs cpu")
+        } else {
+            (1.0, "ns cpu")
+        };
+        values.iter_mut().for_each(|v| *v /= div);
+        unit
+    }
+    fn scale_throughputs(&self, _: f64, _: &Throughput, values: &mut [f64]) -> &'static str {
+        values.iter_mut().for_each(|v| *v = 0.0);
+        "n/a"
+    }
+    fn scale_for_machines(&self, _: &mut [f64]) -> &'static str {
+        "ns"
+    }
+}
+
+fn bench_wall(cr: &mut Criterion<WallTime>) {
+    bench_train_step(cr, "");
+}
+
+fn bench_cpu(cr: &mut Criterion<CpuTime>) {
+    bench_train_step(cr, "cpu/");
+}
+
+fn bench_train_step<M: Measurement + 'static>(cr: &mut Criterion<M>, prefix: &str) {
     let cfg = ModelConfig::default();
     let b = 6;
     let mut model = Model::<f32>::new(cfg.clone(), 1);
@@ -26,7 +101,7 @@ fn bench_train_step(cr: &mut Criterion) {
     let mut adam = Adam::<f32>::new(model.num_params(), 3e-4);
     let tensors = model.tensors();
     let method = ClipMethod::PerTensorL2 { threshold: 1.0 };
-    cr.bench_function("train_step_b6_t256_paper", |bn| {
+    cr.bench_function(&format!("{prefix}train_step_b6_t256_paper"), |bn| {
         bn.iter(|| {
             let out = model.forward(&mut ws, black_box(&x), Mode::Train);
             let loss = mse_forward(out, &y);
@@ -41,11 +116,16 @@ fn bench_train_step(cr: &mut Criterion) {
     for b in [1usize, 6] {
         let x = fill(b * T * cfg.c_in, 4);
         let mut ws = model.workspace(b, T);
-        cr.bench_function(&format!("inference_b{b}_t256_paper"), |bn| {
+        cr.bench_function(&format!("{prefix}inference_b{b}_t256_paper"), |bn| {
             bn.iter(|| black_box(model.forward(&mut ws, black_box(&x), Mode::Eval)[0]))
         });
     }
 }
 
-criterion_group!(benches, bench_train_step);
-criterion_main!(benches);
+criterion_group!(wall, bench_wall);
+criterion_group! {
+    name = cpu;
+    config = Criterion::default().with_measurement(CpuTime);
+    targets = bench_cpu
+}
+criterion_main!(wall, cpu);
