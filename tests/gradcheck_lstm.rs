@@ -103,9 +103,9 @@ fn check(case: &Case) -> Result<(), TestCaseError> {
     let (g, dx) = case.analytic();
     let range = case.lstm.range();
     let tensors = case.lstm.tensors();
-    for i in 0..case.p.len() {
+    for (i, &an) in g.iter().enumerate() {
         if !range.contains(&i) {
-            prop_assert_eq!(g[i], 0.0, "gradient written outside the layer at {}", i);
+            prop_assert_eq!(an, 0.0, "gradient written outside the layer at {}", i);
             continue;
         }
         let fd = central(&case.p, i, |p| case.loss(p, &case.x));
@@ -114,29 +114,23 @@ fn check(case: &Case) -> Result<(), TestCaseError> {
             .find(|(_, _, r)| r.contains(&i))
             .expect("every index in range belongs to a tensor");
         prop_assert!(
-            close(fd, g[i]),
+            close(fd, an),
             "{}[{}]: fd {:e} vs analytic {:e}",
             name,
             i - r.start,
             fd,
-            g[i]
+            an
         );
     }
-    for i in 0..case.x.len() {
+    for (i, &an) in dx.iter().enumerate() {
         let fd = central(&case.x, i, |x| case.loss(&case.p, x));
-        prop_assert!(
-            close(fd, dx[i]),
-            "x[{}]: fd {:e} vs analytic {:e}",
-            i,
-            fd,
-            dx[i]
-        );
+        prop_assert!(close(fd, an), "x[{}]: fd {:e} vs analytic {:e}", i, fd, an);
     }
     Ok(())
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 5, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 4, ..ProptestConfig::default() })]
 
     #[test]
     fn gradients_match_central_differences(

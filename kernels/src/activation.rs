@@ -7,6 +7,7 @@
 //! exact libm formula, so finite-difference checks test the true derivatives.
 
 use core::any::TypeId;
+use core::cmp::Ordering;
 
 use crate::Real;
 
@@ -56,7 +57,7 @@ pub fn exp_f32(x: f32) -> f32 {
     let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
         + 1.666_666_5e-1)
         * r
-        + 5.000_000_1e-1;
+        + 0.5;
     let er = p * z + r + 1.0;
     // v = 1.5 * 2^23 + n exactly, so its bits are 0x4B40_0000 + n: integer n
     // without a (saturating, scalar) float-to-int cast. n is in [-126, 127] after
@@ -143,7 +144,7 @@ pub fn relu_forward<T: Real>(x: &[T], y: &mut [T]) {
 /// y = max(y, 0), in place.
 pub fn relu_inplace<T: Real>(y: &mut [T]) {
     for v in y {
-        if !(*v > T::ZERO) {
+        if (*v).partial_cmp(&T::ZERO) != Some(Ordering::Greater) {
             *v = T::ZERO;
         }
     }
@@ -167,7 +168,7 @@ pub fn relu_backward<T: Real>(y: &[T], dy: &[T], dx: &mut [T]) {
 pub fn relu_backward_inplace<T: Real>(y: &[T], dy: &mut [T]) {
     assert_eq!(y.len(), dy.len(), "relu_backward_inplace: length mismatch");
     for (g, &v) in dy.iter_mut().zip(y) {
-        if !(v > T::ZERO) {
+        if v.partial_cmp(&T::ZERO) != Some(Ordering::Greater) {
             *g = T::ZERO;
         }
     }

@@ -453,9 +453,8 @@ impl Lstm {
                     &dc.tanh_c[si..si + h],
                     dh,
                     &mut dc.dc[bi * h..(bi + 1) * h],
-                    &mut dc.d_step[bi * g4..(bi + 1) * g4],
+                    &mut dc.d_pre[gi..gi + g4],
                 );
-                dc.d_pre[gi..gi + g4].copy_from_slice(&dc.d_step[bi * g4..(bi + 1) * g4]);
             }
             // pre_t = .. + h_prev W_hh^T, so dh_prev = d_pre_t W_hh. Not needed
             // after the first forward step (h_prev = h0 is a constant).
@@ -463,7 +462,7 @@ impl Lstm {
                 gemm(
                     MatMut::new(&mut dc.dh_rec, b, h),
                     false,
-                    Mat::new(&dc.d_step, b, g4),
+                    Mat::strided(&dc.d_pre[ti * g4..], b, g4, /* ld = */ t * g4),
                     Op::N,
                     Mat::new(w.w_hh, g4, h),
                     Op::N,
@@ -540,10 +539,6 @@ pub struct LstmDirCache<T> {
     pub w_hh_t: Vec<T>,
     /// (B, T, 4H) backward: gradient of the gate pre-activations.
     pub d_pre: Vec<T>,
-    /// (B, 4H) backward: `d_pre` of the current step, contiguous. The per-step
-    /// GEMM reads it from here rather than from `d_pre`, whose rows for one
-    /// step are `T*4H` apart (a power-of-two stride that thrashes cache sets).
-    pub d_step: Vec<T>,
     /// (B, H) backward: total gradient reaching `h_t` at the current step.
     pub dh: Vec<T>,
     /// (B, H) backward: recurrent part of the gradient reaching `h_t`.
@@ -583,7 +578,6 @@ impl<T: Real> LstmCache<T> {
                 h: vec![T::ZERO; b * (t + 1) * h],
                 w_hh_t: vec![T::ZERO; 4 * h * h],
                 d_pre: vec![T::ZERO; b * t * 4 * h],
-                d_step: vec![T::ZERO; b * 4 * h],
                 dh: vec![T::ZERO; b * h],
                 dh_rec: vec![T::ZERO; b * h],
                 dc: vec![T::ZERO; b * h],
