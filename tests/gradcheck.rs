@@ -122,6 +122,15 @@ fn the_check_can_fail() {
         },
     );
     assert!(!r.pass && r.max_abs > 5e-5 && r.checked == 2);
+    let nan = gradcheck::check_coords(
+        "nan",
+        &[f64::NAN],
+        &[0],
+        Tolerance::default(),
+        0,
+        &mut |_, d| (d, 0),
+    );
+    assert!(!nan.pass, "a NaN gradient must fail");
 }
 
 fn train_step_bits(threads: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {

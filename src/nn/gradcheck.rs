@@ -142,7 +142,9 @@ pub fn check_coords(
         if scale > tol.abs {
             r.max_rel = r.max_rel.max(err / scale);
         }
-        if !(err <= tol.rel * scale + tol.abs) {
+        // Written so that a NaN error (or gradient) fails.
+        let within = err <= tol.rel * scale + tol.abs;
+        if !within {
             r.pass = false;
         }
     }
