@@ -1,0 +1,97 @@
+//! The engine's promise (DESIGN.md, issue 6): once the workspace exists, a whole
+//! training step of the paper's model (forward in training mode, MSE loss and its
+//! gradient, backward, per-tensor clipping, Adam) allocates nothing.
+//!
+//! A counting global allocator wraps `System`; every allocation on every thread
+//! (rayon workers included) increments one counter. This file holds a single test
+//! so no other test allocates concurrently.
+
+use fivebar::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
+use fivebar::train::{clip, Adam, ClipMethod};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: every call is forwarded unchanged to `System`; the counter is only
+// a side effect and does not touch the memory handed out.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        System.alloc(layout)
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        System.alloc_zeroed(layout)
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        System.realloc(ptr, layout, new_size)
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        System.dealloc(ptr, layout)
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Deterministic pseudo-random values in [-1, 1) without an allocating RNG.
+fn fill(buf: &mut [f32], mut s: u64) {
+    for v in buf {
+        s = s
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        *v = ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0;
+    }
+}
+
+#[test]
+fn training_step_of_the_paper_model_allocates_nothing() {
+    let (b, t) = (6, 256);
+    let cfg = ModelConfig::default();
+    let mut model = Model::<f32>::new(cfg.clone(), 7);
+    let mut ws = model.workspace(b, t);
+    let mut adam = Adam::<f32>::new(model.num_params(), 1e-3);
+    let mut x = vec![0.0f32; b * t * cfg.c_in];
+    let mut y = vec![0.0f32; b * t * cfg.out];
+    let mut dout = vec![0.0f32; b * t * cfg.out];
+    fill(&mut x, 1);
+    fill(&mut y, 2);
+    let tensors = model.tensors();
+    let method = ClipMethod::PerTensorL2 { threshold: 1.0 };
+
+    let mut step = |model: &mut Model<f32>| -> (f32, f64) {
+        model.zero_grad();
+        let pred = model.forward(&mut ws, &x, Mode::Train);
+        let loss = mse_forward(pred, &y);
+        mse_backward(pred, &y, &mut dout);
+        model.backward(&mut ws, &dout);
+        let norm = clip(&mut model.grads, &tensors, method);
+        adam.step(&mut model.params, &model.grads);
+        (loss, norm)
+    };
+
+    // Warm-up: starts rayon's pool and lets any lazily created thread state exist.
+    let (l0, _) = step(&mut model);
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let (l1, norm) = step(&mut model);
+    let after = ALLOCATIONS.load(Ordering::SeqCst);
+
+    assert!(before > 0, "the counting allocator is not installed");
+    // The step really ran: finite loss and gradient, and the parameters moved.
+    assert!(l0.is_finite() && l1.is_finite(), "losses {l0} {l1}");
+    assert!(norm.is_finite() && norm > 0.0, "gradient norm {norm}");
+    assert_ne!(
+        l0, l1,
+        "the second step saw the same loss: Adam did nothing"
+    );
+    assert_eq!(
+        after - before,
+        0,
+        "a training step allocated {} times",
+        after - before
+    );
+}
