@@ -157,6 +157,17 @@ impl Normaliser {
 
     /// Checks the normaliser matches a model's input and output widths.
     pub fn check(&self, c_in: usize, c_out: usize) -> Result<(), NormaliseError> {
+        // A file may carry means and standard deviations of different lengths;
+        // `apply`/`invert` index both by channel.
+        for (what, s) in [("inputs std", &self.inputs), ("outputs std", &self.outputs)] {
+            if s.std.len() != s.mean.len() {
+                return Err(NormaliseError::Channels {
+                    what,
+                    expected: s.mean.len(),
+                    got: s.std.len(),
+                });
+            }
+        }
         if self.inputs.channels() != c_in {
             return Err(NormaliseError::Channels {
                 what: "inputs",

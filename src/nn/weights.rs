@@ -162,6 +162,44 @@ pub fn config_from_shapes(st: &SafeTensors, path: &Path) -> Result<ModelConfig, 
     })
 }
 
+/// Values (parameters and running statistics) a model of `cfg` holds, or
+/// `None` on overflow.
+fn num_values(cfg: &ModelConfig) -> Option<usize> {
+    let (f, k, h) = (cfg.filters, cfg.kernel, cfg.hidden);
+    let mut n = f
+        .checked_mul(cfg.c_in)?
+        .checked_mul(k)?
+        .checked_add(5 * f)?;
+    let later = f.checked_mul(f)?.checked_mul(k)?.checked_add(5 * f)?;
+    n = n.checked_add(later.checked_mul(cfg.conv_layers.saturating_sub(1))?)?;
+    // Two LSTM directions: W_ih (4H, C), W_hh (4H, H), two biases (4H).
+    let dir = h
+        .checked_mul(4)?
+        .checked_mul(f.checked_add(h)?.checked_add(2)?)?;
+    n = n.checked_add(dir.checked_mul(2)?)?;
+    let fc1 = cfg.fc.checked_mul(h.checked_mul(2)?.checked_add(1)?)?;
+    let fc2 = cfg.out.checked_mul(cfg.fc.checked_add(1)?)?;
+    n.checked_add(fc1)?.checked_add(fc2)
+}
+
+/// The shapes of a few tensors decide the whole model's size; a crafted file
+/// could declare small tensors that imply a model of terabytes. Every value
+/// must be stored in the file (at least 4 bytes each), so refuse larger models
+/// before allocating them.
+pub fn check_size(cfg: &ModelConfig, file_len: usize, path: &Path) -> Result<(), WeightsError> {
+    let most = file_len / 4;
+    match num_values(cfg) {
+        Some(n) if n <= most => Ok(()),
+        n => Err(WeightsError::Format {
+            path: path.to_path_buf(),
+            reason: format!(
+                "the tensor shapes imply a model of {} values, more than the file's {file_len} bytes can hold",
+                n.map_or_else(|| "too many".to_string(), |n| n.to_string())
+            ),
+        }),
+    }
+}
+
 /// Parses a weight file's bytes (`path` only names it in errors).
 pub fn model_from_bytes<T: Real>(
     bytes: &[u8],
@@ -183,6 +221,7 @@ pub fn model_from_bytes<T: Real>(
         .into_iter()
         .collect();
     let cfg = config_from_shapes(&st, path)?;
+    check_size(&cfg, bytes.len(), path)?;
     let mut model =
         Model::<T>::zeroed(cfg).map_err(|source| WeightsError::Config { path: p(), source })?;
     let mut known: Vec<String> = Vec::new();

@@ -131,6 +131,16 @@ impl TrainedModel {
                 message: format!("expected {format}, found {found}"),
             });
         }
+        let version = get(meta, "version", path)?;
+        if version != FORMAT_VERSION {
+            return Err(CheckpointError::BadKey {
+                path: path.to_path_buf(),
+                key: "version",
+                message: format!(
+                    "format version {version} is not supported (this build reads version {FORMAT_VERSION})"
+                ),
+            });
+        }
         let t = TrainedModel {
             model,
             normaliser: parse(meta, "normaliser", path)?,
@@ -293,6 +303,15 @@ impl Checkpoint {
             .into_iter()
             .collect();
         let cfg: ModelConfig = parse(&meta, "model_config", path)?;
+        // The metadata must describe the stored tensors: a config that does not
+        // (a damaged or crafted file) could otherwise ask for any allocation.
+        let shapes = crate::nn::weights::config_from_shapes(&st, path)?;
+        crate::nn::weights::check_size(&shapes, bytes.len(), path)?;
+        if shapes != cfg {
+            return Err(fmt(format!(
+                "metadata model_config {cfg:?} does not match the tensor shapes ({shapes:?})"
+            )));
+        }
         let mut model = Model::<f32>::zeroed(cfg).map_err(|e| fmt(e.to_string()))?;
         let read = |name: &str, shape: &[usize]| -> Result<Vec<f32>, CheckpointError> {
             let view = st
