@@ -199,6 +199,8 @@ struct Row {
     n: usize,
     max_abs: f64,
     max_rel: f64,
+    /// Largest error / allowed error: below 1 passes.
+    used: f64,
     worst_at: usize,
     ok: bool,
 }
@@ -225,6 +227,7 @@ impl Report {
             n: ours.len(),
             max_abs: 0.0,
             max_rel: 0.0,
+            used: 0.0,
             worst_at: 0,
             ok: true,
         };
@@ -248,6 +251,7 @@ impl Report {
                 row.worst_at = i;
             }
         }
+        row.used = worst_excess;
         self.rows.push(row);
     }
 
@@ -268,8 +272,8 @@ impl Report {
             .filter(|r| !r.ok)
             .map(|r| {
                 format!(
-                    "{} (max abs {:.3e}, max rel {:.3e}, worst at flat index {})",
-                    r.name, r.max_abs, r.max_rel, r.worst_at
+                    "{} (max abs {:.3e}, max rel {:.3e}, error/tolerance {:.2} at flat index {})",
+                    r.name, r.max_abs, r.max_rel, r.used, r.worst_at
                 )
             })
             .collect()
@@ -278,30 +282,21 @@ impl Report {
     /// Prints every row (visible with `--nocapture`) and fails naming the bad ones.
     fn finish(self, what: &str) {
         println!(
-            "{what}: {:<44} {:>7} {:>10} {:>10}",
-            "tensor", "n", "max abs", "max rel"
+            "{what}: {:<44} {:>7} {:>10} {:>10} {:>9}",
+            "tensor", "n", "max abs", "max rel", "err/tol"
         );
         for r in &self.rows {
             println!(
-                "{what}: {:<44} {:>7} {:>10.2e} {:>10.2e} {}",
+                "{what}: {:<44} {:>7} {:>10.2e} {:>10.2e} {:>9.3} {}",
                 r.name,
                 r.n,
                 r.max_abs,
                 r.max_rel,
+                r.used,
                 if r.ok { "ok" } else { "FAIL" }
             );
         }
-        let bad: Vec<String> = self
-            .rows
-            .iter()
-            .filter(|r| !r.ok)
-            .map(|r| {
-                format!(
-                    "{} (max abs {:.3e}, max rel {:.3e}, worst at flat index {})",
-                    r.name, r.max_abs, r.max_rel, r.worst_at
-                )
-            })
-            .collect();
+        let bad = self.failures();
         assert!(
             bad.is_empty(),
             "{what}: differs from PyTorch beyond tolerance: {}",
