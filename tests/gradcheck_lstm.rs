@@ -130,7 +130,13 @@ fn check(case: &Case) -> Result<(), TestCaseError> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 4, ..ProptestConfig::default() })]
+    // A case at the largest shapes costs ~10^4 finite differences of a full
+    // forward (seconds even in --release, as CI runs it), so a few cases only;
+    // the dev profile (opt-level 0) is ~20x slower still.
+    #![proptest_config(ProptestConfig {
+        cases: if cfg!(debug_assertions) { 3 } else { 8 },
+        ..ProptestConfig::default()
+    })]
 
     #[test]
     fn gradients_match_central_differences(
