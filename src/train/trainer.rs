@@ -56,7 +56,7 @@ pub enum TrainError {
         want: usize,
         want_len: usize,
     },
-    #[error("the loss became non-finite at epoch {epoch}, step {step}")]
+    #[error("the loss became non-finite at epoch {epoch}, step {step}: training stopped; the checkpoint of the last finished epoch is kept (lower the learning rate, or check the data)")]
     Diverged { epoch: usize, step: usize },
     #[error("{path}: nothing to resume from (no checkpoint)")]
     NoCheckpoint { path: PathBuf },
