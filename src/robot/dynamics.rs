@@ -20,16 +20,17 @@
 //!                            -L4 cos(t5 - t4) t4d^2 - L3 t5d^2),
 //! so the platform's a0 = A^-1 c, and projecting on e_perp(t2):
 //!   alpha0_2 = (e_perp(t2) . A^-1 c - L1 sin(t2 - t1) t1d^2) / L2 (likewise t5).
-//! A distal link's centre E1 + r e(t2) then has a0 = -L1 t1d^2 e(t1)
-//! + r (alpha0_2 e_perp(t2) - t2d^2 e(t2)); a proximal link's a0 is centripetal,
+//! A distal link's centre E1 + r e(t2) then has
+//! a0 = -L1 t1d^2 e(t1) + r (alpha0_2 e_perp(t2) - t2d^2 e(t2)); a proximal link's a0 is centripetal,
 //! orthogonal to its partial velocity, so it adds nothing to h.
 //!
 //! The payload is its own point mass x_pl on a spring-damper to the platform P:
-//! F_s = k (P - x_pl) + c (Pdot - v_pl) accelerates the payload (m_pl vdot_pl = F_s
-//! + table friction) and acts back on the platform as -F_s (so J^T F_platform =
-//! -J^T F_s). k = m_pl (2 pi f)^2, c = 2 zeta sqrt(k m_pl).
+//! F_s = k (P - x_pl) + c (Pdot - v_pl) accelerates the payload
+//! (m_pl vdot_pl = F_s plus table friction) and acts back on the platform as -F_s
+//! (so J^T F_platform = -J^T F_s). k = m_pl (2 pi f)^2, c = 2 zeta sqrt(k m_pl).
 //!
-//! Integration: classical RK4 at a fixed step. The friction's tanh has slope
+//! Integration: classical RK4 at a fixed step (see `robot::experiment` for the
+//! substeps). The friction's tanh has slope
 //! tau_s / w_0 (~900 N m s/rad for the paper profile) at rest, so near zero joint
 //! speed the equations have a fast real eigenvalue lambda ~ -(tau_s / w_0) / M;
 //! RK4 is stable for |lambda h| < 2.785. [`Plant::friction_stiffness`] computes the
