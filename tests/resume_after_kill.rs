@@ -54,13 +54,11 @@ fn write_data(path: &Path) {
     Dataset { trials, ..ds }.write(path).unwrap();
 }
 
+/// One tensor of a weight file: name, dtype, shape, bytes.
+type Tensor = (String, String, Vec<usize>, Vec<u8>);
+
 /// Every tensor's dtype, shape and bytes, and the metadata, of a weight file.
-fn contents(
-    path: &Path,
-) -> (
-    Vec<(String, String, Vec<usize>, Vec<u8>)>,
-    Vec<(String, String)>,
-) {
+fn contents(path: &Path) -> (Vec<Tensor>, Vec<(String, String)>) {
     let bytes = std::fs::read(path).unwrap();
     let st = SafeTensors::deserialize(&bytes).unwrap();
     let mut tensors: Vec<_> = st

@@ -203,10 +203,10 @@ impl TrainConfig {
         if !(0.0..1.0).contains(&o.beta1) || !(0.0..1.0).contains(&o.beta2) {
             return bad("optim.beta1/beta2", "must be in [0, 1)");
         }
-        if !(o.epsilon > 0.0) {
+        if o.epsilon.is_nan() || o.epsilon <= 0.0 {
             return bad("optim.epsilon", "must be positive");
         }
-        if !(o.gradient_threshold > 0.0) {
+        if o.gradient_threshold.is_nan() || o.gradient_threshold <= 0.0 {
             return bad("optim.gradient_threshold", "must be positive");
         }
         if !(o.lr_drop_factor > 0.0 && o.lr_drop_factor <= 1.0) {
