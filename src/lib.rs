@@ -31,5 +31,6 @@ pub mod plot;
 #[cfg(feature = "full")]
 pub mod robot;
 pub mod seed;
+pub mod st;
 #[cfg(feature = "full")]
 pub mod train;

@@ -12,8 +12,8 @@ use super::layout::Store;
 use super::model::{ConfigError, Model, ModelConfig};
 use crate::fsio::{self, FileError};
 use crate::Real;
-use safetensors::tensor::{Dtype, SafeTensors, TensorView};
-use std::collections::{BTreeMap, HashMap};
+use safetensors::tensor::{Dtype, SafeTensors};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// Why a weight file could not be written or read.
@@ -52,42 +52,36 @@ pub enum WeightsError {
     Config { path: PathBuf, source: ConfigError },
 }
 
-/// Serialises `model` (values in its own dtype) with `metadata`.
-pub fn model_to_bytes<T: Real>(
-    model: &Model<T>,
-    metadata: &BTreeMap<String, String>,
-) -> Result<Vec<u8>, safetensors::SafeTensorError> {
-    let dtype = if T::DTYPE == "F64" {
-        Dtype::F64
-    } else {
-        Dtype::F32
-    };
-    let mut blobs: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = Vec::new();
+/// Serialises `model` (values in its own dtype) with `metadata`; the same model
+/// and metadata always give the same bytes.
+pub fn model_to_bytes<T: Real>(model: &Model<T>, metadata: &BTreeMap<String, String>) -> Vec<u8> {
+    let mut blobs: Vec<(String, &'static str, Vec<usize>, Vec<u8>)> = Vec::new();
     for info in model.tensor_infos() {
         let mut bytes = Vec::with_capacity(info.len() * T::SIZE);
         for &v in model.values(info) {
             v.to_le_bytes_vec(&mut bytes);
         }
-        blobs.push((info.name.clone(), dtype, info.shape.clone(), bytes));
+        blobs.push((info.name.clone(), T::DTYPE, info.shape.clone(), bytes));
     }
     for i in 1..=model.cfg.conv_layers {
         let n = model.num_batches_tracked as i64;
         blobs.push((
             format!("bn{i}.num_batches_tracked"),
-            Dtype::I64,
+            "I64",
             vec![],
             n.to_le_bytes().to_vec(),
         ));
     }
-    let mut views = Vec::with_capacity(blobs.len());
-    for (name, dt, shape, bytes) in &blobs {
-        views.push((name.as_str(), TensorView::new(*dt, shape.clone(), bytes)?));
-    }
-    let meta: HashMap<String, String> = metadata
+    let entries: Vec<crate::st::Entry<'_>> = blobs
         .iter()
-        .map(|(k, v)| (k.clone(), v.clone()))
+        .map(|(name, dtype, shape, bytes)| crate::st::Entry {
+            name,
+            dtype,
+            shape: shape.clone(),
+            bytes,
+        })
         .collect();
-    safetensors::tensor::serialize(views, &Some(meta))
+    crate::st::serialize(&entries, metadata)
 }
 
 /// Saves `model` and `metadata` to `path` (atomically).
@@ -96,11 +90,7 @@ pub fn save_model<T: Real>(
     metadata: &BTreeMap<String, String>,
     path: &Path,
 ) -> Result<(), WeightsError> {
-    let bytes = model_to_bytes(model, metadata).map_err(|e| WeightsError::Format {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
-    fsio::write_atomic(path, &bytes)?;
+    fsio::write_atomic(path, &model_to_bytes(model, metadata))?;
     Ok(())
 }
 
@@ -335,7 +325,7 @@ mod tests {
     fn round_trip_keeps_everything() {
         let m = small();
         let meta: BTreeMap<String, String> = [("epoch".to_string(), "3".to_string())].into();
-        let bytes = model_to_bytes(&m, &meta).unwrap();
+        let bytes = model_to_bytes(&m, &meta);
         let (back, meta2) = model_from_bytes::<f32>(&bytes, Path::new("w.safetensors")).unwrap();
         assert_eq!(back.cfg, m.cfg);
         assert_eq!(back.params, m.params);
@@ -360,7 +350,7 @@ mod tests {
     #[test]
     fn truncated_and_foreign_files_are_rejected() {
         let m = small();
-        let bytes = model_to_bytes(&m, &BTreeMap::new()).unwrap();
+        let bytes = model_to_bytes(&m, &BTreeMap::new());
         let e = model_from_bytes::<f32>(&bytes[..bytes.len() - 3], Path::new("t.st")).unwrap_err();
         assert!(matches!(e, WeightsError::Format { .. }), "{e}");
         let e = model_from_bytes::<f32>(b"hello world, no header", Path::new("f.st")).unwrap_err();
