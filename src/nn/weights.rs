@@ -299,6 +299,7 @@ pub fn model_from_bytes<T: Real>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use safetensors::tensor::TensorView;
 
     fn small() -> Model<f32> {
         let cfg = ModelConfig {
