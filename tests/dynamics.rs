@@ -220,8 +220,9 @@ fn solve6(mut a: [[f64; 7]; 6]) -> [f64; 6] {
         for r in 0..6 {
             if r != c {
                 let f = a[r][c] / a[c][c];
-                for k in c..7 {
-                    a[r][k] -= f * a[c][k];
+                let pivot_row = a[c];
+                for (x, pv) in a[r][c..].iter_mut().zip(&pivot_row[c..]) {
+                    *x -= f * pv;
                 }
             }
         }

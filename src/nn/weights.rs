@@ -12,8 +12,8 @@ use super::layout::Store;
 use super::model::{ConfigError, Model, ModelConfig};
 use crate::fsio::{self, FileError};
 use crate::Real;
-use safetensors::tensor::{Dtype, SafeTensors, TensorView};
-use std::collections::{BTreeMap, HashMap};
+use safetensors::tensor::{Dtype, SafeTensors};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// Why a weight file could not be written or read.
@@ -52,42 +52,36 @@ pub enum WeightsError {
     Config { path: PathBuf, source: ConfigError },
 }
 
-/// Serialises `model` (values in its own dtype) with `metadata`.
-pub fn model_to_bytes<T: Real>(
-    model: &Model<T>,
-    metadata: &BTreeMap<String, String>,
-) -> Result<Vec<u8>, safetensors::SafeTensorError> {
-    let dtype = if T::DTYPE == "F64" {
-        Dtype::F64
-    } else {
-        Dtype::F32
-    };
-    let mut blobs: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = Vec::new();
+/// Serialises `model` (values in its own dtype) with `metadata`; the same model
+/// and metadata always give the same bytes.
+pub fn model_to_bytes<T: Real>(model: &Model<T>, metadata: &BTreeMap<String, String>) -> Vec<u8> {
+    let mut blobs: Vec<(String, &'static str, Vec<usize>, Vec<u8>)> = Vec::new();
     for info in model.tensor_infos() {
         let mut bytes = Vec::with_capacity(info.len() * T::SIZE);
         for &v in model.values(info) {
             v.to_le_bytes_vec(&mut bytes);
         }
-        blobs.push((info.name.clone(), dtype, info.shape.clone(), bytes));
+        blobs.push((info.name.clone(), T::DTYPE, info.shape.clone(), bytes));
     }
     for i in 1..=model.cfg.conv_layers {
         let n = model.num_batches_tracked as i64;
         blobs.push((
             format!("bn{i}.num_batches_tracked"),
-            Dtype::I64,
+            "I64",
             vec![],
             n.to_le_bytes().to_vec(),
         ));
     }
-    let mut views = Vec::with_capacity(blobs.len());
-    for (name, dt, shape, bytes) in &blobs {
-        views.push((name.as_str(), TensorView::new(*dt, shape.clone(), bytes)?));
-    }
-    let meta: HashMap<String, String> = metadata
+    let entries: Vec<crate::st::Entry<'_>> = blobs
         .iter()
-        .map(|(k, v)| (k.clone(), v.clone()))
+        .map(|(name, dtype, shape, bytes)| crate::st::Entry {
+            name,
+            dtype,
+            shape: shape.clone(),
+            bytes,
+        })
         .collect();
-    safetensors::tensor::serialize(views, &Some(meta))
+    crate::st::serialize(&entries, metadata)
 }
 
 /// Saves `model` and `metadata` to `path` (atomically).
@@ -96,11 +90,7 @@ pub fn save_model<T: Real>(
     metadata: &BTreeMap<String, String>,
     path: &Path,
 ) -> Result<(), WeightsError> {
-    let bytes = model_to_bytes(model, metadata).map_err(|e| WeightsError::Format {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
-    fsio::write_atomic(path, &bytes)?;
+    fsio::write_atomic(path, &model_to_bytes(model, metadata))?;
     Ok(())
 }
 
@@ -162,6 +152,44 @@ pub fn config_from_shapes(st: &SafeTensors, path: &Path) -> Result<ModelConfig, 
     })
 }
 
+/// Values (parameters and running statistics) a model of `cfg` holds, or
+/// `None` on overflow.
+fn num_values(cfg: &ModelConfig) -> Option<usize> {
+    let (f, k, h) = (cfg.filters, cfg.kernel, cfg.hidden);
+    let mut n = f
+        .checked_mul(cfg.c_in)?
+        .checked_mul(k)?
+        .checked_add(5 * f)?;
+    let later = f.checked_mul(f)?.checked_mul(k)?.checked_add(5 * f)?;
+    n = n.checked_add(later.checked_mul(cfg.conv_layers.saturating_sub(1))?)?;
+    // Two LSTM directions: W_ih (4H, C), W_hh (4H, H), two biases (4H).
+    let dir = h
+        .checked_mul(4)?
+        .checked_mul(f.checked_add(h)?.checked_add(2)?)?;
+    n = n.checked_add(dir.checked_mul(2)?)?;
+    let fc1 = cfg.fc.checked_mul(h.checked_mul(2)?.checked_add(1)?)?;
+    let fc2 = cfg.out.checked_mul(cfg.fc.checked_add(1)?)?;
+    n.checked_add(fc1)?.checked_add(fc2)
+}
+
+/// The shapes of a few tensors decide the whole model's size; a crafted file
+/// could declare small tensors that imply a model of terabytes. Every value
+/// must be stored in the file (at least 4 bytes each), so refuse larger models
+/// before allocating them.
+pub fn check_size(cfg: &ModelConfig, file_len: usize, path: &Path) -> Result<(), WeightsError> {
+    let most = file_len / 4;
+    match num_values(cfg) {
+        Some(n) if n <= most => Ok(()),
+        n => Err(WeightsError::Format {
+            path: path.to_path_buf(),
+            reason: format!(
+                "the tensor shapes imply a model of {} values, more than the file's {file_len} bytes can hold",
+                n.map_or_else(|| "too many".to_string(), |n| n.to_string())
+            ),
+        }),
+    }
+}
+
 /// Parses a weight file's bytes (`path` only names it in errors).
 pub fn model_from_bytes<T: Real>(
     bytes: &[u8],
@@ -183,6 +211,7 @@ pub fn model_from_bytes<T: Real>(
         .into_iter()
         .collect();
     let cfg = config_from_shapes(&st, path)?;
+    check_size(&cfg, bytes.len(), path)?;
     let mut model =
         Model::<T>::zeroed(cfg).map_err(|source| WeightsError::Config { path: p(), source })?;
     let mut known: Vec<String> = Vec::new();
@@ -270,6 +299,7 @@ pub fn model_from_bytes<T: Real>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use safetensors::tensor::TensorView;
 
     fn small() -> Model<f32> {
         let cfg = ModelConfig {
@@ -296,7 +326,7 @@ mod tests {
     fn round_trip_keeps_everything() {
         let m = small();
         let meta: BTreeMap<String, String> = [("epoch".to_string(), "3".to_string())].into();
-        let bytes = model_to_bytes(&m, &meta).unwrap();
+        let bytes = model_to_bytes(&m, &meta);
         let (back, meta2) = model_from_bytes::<f32>(&bytes, Path::new("w.safetensors")).unwrap();
         assert_eq!(back.cfg, m.cfg);
         assert_eq!(back.params, m.params);
@@ -321,7 +351,7 @@ mod tests {
     #[test]
     fn truncated_and_foreign_files_are_rejected() {
         let m = small();
-        let bytes = model_to_bytes(&m, &BTreeMap::new()).unwrap();
+        let bytes = model_to_bytes(&m, &BTreeMap::new());
         let e = model_from_bytes::<f32>(&bytes[..bytes.len() - 3], Path::new("t.st")).unwrap_err();
         assert!(matches!(e, WeightsError::Format { .. }), "{e}");
         let e = model_from_bytes::<f32>(b"hello world, no header", Path::new("f.st")).unwrap_err();
