@@ -155,6 +155,12 @@ fn sigkill_mid_epoch_then_resume_gives_the_same_bits() {
         ma, mb,
         "metadata (loss history, normaliser, config) differs"
     );
+    // Model files are written deterministically, so the whole files agree too.
+    assert!(
+        std::fs::read(Path::new(&a).join("model.safetensors")).unwrap()
+            == std::fs::read(Path::new(&b).join("model.safetensors")).unwrap(),
+        "the model files differ byte for byte"
+    );
     let losses: Vec<f64> = serde_json::from_str(
         &ma.iter()
             .find(|(k, _)| k == "loss_history")

@@ -12,10 +12,10 @@
 //!   so "the next epoch" is the whole generator position: resuming replays
 //!   exactly the batches an uninterrupted run would have seen.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use safetensors::tensor::{Dtype, SafeTensors};
 
 use crate::data::dataset::{Preprocess, Sequences, OUTPUTS};
 use crate::data::normalise::Normaliser;
@@ -252,25 +252,24 @@ impl Checkpoint {
             vec![self.optim.v.len()],
             f32_bytes(&self.optim.v),
         ));
-        let err = |e: safetensors::SafeTensorError| CheckpointError::Format {
-            path: PathBuf::from("checkpoint"),
-            message: e.to_string(),
-        };
-        let mut views = Vec::with_capacity(blobs.len());
-        for (name, shape, bytes) in &blobs {
-            views.push((
-                name.as_str(),
-                TensorView::new(Dtype::F32, shape.clone(), bytes).map_err(err)?,
-            ));
-        }
-        let mut meta: HashMap<String, String> = self
+        let mut meta: BTreeMap<String, String> = self
             .trained
             .metadata(CHECKPOINT_FORMAT)
             .into_iter()
             .collect();
         meta.insert("next_epoch".into(), self.next_epoch.to_string());
         meta.insert("optimizer_t".into(), self.optim.t.to_string());
-        safetensors::tensor::serialize(views, &Some(meta)).map_err(err)
+        let entries: Vec<crate::st::Entry<'_>> = blobs
+            .iter()
+            .map(|(name, shape, bytes)| crate::st::Entry {
+                name,
+                dtype: "F32",
+                shape: shape.clone(),
+                bytes,
+            })
+            .collect();
+        // Deterministic bytes: the same checkpoint always gives the same file.
+        Ok(crate::st::serialize(&entries, &meta))
     }
 
     /// Writes the checkpoint atomically.
