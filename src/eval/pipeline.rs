@@ -302,12 +302,12 @@ impl Protocol {
 }
 
 /// Quick mode: trials per training position.
-pub const QUICK_TRIALS: usize = 4;
+pub const QUICK_TRIALS: usize = 6;
 /// Quick mode: epochs.
-pub const QUICK_EPOCHS: usize = 8;
+pub const QUICK_EPOCHS: usize = 25;
 /// Quick mode: the learning rate halves every this many epochs (the full
-/// protocol's four phases of 25 epochs, scaled to four phases of 2).
-pub const QUICK_DROP_PERIOD: usize = 2;
+/// protocol halves it every 25 of 100 epochs; here every 10 of 25).
+pub const QUICK_DROP_PERIOD: usize = 10;
 
 /// Loads `path` if it holds the trials this protocol asks for, else simulates
 /// and writes them there.
