@@ -1,6 +1,7 @@
 //! Shared set-up for figures: plotters draws text with the DejaVu Sans font that
 //! ships in `fixtures/fonts/` (compiled in), so figures need no system fonts.
 
+use std::path::{Path, PathBuf};
 use std::sync::Once;
 
 /// The font family name every figure uses.
@@ -16,4 +17,37 @@ pub fn register_font() {
         // only failure is a plotters bug; figures then lack text but still draw.
         let _ = plotters::style::register_font(FONT, plotters::style::FontStyle::Normal, bytes);
     });
+}
+
+/// Why a PNG could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum PngError {
+    /// Drawing failed.
+    #[error("{path}: drawing failed: {message}")]
+    Draw { path: PathBuf, message: String },
+    /// Reading the rendered temporary file or writing the target failed.
+    #[error(transparent)]
+    File(#[from] crate::fsio::FileError),
+}
+
+/// Writes a PNG atomically. plotters' bitmap backend encodes PNG only when it
+/// writes a file itself, so `render(tmp)` draws into a temporary file beside
+/// `path`, whose bytes then go into place through [`crate::fsio::write_atomic`].
+pub fn write_png_atomic(
+    path: &Path,
+    render: impl FnOnce(&Path) -> Result<(), String>,
+) -> Result<(), PngError> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.render.{}.png", std::process::id()));
+    let rendered = render(&tmp).map_err(|message| PngError::Draw {
+        path: path.to_path_buf(),
+        message,
+    });
+    let bytes = rendered.and_then(|()| Ok(crate::fsio::read(&tmp)?));
+    let _ = std::fs::remove_file(&tmp);
+    crate::fsio::write_atomic(path, &bytes?)?;
+    Ok(())
 }

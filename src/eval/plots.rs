@@ -46,20 +46,18 @@ macro_rules! render {
             root.present().map_err(draw_err(&name))?;
         }
         crate::fsio::write_atomic(&svg_path, svg.as_bytes())?;
-        // The bitmap backend writes its file itself; draw into a temporary
-        // name beside the target, then move the bytes into place atomically.
         let png_path = stem.with_extension("png");
-        let tmp = stem.with_extension(format!("tmp{}.png", std::process::id()));
-        {
-            let root = BitMapBackend::new(&tmp, size).into_drawing_area();
-            root.fill(&WHITE).map_err(draw_err(&name))?;
+        crate::plot::write_png_atomic(&png_path, |tmp| {
+            let root = BitMapBackend::new(tmp, size).into_drawing_area();
+            root.fill(&WHITE).map_err(|e| format!("{e:?}"))?;
             let $root = &root;
-            $draw?;
-            root.present().map_err(draw_err(&name))?;
-        }
-        let bytes = crate::fsio::read(&tmp)?;
-        let _ = std::fs::remove_file(&tmp);
-        crate::fsio::write_atomic(&png_path, &bytes)?;
+            $draw.map_err(|e| e.to_string())?;
+            root.present().map_err(|e| format!("{e:?}"))
+        })
+        .map_err(|e| PlotError::Draw {
+            figure: name.clone(),
+            message: e.to_string(),
+        })?;
         Ok::<Vec<PathBuf>, PlotError>(vec![svg_path, png_path])
     }};
 }

@@ -356,18 +356,13 @@ fn save<F: Figure>(fig: &F, dir: &Path, name: &str) -> Result<Vec<PathBuf>, Figu
     }
     fsio::write_atomic(&svg_path, svg.as_bytes())?;
 
-    // plotters encodes PNG only when writing to a path, so render to a temporary
-    // file beside the target, then move its bytes into place atomically.
     let png_path = dir.join(format!("{name}.png"));
-    let tmp = dir.join(format!(".{name}.render.{}.png", std::process::id()));
-    let rendered = (|| {
-        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+    crate::plot::write_png_atomic(&png_path, |tmp| {
+        let root = BitMapBackend::new(tmp, size).into_drawing_area();
         fig.draw(&root)?;
         root.present().map_err(draw_err)
-    })();
-    let bytes = rendered.map_err(err).and_then(|()| Ok(fsio::read(&tmp)?));
-    let _ = std::fs::remove_file(&tmp);
-    fsio::write_atomic(&png_path, &bytes?)?;
+    })
+    .map_err(|e| err(e.to_string()))?;
     Ok(vec![svg_path, png_path])
 }
 

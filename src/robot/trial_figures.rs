@@ -64,14 +64,23 @@ pub fn plot_trials(ds: &Dataset, picks: &[usize], path: &Path) -> Result<(), Fig
         path: path.display().to_string(),
         message,
     };
+    // Both formats are written atomically: SVG into a string, PNG through a
+    // temporary file.
     if path.extension().is_some_and(|e| e == "svg") {
-        let root = SVGBackend::new(path, size).into_drawing_area();
-        draw(&root, ds, picks).map_err(err)?;
-        root.present().map_err(|e| err(e.to_string()))
+        let mut svg = String::new();
+        {
+            let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+            draw(&root, ds, picks).map_err(err)?;
+            root.present().map_err(|e| err(e.to_string()))?;
+        }
+        crate::fsio::write_atomic(path, svg.as_bytes()).map_err(|e| err(e.to_string()))
     } else {
-        let root = BitMapBackend::new(path, size).into_drawing_area();
-        draw(&root, ds, picks).map_err(err)?;
-        root.present().map_err(|e| err(e.to_string()))
+        crate::plot::write_png_atomic(path, |tmp| {
+            let root = BitMapBackend::new(tmp, size).into_drawing_area();
+            draw(&root, ds, picks)?;
+            root.present().map_err(|e| e.to_string())
+        })
+        .map_err(|e| err(e.to_string()))
     }
 }
 
