@@ -104,6 +104,8 @@ impl TrainedModel {
         let mut m = BTreeMap::new();
         m.insert("format".into(), format.into());
         m.insert("version".into(), FORMAT_VERSION.into());
+        // Which fivebar wrote the file (informational; `version` is what loading checks).
+        m.insert("crate_version".into(), env!("CARGO_PKG_VERSION").into());
         m.insert("model_config".into(), json(&self.model.cfg));
         m.insert("features".into(), self.preprocess.features.to_string());
         m.insert("preprocess".into(), json(&self.preprocess));
@@ -401,6 +403,20 @@ mod tests {
         assert_eq!(back.normaliser, t.normaliser);
         assert_eq!(back.preprocess, t.preprocess);
         assert_eq!(back.losses, t.losses);
+        let bytes = std::fs::read(&p).unwrap();
+        let (_, header) = SafeTensors::read_metadata(&bytes).unwrap();
+        let meta = header.metadata().clone().unwrap();
+        assert_eq!(meta["crate_version"], env!("CARGO_PKG_VERSION"));
+        for key in [
+            "format",
+            "version",
+            "model_config",
+            "features",
+            "normaliser",
+            "train_config",
+        ] {
+            assert!(meta.contains_key(key), "model file metadata lacks {key}");
+        }
         assert!(matches!(
             Checkpoint::load(&p),
             Err(CheckpointError::Format { .. })
