@@ -7,6 +7,7 @@
 
 pub mod batchnorm;
 pub mod conv1d;
+pub mod flops;
 pub mod gradcheck;
 #[cfg(feature = "full")]
 pub mod init;
