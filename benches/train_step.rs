@@ -14,6 +14,7 @@ mod common;
 use common::CpuTime;
 use criterion::measurement::{Measurement, WallTime};
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use fivebar::nn::flops::{forward_flops, train_step_flops};
 use fivebar::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
 use fivebar::train::{clip, Adam, ClipMethod};
 
@@ -56,13 +57,53 @@ fn bench_train_step<M: Measurement + 'static>(cr: &mut Criterion<M>, prefix: &st
             black_box(loss)
         })
     });
+    // Criterion hands back no median, so time a few more steps for the GFLOP/s line.
+    report_gflops(
+        "train_step_b6_t256_paper",
+        train_step_flops(&cfg, b, T),
+        || {
+            let out = model.forward(&mut ws, &x, Mode::Train);
+            mse_backward(out, &y, &mut dout);
+            model.zero_grad();
+            model.backward(&mut ws, &dout);
+            clip(&mut model.grads, &tensors, method);
+            adam.step(&mut model.params, &model.grads);
+        },
+    );
     for b in [1usize, 6] {
         let x = fill(b * T * cfg.c_in, 4);
         let mut ws = model.workspace(b, T);
         cr.bench_function(&format!("{prefix}inference_b{b}_t256_paper"), |bn| {
             bn.iter(|| black_box(model.forward(&mut ws, black_box(&x), Mode::Eval)[0]))
         });
+        report_gflops(
+            &format!("inference_b{b}_t256_paper"),
+            forward_flops(&cfg, b, T),
+            || {
+                black_box(model.forward(&mut ws, &x, Mode::Eval)[0]);
+            },
+        );
     }
+}
+
+/// Prints the GEMM GFLOP/s (see `fivebar::nn::flops`) at the median wall time
+/// of 30 calls of `f`.
+fn report_gflops(id: &str, flops: u64, mut f: impl FnMut()) {
+    let mut ns: Vec<u128> = (0..30)
+        .map(|_| {
+            let t0 = std::time::Instant::now();
+            f();
+            t0.elapsed().as_nanos()
+        })
+        .collect();
+    ns.sort_unstable();
+    let med = ns[ns.len() / 2].max(1) as f64;
+    println!(
+        "{id}: {:.1} MFLOP, median {:.3} ms wall -> {:.2} GFLOP/s",
+        flops as f64 / 1e6,
+        med / 1e6,
+        flops as f64 / med
+    );
 }
 
 criterion_group!(wall, bench_wall);
