@@ -428,17 +428,7 @@ fn cases(f: &Files) -> Vec<Case> {
     );
     let mut ds = Dataset::read(Path::new(&f.p("train.safetensors"))).unwrap();
     let t = &mut ds.trials[0];
-    for s in [
-        &mut t.time,
-        &mut t.tau1,
-        &mut t.tau4,
-        &mut t.fx,
-        &mut t.fy,
-        &mut t.enc1,
-        &mut t.enc2,
-        &mut t.x,
-        &mut t.y,
-    ] {
+    for s in t.signals_mut() {
         s.truncate(1);
     }
     ds.write(Path::new(&f.p("short.safetensors"))).unwrap();

@@ -35,9 +35,9 @@ pub enum KinematicsCommand {
     Jacobian(PointArgs),
 }
 
-/// Options every kinematics command shares.
+/// The robot's link lengths, shared by every kinematics command.
 #[derive(clap::Args, Debug)]
-pub struct CommonArgs {
+pub struct GeometryArgs {
     /// Link lengths L1,L2,L3,L4,L5,L6 in metres (default: the paper profile,
     /// 0.18,0.28,0.28,0.18,0.14,0.06).
     #[arg(
@@ -50,6 +50,20 @@ pub struct CommonArgs {
     /// Take the link lengths from a simulator profile (TOML) instead.
     #[arg(long, value_name = "FILE")]
     pub profile: Option<PathBuf>,
+}
+
+impl GeometryArgs {
+    /// The geometry these arguments name (default: the paper profile's).
+    fn geometry(&self) -> anyhow::Result<Geometry> {
+        geometry(self.links.as_deref(), self.profile.as_deref())
+    }
+}
+
+/// Options every kinematics command shares.
+#[derive(clap::Args, Debug)]
+pub struct CommonArgs {
+    #[command(flatten)]
+    pub geometry: GeometryArgs,
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
@@ -101,18 +115,8 @@ pub struct ManipulabilityArgs {
     /// Output directory (created if missing).
     #[arg(long)]
     pub out: PathBuf,
-    /// Link lengths L1,L2,L3,L4,L5,L6 in metres (default: the paper profile,
-    /// 0.18,0.28,0.28,0.18,0.14,0.06).
-    #[arg(
-        long,
-        value_delimiter = ',',
-        value_name = "L1,L2,L3,L4,L5,L6",
-        conflicts_with = "profile"
-    )]
-    pub links: Option<Vec<f64>>,
-    /// Take the link lengths from a simulator profile (TOML) instead.
-    #[arg(long, value_name = "FILE")]
-    pub profile: Option<PathBuf>,
+    #[command(flatten)]
+    pub geometry: GeometryArgs,
     /// Working mode (as for `kinematics ik`).
     #[arg(long, default_value = "-+", allow_hyphen_values = true)]
     pub working_mode: WorkingMode,
@@ -295,7 +299,7 @@ pub fn run(args: KinematicsArgs) -> anyhow::Result<()> {
         KinematicsCommand::Ik(a) => point(a, false),
         KinematicsCommand::Jacobian(a) => point(a, true),
         KinematicsCommand::Fk(a) => {
-            let g = geometry(a.common.links.as_deref(), a.common.profile.as_deref())?;
+            let g = a.common.geometry.geometry()?;
             let (p, q) = kinematics::forward(&g, a.theta1, a.theta4, a.assembly_mode)
                 .with_context(|| {
                     format!("forward kinematics, assembly mode {}", a.assembly_mode)
@@ -306,7 +310,7 @@ pub fn run(args: KinematicsArgs) -> anyhow::Result<()> {
 }
 
 fn point(a: PointArgs, full: bool) -> anyhow::Result<()> {
-    let g = geometry(a.common.links.as_deref(), a.common.profile.as_deref())?;
+    let g = a.common.geometry.geometry()?;
     let p = [a.x, a.y];
     let q = kinematics::inverse(&g, p, a.working_mode)
         .with_context(|| format!("inverse kinematics, working mode {}", a.working_mode))?;
@@ -326,7 +330,7 @@ fn point(a: PointArgs, full: bool) -> anyhow::Result<()> {
 
 /// Runs `fivebar manipulability --out DIR`.
 pub fn run_manipulability(args: ManipulabilityArgs) -> anyhow::Result<()> {
-    let g = geometry(args.links.as_deref(), args.profile.as_deref())?;
+    let g = args.geometry.geometry()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let opts = Figure4Options {

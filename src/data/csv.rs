@@ -213,20 +213,7 @@ pub fn parse_csv(text: &str, file: &Path) -> Result<Vec<RawTrial>, CsvError> {
                 });
             }
         }
-        for (sig, x) in [
-            &mut t.time,
-            &mut t.tau1,
-            &mut t.tau4,
-            &mut t.fx,
-            &mut t.fy,
-            &mut t.enc1,
-            &mut t.enc2,
-            &mut t.x,
-            &mut t.y,
-        ]
-        .into_iter()
-        .zip(v)
-        {
+        for (sig, x) in t.signals_mut().into_iter().zip(v) {
             sig.push(x);
         }
     }

@@ -61,6 +61,21 @@ impl RawTrial {
         self.time.is_empty()
     }
 
+    /// The signals in [`SIGNALS`] order, mutable.
+    pub fn signals_mut(&mut self) -> [&mut Vec<f64>; 9] {
+        [
+            &mut self.time,
+            &mut self.tau1,
+            &mut self.tau4,
+            &mut self.fx,
+            &mut self.fy,
+            &mut self.enc1,
+            &mut self.enc2,
+            &mut self.x,
+            &mut self.y,
+        ]
+    }
+
     /// The signals in [`SIGNALS`] order.
     pub fn signals(&self) -> [&[f64]; 9] {
         [
