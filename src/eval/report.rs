@@ -170,30 +170,8 @@ impl Report {
             "Total = (X + Y) / 2, as the paper computes it. Shares are of {} test sequences.\n",
             e.table1.sequences
         );
-        let head: String = THRESHOLDS_MM
-            .iter()
-            .map(|t| format!(" < {t:.0} mm |"))
-            .collect();
-        let _ = writeln!(s, "| |{head}\n|---|{}", "---|".repeat(THRESHOLDS_MM.len()));
-        let _ = writeln!(s, "| X, ours (simulator) |{}", pct(&e.table1.x));
-        let _ = writeln!(s, "| X, paper (real robot) |{}", pct(&p.table1_x));
-        let _ = writeln!(s, "| Y, ours (simulator) |{}", pct(&e.table1.y));
-        let _ = writeln!(s, "| Y, paper (real robot) |{}", pct(&p.table1_y));
-        let _ = writeln!(s, "| Total, ours (simulator) |{}", pct(&e.table1.total));
-        let _ = writeln!(s, "| Total, paper (real robot) |{}\n", pct(&p.table1_total));
-
-        let _ = writeln!(s, "## Overall RMSE pooled over all test steps (mm)\n");
-        let _ = writeln!(s, "| | X | Y |\n|---|---|---|");
-        let _ = writeln!(
-            s,
-            "| ours (simulator) | {:.2} | {:.2} |",
-            e.pooled_rmse_mm[0], e.pooled_rmse_mm[1]
-        );
-        let _ = writeln!(
-            s,
-            "| paper (real robot) | {:.2} | {:.2} |\n",
-            p.pooled_rmse_mm[0], p.pooled_rmse_mm[1]
-        );
+        table1_and_pooled(&mut s, e, p, "ours (simulator)");
+        let _ = writeln!(s);
 
         let _ = writeln!(s, "## Table 2: ablation of the inputs (pooled RMSE, mm)\n");
         let _ = writeln!(s, "| inputs | X ours (simulator) | Y ours (simulator) | X paper (real robot) | Y paper (real robot) | final training loss (ours) |");
@@ -250,6 +228,37 @@ impl Report {
     }
 }
 
+/// Table 1's rows (after its heading) and the pooled-RMSE section of `e` beside
+/// the paper's, with our rows labelled `ours`. Shared by the report and
+/// `fivebar evaluate`.
+fn table1_and_pooled(s: &mut String, e: &Evaluation, p: &PaperNumbers, ours: &str) {
+    let head: String = THRESHOLDS_MM
+        .iter()
+        .map(|t| format!(" < {t:.0} mm |"))
+        .collect();
+    let _ = writeln!(s, "| |{head}\n|---|{}", "---|".repeat(THRESHOLDS_MM.len()));
+    for (name, o, theirs) in [
+        ("X", &e.table1.x, &p.table1_x),
+        ("Y", &e.table1.y, &p.table1_y),
+        ("Total", &e.table1.total, &p.table1_total),
+    ] {
+        let _ = writeln!(s, "| {name}, {ours} |{}", pct(o));
+        let _ = writeln!(s, "| {name}, paper (real robot) |{}", pct(theirs));
+    }
+    let _ = writeln!(s, "\n## Overall RMSE pooled over all test steps (mm)\n");
+    let _ = writeln!(s, "| | X | Y |\n|---|---|---|");
+    let _ = writeln!(
+        s,
+        "| {ours} | {:.2} | {:.2} |",
+        e.pooled_rmse_mm[0], e.pooled_rmse_mm[1]
+    );
+    let _ = writeln!(
+        s,
+        "| paper (real robot) | {:.2} | {:.2} |",
+        p.pooled_rmse_mm[0], p.pooled_rmse_mm[1]
+    );
+}
+
 /// Table 1 and the pooled RMSE of one evaluation beside the paper's, as
 /// Markdown (what `fivebar evaluate` writes).
 pub fn evaluation_markdown(e: &Evaluation, title: &str) -> String {
@@ -271,31 +280,7 @@ pub fn evaluation_markdown(e: &Evaluation, title: &str) -> String {
         "## Table 1: share of test sequences with RMSE below a threshold (%)
 "
     );
-    let head: String = THRESHOLDS_MM
-        .iter()
-        .map(|t| format!(" < {t:.0} mm |"))
-        .collect();
-    let _ = writeln!(s, "| |{head}\n|---|{}", "---|".repeat(THRESHOLDS_MM.len()));
-    for (name, ours, theirs) in [
-        ("X", &e.table1.x, &p.table1_x),
-        ("Y", &e.table1.y, &p.table1_y),
-        ("Total", &e.table1.total, &p.table1_total),
-    ] {
-        let _ = writeln!(s, "| {name}, ours |{}", pct(ours));
-        let _ = writeln!(s, "| {name}, paper (real robot) |{}", pct(theirs));
-    }
-    let _ = writeln!(s, "\n## Overall RMSE pooled over all test steps (mm)\n");
-    let _ = writeln!(s, "| | X | Y |\n|---|---|---|");
-    let _ = writeln!(
-        s,
-        "| ours | {:.2} | {:.2} |",
-        e.pooled_rmse_mm[0], e.pooled_rmse_mm[1]
-    );
-    let _ = writeln!(
-        s,
-        "| paper (real robot) | {:.2} | {:.2} |",
-        p.pooled_rmse_mm[0], p.pooled_rmse_mm[1]
-    );
+    table1_and_pooled(&mut s, e, &p, "ours");
     s
 }
 
