@@ -38,7 +38,7 @@ pub fn serialize(entries: &[Entry<'_>], metadata: &BTreeMap<String, String>) -> 
     }
     let mut head = serde_json::Value::Object(header).to_string().into_bytes();
     // safetensors pads the header with spaces to a multiple of 8 bytes.
-    while head.len() % 8 != 0 {
+    while !head.len().is_multiple_of(8) {
         head.push(b' ');
     }
     let mut out = Vec::with_capacity(8 + head.len() + at);

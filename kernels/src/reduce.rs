@@ -5,7 +5,7 @@ use crate::Real;
 /// out[c] = sum_n x[n, c] for `x` of shape (N, C). Overwrites `out` (C).
 pub fn col_sum<T: Real>(x: &[T], c: usize, out: &mut [T]) {
     assert!(
-        c > 0 && x.len() % c == 0 && out.len() == c,
+        c > 0 && x.len().is_multiple_of(c) && out.len() == c,
         "col_sum: shape mismatch"
     );
     out.fill(T::ZERO);
@@ -20,7 +20,7 @@ pub fn col_sum<T: Real>(x: &[T], c: usize, out: &mut [T]) {
 pub fn col_centered_sum_sq<T: Real>(x: &[T], mean: &[T], out: &mut [T]) {
     let c = mean.len();
     assert!(
-        c > 0 && x.len() % c == 0 && out.len() == c,
+        c > 0 && x.len().is_multiple_of(c) && out.len() == c,
         "col_centered_sum_sq: shape mismatch"
     );
     out.fill(T::ZERO);
@@ -36,7 +36,7 @@ pub fn col_centered_sum_sq<T: Real>(x: &[T], mean: &[T], out: &mut [T]) {
 pub fn col_dot<T: Real>(x: &[T], y: &[T], out: &mut [T]) {
     let c = out.len();
     assert!(
-        c > 0 && x.len() == y.len() && x.len() % c == 0,
+        c > 0 && x.len() == y.len() && x.len().is_multiple_of(c),
         "col_dot: shape mismatch"
     );
     out.fill(T::ZERO);

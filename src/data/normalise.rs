@@ -44,7 +44,7 @@ impl ChannelStats {
     /// Two-pass mean and population std per channel (the second pass over the
     /// centred values avoids the cancellation of sum(x^2) - n mean^2).
     pub fn fit(data: &[f64], channels: usize, what: &'static str) -> Result<Self, NormaliseError> {
-        if channels == 0 || data.len() % channels != 0 {
+        if channels == 0 || !data.len().is_multiple_of(channels) {
             return Err(NormaliseError::Shape {
                 what,
                 len: data.len(),
@@ -95,7 +95,7 @@ impl ChannelStats {
     /// z = (v - mean) / std, channel by channel, into `f32` (the training type).
     pub fn apply(&self, data: &[f64], what: &'static str) -> Result<Vec<f32>, NormaliseError> {
         let c = self.channels();
-        if c == 0 || data.len() % c != 0 {
+        if c == 0 || !data.len().is_multiple_of(c) {
             return Err(NormaliseError::Shape {
                 what,
                 len: data.len(),
@@ -115,7 +115,7 @@ impl ChannelStats {
     /// v = z std + mean: back to physical units.
     pub fn invert(&self, z: &[f32], what: &'static str) -> Result<Vec<f64>, NormaliseError> {
         let c = self.channels();
-        if c == 0 || z.len() % c != 0 {
+        if c == 0 || !z.len().is_multiple_of(c) {
             return Err(NormaliseError::Shape {
                 what,
                 len: z.len(),

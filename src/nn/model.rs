@@ -85,7 +85,7 @@ impl ModelConfig {
                 return Err(ConfigError::Zero { field });
             }
         }
-        if self.kernel % 2 == 0 {
+        if self.kernel.is_multiple_of(2) {
             return Err(ConfigError::EvenKernel {
                 kernel: self.kernel,
             });

@@ -228,7 +228,7 @@ impl TrainConfig {
                 "conv_layers, filters, hidden and fc must be at least 1",
             );
         }
-        if m.kernel % 2 == 0 {
+        if m.kernel.is_multiple_of(2) {
             return bad("model.kernel", "must be odd (padding \"same\")");
         }
         Ok(())
