@@ -1,5 +1,6 @@
 //! The kernels under the model, at the paper's shapes (B=6, T=256, f32): each
-//! GEMM shape the model runs (GFLOP/s from `Throughput::Elements(2 m n k)`,
+//! GEMM shape the model runs, through `gemm` (which picks the register-tiled
+//! kernel or faer) and, as `faer_<name>`, always through faer (GFLOP/s from `Throughput::Elements(2 m n k)`,
 //! criterion prints it as "elem/s" = FLOP/s), one 512^3 GEMM as this machine's
 //! measured GEMM peak, and the activation kernels. The LSTM cell step is in
 //! `benches/lstm.rs`. Run: `cargo bench --bench kernels`.
@@ -8,7 +9,7 @@ use criterion::{black_box, criterion_group, criterion_main, Criterion, Throughpu
 use fivebar::kernels::activation::{
     relu_backward, relu_forward, relu_inplace, sigmoid_inplace, tanh_inplace,
 };
-use fivebar::kernels::{gemm, Mat, MatMut, Op};
+use fivebar::kernels::{gemm, gemm_faer, Mat, MatMut, Op};
 
 const B: usize = 6;
 const T: usize = 256;
@@ -31,6 +32,20 @@ fn bench_gemm(
     (m, n, k): (usize, usize, usize),
     b_t: bool,
     reps: usize,
+) {
+    bench_gemm_with(cr, name, (m, n, k), b_t, reps, gemm);
+    bench_gemm_with(cr, &format!("faer_{name}"), (m, n, k), b_t, reps, gemm_faer);
+}
+
+type GemmFn = fn(MatMut<'_, f32>, bool, Mat<'_, f32>, Op, Mat<'_, f32>, Op, f32);
+
+fn bench_gemm_with(
+    cr: &mut Criterion,
+    name: &str,
+    (m, n, k): (usize, usize, usize),
+    b_t: bool,
+    reps: usize,
+    gemm: GemmFn,
 ) {
     let a = fill(m * k, 1);
     let bm = fill(k * n, 2);
@@ -68,10 +83,39 @@ fn gemms(cr: &mut Criterion) {
     // LSTM input projection, one direction.
     bench_gemm(cr, "lstm_in_proj_1536x36x256", (B * T, 4 * H, F), true, 1);
     // LSTM recurrence, one step of one direction (W_hh pre-transposed: Op::N).
+    // `gemm` sends these few-row products to the small-matrix kernel; the
+    // `faer_` rows are the same shapes through faer, for comparison.
     bench_gemm(cr, "lstm_recur_6x64x256", (B, 4 * H, H), false, 1);
+    bench_gemm_with(
+        cr,
+        "faer_lstm_recur_6x64x256",
+        (B, 4 * H, H),
+        false,
+        1,
+        gemm_faer,
+    );
+    // Backward recurrence dh_prev = d_pre W_hh, and the B=1 inference step.
+    bench_gemm(cr, "lstm_recur_bwd_6x256x64", (B, H, 4 * H), false, 1);
+    bench_gemm_with(
+        cr,
+        "faer_lstm_recur_bwd_6x256x64",
+        (B, H, 4 * H),
+        false,
+        1,
+        gemm_faer,
+    );
+    bench_gemm(cr, "lstm_recur_1x64x256", (1, 4 * H, H), false, 1);
+    bench_gemm_with(
+        cr,
+        "faer_lstm_recur_1x64x256",
+        (1, 4 * H, H),
+        false,
+        1,
+        gemm_faer,
+    );
     bench_gemm(cr, "fc1_1536x128x64", (B * T, 64, 2 * H), true, 1);
     bench_gemm(cr, "fc2_1536x64x2", (B * T, 2, 64), true, 1);
-    bench_gemm(cr, "square_512", (512, 512, 512), false, 1);
+    bench_gemm_with(cr, "square_512", (512, 512, 512), false, 1, gemm_faer);
 }
 
 fn activations(cr: &mut Criterion) {

@@ -4,8 +4,11 @@
 //! parallelises at a coarser grain (batch chunks, the two LSTM directions) with a
 //! fixed reduction order, which keeps results bit-identical for any thread count.
 
+use crate::activation::{as_f32, as_f32_mut};
+use crate::small_gemm::Lhs;
 use crate::Real;
 use faer::{Accum, Par};
+use std::sync::Mutex;
 
 /// Whether an operand is used as stored (`N`) or transposed (`T`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -84,12 +87,98 @@ impl<'a, T> MatMut<'a, T> {
     }
 }
 
+/// Scratch buffers for transposed right operands, shared by all threads: a
+/// caller takes the first free one. Each grows once to at least
+/// [`SCRATCH_MIN`] elements, so after the first training step no GEMM
+/// allocates (the model's largest transposed weight has 16,384 elements).
+static SCRATCH: [Mutex<Vec<f32>>; 8] = [const { Mutex::new(Vec::new()) }; 8];
+const SCRATCH_MIN: usize = 1 << 16;
+
+/// Runs `f` on a scratch slice of `len` elements; `None` if every buffer is in
+/// use (the caller then falls back to faer).
+fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> Option<R> {
+    for slot in &SCRATCH {
+        if let Ok(mut buf) = slot.try_lock() {
+            if buf.len() < len {
+                buf.resize(len.max(SCRATCH_MIN), 0.0);
+            }
+            return Some(f(&mut buf[..len]));
+        }
+    }
+    None
+}
+
 /// `C = alpha * op(A) op(B)` (`accumulate = false`) or
 /// `C += alpha * op(A) op(B)` (`accumulate = true`).
 ///
 /// Panics if the shapes do not agree: shapes are the caller's invariant, checked
 /// once here at the boundary.
 pub fn gemm<T: Real>(
+    c: MatMut<'_, T>,
+    accumulate: bool,
+    a: Mat<'_, T>,
+    op_a: Op,
+    b: Mat<'_, T>,
+    op_b: Op,
+    alpha: T,
+) {
+    let (m, k) = a.shape(op_a);
+    let (k2, n) = b.shape(op_b);
+    assert!(
+        k == k2 && c.rows == m && c.cols == n,
+        "gemm shapes: C {}x{} = op(A) {m}x{k} * op(B) {k2}x{n}",
+        c.rows,
+        c.cols
+    );
+    if m == 0 || n == 0 {
+        return;
+    }
+    // The register-tiled kernel where it takes the shape (few rows, or an
+    // L2-sized right operand on AVX-512): faster than faer's packing here.
+    if alpha == T::ONE && crate::small_gemm::takes(m, k, n) {
+        if let (Some(cd), Some(ad), Some(bd)) =
+            (as_f32_mut(&mut *c.data), as_f32(a.data), as_f32(b.data))
+        {
+            let lhs = match op_a {
+                Op::N => Lhs {
+                    data: ad,
+                    rs: a.ld,
+                    cs: 1,
+                },
+                Op::T => Lhs {
+                    data: ad,
+                    rs: 1,
+                    cs: a.ld,
+                },
+            };
+            let done = match op_b {
+                Op::N => {
+                    crate::small_gemm::gemm_f32(cd, c.ld, accumulate, lhs, bd, b.ld, (m, k, n))
+                }
+                // B is stored (n, k): the kernel wants its rows, so transpose it
+                // into a pooled scratch buffer first (k n copies against m k n
+                // multiply-adds).
+                Op::T => with_scratch(k * n, |bt| {
+                    for (p, row) in bt.chunks_exact_mut(n).enumerate() {
+                        for (j, v) in row.iter_mut().enumerate() {
+                            *v = bd[j * b.ld + p];
+                        }
+                    }
+                    crate::small_gemm::gemm_f32(cd, c.ld, accumulate, lhs, bt, n, (m, k, n))
+                })
+                .unwrap_or(false),
+            };
+            if done {
+                return;
+            }
+        }
+    }
+    gemm_faer(c, accumulate, a, op_a, b, op_b, alpha);
+}
+
+/// [`gemm`] always through faer (no small-matrix kernel): what [`gemm`] does for
+/// everything but few-row products. Public so benches can compare the two.
+pub fn gemm_faer<T: Real>(
     c: MatMut<'_, T>,
     accumulate: bool,
     a: Mat<'_, T>,
@@ -194,6 +283,54 @@ mod tests {
                         assert!(
                             (got - (1.0 + 2.0 * w)).abs() < tol,
                             "{m}x{n}x{k} {ta:?}{tb:?}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    type GemmFn = fn(MatMut<'_, f32>, bool, Mat<'_, f32>, Op, Mat<'_, f32>, Op, f32);
+
+    /// f32 products that `gemm` sends to the register-tiled kernel (including
+    /// the transposed-B copy) agree with faer, every op combination.
+    #[test]
+    fn f32_dispatch_agrees_with_faer() {
+        for &(m, n, k) in &[
+            (6, 256, 64),
+            (6, 64, 256),
+            (1, 256, 64),
+            (300, 36, 180),
+            (37, 5, 9),
+        ] {
+            let a: Vec<f32> = (0..m * k)
+                .map(|i| ((i * 7919) % 101) as f32 / 50.0 - 1.0)
+                .collect();
+            let b: Vec<f32> = (0..k * n)
+                .map(|i| ((i * 104729) % 97) as f32 / 48.0 - 1.0)
+                .collect();
+            for ta in [Op::N, Op::T] {
+                for tb in [Op::N, Op::T] {
+                    let (ar, ac) = if ta == Op::N { (m, k) } else { (k, m) };
+                    let (br, bc) = if tb == Op::N { (k, n) } else { (n, k) };
+                    let run = |f: GemmFn| {
+                        let mut c = vec![0.5f32; m * n];
+                        f(
+                            MatMut::new(&mut c, m, n),
+                            true,
+                            Mat::new(&a, ar, ac),
+                            ta,
+                            Mat::new(&b, br, bc),
+                            tb,
+                            1.0,
+                        );
+                        c
+                    };
+                    let (got, want) = (run(gemm), run(gemm_faer));
+                    for (g, w) in got.iter().zip(&want) {
+                        assert!(
+                            (g - w).abs() <= 1e-5 * (k as f32),
+                            "{m}x{n}x{k} {ta:?}{tb:?}: {g} vs {w}"
                         );
                     }
                 }

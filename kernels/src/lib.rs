@@ -4,7 +4,8 @@
 //! Legend: B batch, T time steps, C channels, H hidden units, K kernel width.
 //! All matrices are row-major slices with an explicit row stride.
 //!
-//! - [`gemm`]: the one place that calls faer.
+//! - [`gemm`]: the one place that calls faer; few-row products go to
+//!   [`small_gemm`], a register-tiled AVX2 kernel.
 //! - [`activation`]: sigmoid, tanh, ReLU forward and backward.
 //! - [`lstm_cell`]: the fused point-wise part of one LSTM time step.
 //! - [`reduce`]: per-channel sums (BatchNorm) and norms (gradient clipping).
@@ -14,6 +15,7 @@ pub mod gemm;
 pub mod lstm_cell;
 pub mod real;
 pub mod reduce;
+pub mod small_gemm;
 
-pub use gemm::{gemm, Mat, MatMut, Op};
+pub use gemm::{gemm, gemm_faer, Mat, MatMut, Op};
 pub use real::Real;
