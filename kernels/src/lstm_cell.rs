@@ -58,6 +58,14 @@ fn forward_f32(
     h: &mut [f32],
 ) {
     #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU supports AVX-512F (checked just above), the only
+        // requirement of the target_feature function; same borrows as the
+        // portable path.
+        unsafe { forward_f32_avx512(gates, c_prev, c, tanh_c, h) };
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked just above), the only
         // requirement of the target_feature function; it takes the same
@@ -65,6 +73,18 @@ fn forward_f32(
         unsafe { forward_f32_avx2(gates, c_prev, c, tanh_c, h) };
         return;
     }
+    forward_f32_body(gates, c_prev, c, tanh_c, h);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn forward_f32_avx512(
+    gates: &mut [f32],
+    c_prev: &[f32],
+    c: &mut [f32],
+    tanh_c: &mut [f32],
+    h: &mut [f32],
+) {
     forward_f32_body(gates, c_prev, c, tanh_c, h);
 }
 
