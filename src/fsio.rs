@@ -16,6 +16,16 @@ pub struct FileError {
 
 /// Writes `bytes` to `path` atomically (temporary file + rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
+    write_atomic_with(path, |w| w.write_all(bytes))
+}
+
+/// Writes to `path` atomically what `fill` writes into a buffered writer on
+/// the temporary file, for files too large to build in memory first. If
+/// `fill` fails, the temporary file is removed and `path` is left as it was.
+pub fn write_atomic_with(
+    path: &Path,
+    fill: impl FnOnce(&mut dyn Write) -> io::Result<()>,
+) -> Result<(), FileError> {
     let err = |source| FileError {
         path: path.to_path_buf(),
         source,
@@ -36,8 +46,9 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
         std::process::id()
     ));
     let result = (|| {
-        let mut f = fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
+        let mut w = io::BufWriter::with_capacity(1 << 16, fs::File::create(&tmp)?);
+        fill(&mut w)?;
+        let f = w.into_inner().map_err(|e| e.into_error())?;
         f.sync_all()?;
         fs::rename(&tmp, path)
     })();
@@ -76,6 +87,19 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("missing"));
+        let e = write_atomic_with(&p, |w| {
+            w.write_all(b"partial")?;
+            Err(io::Error::other("stopped"))
+        })
+        .unwrap_err();
+        assert!(e.to_string().contains("stopped"), "{e}");
+        assert_eq!(
+            fs::read(&p).unwrap(),
+            b"two",
+            "a failed write keeps the old file"
+        );
+        let names: Vec<_> = fs::read_dir(&dir).unwrap().collect();
+        assert_eq!(names.len(), 1, "no temporary left behind");
         fs::remove_dir_all(&dir).unwrap();
     }
 }
