@@ -9,8 +9,12 @@
 //! each trial's [`TrialMeta`]). numpy/PyTorch read it with the `safetensors` package.
 
 use crate::data::trial::{RawTrial, TrialMeta, SIGNALS};
-use safetensors::tensor::{Dtype, SafeTensors};
+use safetensors::tensor::{Dtype, Metadata, SafeTensorError, TensorInfo};
 use serde::{Deserialize, Serialize};
+use std::fs::File;
+use std::io::{self, Write};
+use std::ops::Range;
+use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 
 /// The value of the `format` metadata key.
@@ -98,8 +102,9 @@ impl Dataset {
         self.trials.iter().map(|t| t.len()).sum()
     }
 
-    /// Serialises to safetensors bytes.
-    pub fn to_bytes(&self) -> Result<Vec<u8>, DataError> {
+    /// The safetensors header (length prefix, JSON, padding) and the `offsets`
+    /// tensor's bytes; the signal bytes go between them.
+    fn header(&self) -> Result<(Vec<u8>, Vec<u8>), DataError> {
         for (index, t) in self.trials.iter().enumerate() {
             let n = t.len();
             for (signal, s) in SIGNALS.iter().zip(t.signals()) {
@@ -169,58 +174,228 @@ impl Dataset {
         while head.len() % 8 != 0 {
             head.push(b' ');
         }
-        let mut out = Vec::with_capacity(8 + head.len() + at);
+        let mut out = Vec::with_capacity(8 + head.len());
         out.extend((head.len() as u64).to_le_bytes());
         out.extend(head);
+        Ok((out, offset_bytes))
+    }
+
+    /// Writes the file's bytes to `w`: `header`, each signal of every trial, `offsets`.
+    fn write_body(&self, header: &[u8], offsets: &[u8], w: &mut dyn Write) -> io::Result<()> {
+        w.write_all(header)?;
+        let mut buf = Vec::new();
         for k in 0..SIGNALS.len() {
             for t in &self.trials {
-                for v in t.signals()[k] {
-                    out.extend_from_slice(&v.to_le_bytes());
-                }
+                buf.clear();
+                buf.extend(t.signals()[k].iter().flat_map(|v| v.to_le_bytes()));
+                w.write_all(&buf)?;
             }
         }
-        out.extend(offset_bytes);
+        w.write_all(offsets)
+    }
+
+    /// Serialises to safetensors bytes (the bytes [`Dataset::write`] writes).
+    pub fn to_bytes(&self) -> Result<Vec<u8>, DataError> {
+        let (header, offsets) = self.header()?;
+        let mut out =
+            Vec::with_capacity(header.len() + self.total_samples() * 8 * 9 + offsets.len());
+        self.write_body(&header, &offsets, &mut out)
+            .map_err(|e| DataError::Format {
+                path: PathBuf::new(),
+                message: format!("serialising: {e}"),
+            })?;
         Ok(out)
     }
 
-    /// Writes the data set to `path` (atomically).
+    /// Writes the data set to `path` (atomically), streaming the signals into
+    /// the temporary file rather than building the whole file in memory first.
     pub fn write(&self, path: &Path) -> Result<(), DataError> {
-        let bytes = self.to_bytes().map_err(|e| with_path(e, path))?;
-        crate::fsio::write_atomic(path, &bytes)?;
+        let (header, offsets) = self.header().map_err(|e| with_path(e, path))?;
+        crate::fsio::write_atomic_with(path, |w| self.write_body(&header, &offsets, w))?;
         Ok(())
     }
 
-    /// Reads a data set written by [`Dataset::write`].
+    /// Reads a data set written by [`Dataset::write`] (through a
+    /// [`DatasetReader`], so only the trials are held, not the file's bytes too).
     pub fn read(path: &Path) -> Result<Dataset, DataError> {
-        let bytes = crate::fsio::read(path)?;
-        Dataset::from_bytes(&bytes).map_err(|e| with_path(e, path))
+        DatasetReader::open(path)?.read_all()
     }
 
-    /// Parses safetensors bytes (errors carry an empty path; [`Dataset::read`] fills it).
+    /// Parses safetensors bytes (errors carry an empty path; [`Dataset::read`]
+    /// names the file). The same parser and checks as [`DatasetReader`].
     pub fn from_bytes(bytes: &[u8]) -> Result<Dataset, DataError> {
+        let layout = Layout::parse(bytes).map_err(|e| e.into_data_error(Path::new("")))?;
+        let trials = layout
+            .read_trials(bytes, 0..layout.metas.len())
+            .map_err(|e| e.into_data_error(Path::new("")))?;
+        Ok(layout.into_dataset(trials))
+    }
+}
+
+/// The largest header safetensors accepts (its `MAX_HEADER_SIZE`).
+const MAX_HEADER_SIZE: usize = 100_000_000;
+
+/// At most this many samples per signal are read at once when visiting a file's
+/// trials (whole trials: a longer trial is read alone).
+const CHUNK_SAMPLES: usize = 1 << 16;
+
+/// Byte storage a data set is parsed from: a file (positioned reads) or memory.
+trait ByteSource {
+    /// Total size in bytes.
+    fn size(&self) -> io::Result<u64>;
+    /// Fills `buf` from byte `pos` on.
+    fn read_at(&self, buf: &mut [u8], pos: u64) -> io::Result<()>;
+}
+
+impl ByteSource for [u8] {
+    fn size(&self) -> io::Result<u64> {
+        Ok(self.len() as u64)
+    }
+    fn read_at(&self, buf: &mut [u8], pos: u64) -> io::Result<()> {
+        let src = usize::try_from(pos)
+            .ok()
+            .and_then(|a| Some(a..a.checked_add(buf.len())?))
+            .and_then(|r| self.get(r))
+            .ok_or_else(|| io::Error::from(io::ErrorKind::UnexpectedEof))?;
+        buf.copy_from_slice(src);
+        Ok(())
+    }
+}
+
+impl ByteSource for File {
+    fn size(&self) -> io::Result<u64> {
+        let m = self.metadata()?;
+        if m.is_dir() {
+            return Err(io::Error::from(io::ErrorKind::IsADirectory));
+        }
+        Ok(m.len())
+    }
+    fn read_at(&self, buf: &mut [u8], pos: u64) -> io::Result<()> {
+        FileExt::read_exact_at(self, buf, pos)
+    }
+}
+
+/// A parse failure before the path is known: the file's own error or an I/O one.
+enum ParseError {
+    Data(DataError),
+    Io(io::Error),
+}
+
+impl From<DataError> for ParseError {
+    fn from(e: DataError) -> Self {
+        ParseError::Data(e)
+    }
+}
+
+impl From<io::Error> for ParseError {
+    fn from(e: io::Error) -> Self {
+        ParseError::Io(e)
+    }
+}
+
+impl ParseError {
+    fn into_data_error(self, path: &Path) -> DataError {
+        match self {
+            ParseError::Data(e) => with_path(e, path),
+            ParseError::Io(source) => DataError::Io(crate::fsio::FileError {
+                path: path.to_path_buf(),
+                source,
+            }),
+        }
+    }
+}
+
+/// A validated data-set header: provenance, trial metadata and where each
+/// trial's samples are.
+#[derive(Clone, Debug)]
+struct Layout {
+    kind: DatasetKind,
+    profile: Option<String>,
+    seed: u64,
+    metas: Vec<TrialMeta>,
+    /// n_trials + 1 row offsets: trial i is rows offsets[i]..offsets[i + 1].
+    offsets: Vec<usize>,
+    /// Byte position in the file of each signal's first sample, [`SIGNALS`] order.
+    columns: [u64; 9],
+}
+
+/// What `SafeTensors::read_metadata` does, on a header read on its own: the
+/// same checks in the same order and the same errors, without the whole file
+/// in memory. Returns the header length and the parsed header.
+fn read_safetensors_header<S: ByteSource + ?Sized>(
+    src: &S,
+) -> Result<(usize, Metadata), ParseError> {
+    let st = |e: SafeTensorError| DataError::Safetensors {
+        path: PathBuf::new(),
+        message: e.to_string(),
+    };
+    let size = src.size()?;
+    if size < 8 {
+        return Err(st(SafeTensorError::HeaderTooSmall).into());
+    }
+    let mut arr = [0u8; 8];
+    src.read_at(&mut arr, 0)?;
+    let n: usize = u64::from_le_bytes(arr)
+        .try_into()
+        .map_err(|_| st(SafeTensorError::HeaderTooLarge))?;
+    if n > MAX_HEADER_SIZE {
+        return Err(st(SafeTensorError::HeaderTooLarge).into());
+    }
+    let stop = n
+        .checked_add(8)
+        .ok_or_else(|| st(SafeTensorError::InvalidHeaderLength))?;
+    if stop as u64 > size {
+        return Err(st(SafeTensorError::InvalidHeaderLength).into());
+    }
+    let mut head = vec![0u8; n];
+    src.read_at(&mut head, 8)?;
+    let string = std::str::from_utf8(&head).map_err(|_| st(SafeTensorError::InvalidHeader))?;
+    let metadata: Metadata = serde_json::from_str(string)
+        .map_err(|_| st(SafeTensorError::InvalidHeaderDeserialization))?;
+    // Metadata::validate: the tensors, by offset, tile the data contiguously
+    // from 0, each exactly shape x dtype bytes long.
+    let mut tensors: Vec<(String, &TensorInfo)> = metadata.tensors().into_iter().collect();
+    tensors.sort_by(|a, b| (a.1.data_offsets, &a.0).cmp(&(b.1.data_offsets, &b.0)));
+    let mut start = 0usize;
+    for (name, info) in &tensors {
+        let (s, e) = info.data_offsets;
+        if s != start || e < s {
+            return Err(st(SafeTensorError::InvalidOffset(name.clone())).into());
+        }
+        start = e;
+        let nbytes = info
+            .shape
+            .iter()
+            .try_fold(1usize, |a, &d| a.checked_mul(d))
+            .and_then(|n| n.checked_mul(info.dtype.size()))
+            .ok_or_else(|| st(SafeTensorError::ValidationOverflow))?;
+        if e - s != nbytes {
+            return Err(st(SafeTensorError::TensorInvalidInfo).into());
+        }
+    }
+    // The data must end exactly at the end of the file.
+    if start.checked_add(stop).map(|end| end as u64) != Some(size) {
+        return Err(st(SafeTensorError::MetadataIncompleteBuffer).into());
+    }
+    Ok((n, metadata))
+}
+
+impl Layout {
+    /// Reads and checks the header and the `offsets` tensor (not the samples).
+    fn parse<S: ByteSource + ?Sized>(src: &S) -> Result<Layout, ParseError> {
         let fmt = |message: String| DataError::Format {
             path: PathBuf::new(),
             message,
         };
-        let st = SafeTensors::deserialize(bytes).map_err(|e| DataError::Safetensors {
-            path: PathBuf::new(),
-            message: e.to_string(),
-        })?;
-        let (_, header) =
-            SafeTensors::read_metadata(bytes).map_err(|e| DataError::Safetensors {
-                path: PathBuf::new(),
-                message: e.to_string(),
-            })?;
+        let (n, header) = read_safetensors_header(src)?;
+        let data_start = 8 + n as u64;
         let md = header.metadata().clone().unwrap_or_default();
         let get = |k: &str| {
             md.get(k)
                 .ok_or_else(|| fmt(format!("metadata key {k:?} missing")))
         };
         if get("format")? != FORMAT {
-            return Err(fmt(format!(
-                "format is {:?}, expected {FORMAT:?}",
-                md["format"]
-            )));
+            return Err(fmt(format!("format is {:?}, expected {FORMAT:?}", md["format"])).into());
         }
         let version: u32 = get("version")?
             .parse()
@@ -228,7 +403,8 @@ impl Dataset {
         if version != VERSION {
             return Err(fmt(format!(
                 "unsupported version {version} (this build reads {VERSION})"
-            )));
+            ))
+            .into());
         }
         let kind = DatasetKind::parse(get("kind")?)
             .ok_or_else(|| fmt(format!("unknown kind {:?}", md["kind"])))?;
@@ -237,42 +413,40 @@ impl Dataset {
             .map_err(|_| fmt("seed is not a u64".into()))?;
         let metas: Vec<TrialMeta> = serde_json::from_str(get("trials")?)
             .map_err(|e| fmt(format!("metadata \"trials\": {e}")))?;
-        let tensor = |name: &str, dtype: Dtype| -> Result<Vec<u8>, DataError> {
-            let t = st
-                .tensor(name)
-                .map_err(|_| fmt(format!("tensor {name:?} missing")))?;
-            if t.dtype() != dtype || t.shape().len() != 1 {
+        // (byte position, element count) of a 1-D tensor of `dtype`; the range
+        // lies inside the file (checked by `read_safetensors_header`).
+        let tensor = |name: &str, dtype: Dtype| -> Result<(u64, usize), DataError> {
+            let t = header
+                .info(name)
+                .ok_or_else(|| fmt(format!("tensor {name:?} missing")))?;
+            if t.dtype != dtype || t.shape.len() != 1 {
                 return Err(fmt(format!(
                     "tensor {name:?} must be 1-D {dtype:?}, is {:?} {:?}",
-                    t.dtype(),
-                    t.shape()
+                    t.dtype, t.shape
                 )));
             }
-            Ok(t.data().to_vec())
+            let (s, e) = t.data_offsets;
+            Ok((data_start + s as u64, (e - s) / dtype.size()))
         };
-        let offsets: Vec<i64> = tensor("offsets", Dtype::I64)?
+        let (at, count) = tensor("offsets", Dtype::I64)?;
+        if count != metas.len() + 1 {
+            return Err(fmt(format!("{count} offsets for {} trials", metas.len())).into());
+        }
+        let mut raw = vec![0u8; count * 8];
+        src.read_at(&mut raw, at)?;
+        let offsets: Vec<i64> = raw
             .chunks_exact(8)
             .map(|c| i64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
             .collect();
-        if offsets.len() != metas.len() + 1 {
-            return Err(fmt(format!(
-                "{} offsets for {} trials",
-                offsets.len(),
-                metas.len()
-            )));
+        drop(raw);
+        let mut columns = [0u64; 9];
+        let mut lens = [0usize; 9];
+        for (k, name) in SIGNALS.iter().enumerate() {
+            (columns[k], lens[k]) = tensor(name, Dtype::F64)?;
         }
-        let mut cols: Vec<Vec<f64>> = Vec::with_capacity(SIGNALS.len());
-        for name in SIGNALS {
-            let b = tensor(name, Dtype::F64)?;
-            cols.push(
-                b.chunks_exact(8)
-                    .map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
-                    .collect(),
-            );
-        }
-        let total = cols[0].len();
-        if cols.iter().any(|c| c.len() != total) {
-            return Err(fmt("signal tensors differ in length".into()));
+        let total = lens[0];
+        if lens.iter().any(|&l| l != total) {
+            return Err(fmt("signal tensors differ in length".into()).into());
         }
         if offsets[0] != 0
             || offsets.windows(2).any(|w| w[1] < w[0])
@@ -280,31 +454,174 @@ impl Dataset {
         {
             return Err(fmt(format!(
                 "offsets are not a partition of the {total} samples"
-            )));
+            ))
+            .into());
         }
-        let mut trials = Vec::with_capacity(metas.len());
-        for (i, meta) in metas.into_iter().enumerate() {
-            let (a, b) = (offsets[i] as usize, offsets[i + 1] as usize);
-            let s = |k: usize| cols[k][a..b].to_vec();
-            trials.push(RawTrial {
-                meta,
-                time: s(0),
-                tau1: s(1),
-                tau4: s(2),
-                fx: s(3),
-                fy: s(4),
-                enc1: s(5),
-                enc2: s(6),
-                x: s(7),
-                y: s(8),
-            });
-        }
-        Ok(Dataset {
+        Ok(Layout {
             kind,
             profile: md.get("profile").cloned(),
             seed,
-            trials,
+            metas,
+            offsets: offsets.iter().map(|&o| o as usize).collect(),
+            columns,
         })
+    }
+
+    /// Reads the trials `range` (each signal's samples for the whole range in
+    /// one read).
+    fn read_trials<S: ByteSource + ?Sized>(
+        &self,
+        src: &S,
+        range: Range<usize>,
+    ) -> Result<Vec<RawTrial>, ParseError> {
+        let (first, rows) = (
+            self.offsets[range.start],
+            self.offsets[range.end] - self.offsets[range.start],
+        );
+        let mut trials: Vec<RawTrial> = self.metas[range.clone()]
+            .iter()
+            .map(|meta| RawTrial {
+                meta: meta.clone(),
+                ..Default::default()
+            })
+            .collect();
+        let mut buf = vec![0u8; rows * 8];
+        for (k, &column) in self.columns.iter().enumerate() {
+            src.read_at(&mut buf, column + first as u64 * 8)?;
+            for (t, i) in trials.iter_mut().zip(range.clone()) {
+                let (a, b) = (self.offsets[i] - first, self.offsets[i + 1] - first);
+                *t.signals_mut()[k] = buf[a * 8..b * 8]
+                    .chunks_exact(8)
+                    .map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
+                    .collect();
+            }
+        }
+        Ok(trials)
+    }
+
+    /// Consecutive ranges of whole trials of at most [`CHUNK_SAMPLES`] samples
+    /// each (or one longer trial).
+    fn chunks(&self) -> Vec<Range<usize>> {
+        let mut out = Vec::new();
+        let mut a = 0;
+        while a < self.metas.len() {
+            let mut b = a + 1;
+            while b < self.metas.len() && self.offsets[b + 1] - self.offsets[a] <= CHUNK_SAMPLES {
+                b += 1;
+            }
+            out.push(a..b);
+            a = b;
+        }
+        out
+    }
+
+    fn into_dataset(self, trials: Vec<RawTrial>) -> Dataset {
+        Dataset {
+            kind: self.kind,
+            profile: self.profile,
+            seed: self.seed,
+            trials,
+        }
+    }
+}
+
+/// A data-set file opened for reading a few trials at a time.
+///
+/// [`DatasetReader::open`] reads and checks only the header, the trial
+/// metadata and the `offsets` tensor (the same checks and errors as
+/// [`Dataset::read`]); the samples are read on demand with positioned reads, so
+/// training on the paper's 275 MB training set never holds the whole file.
+#[derive(Debug)]
+pub struct DatasetReader {
+    path: PathBuf,
+    file: File,
+    layout: Layout,
+}
+
+impl DatasetReader {
+    /// Opens `path` and checks its header; errors name the file.
+    pub fn open(path: &Path) -> Result<DatasetReader, DataError> {
+        let file = File::open(path).map_err(|source| {
+            DataError::Io(crate::fsio::FileError {
+                path: path.to_path_buf(),
+                source,
+            })
+        })?;
+        let layout = Layout::parse(&file).map_err(|e| e.into_data_error(path))?;
+        Ok(DatasetReader {
+            path: path.to_path_buf(),
+            file,
+            layout,
+        })
+    }
+
+    /// The file this reads.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Train, test or imported.
+    pub fn kind(&self) -> DatasetKind {
+        self.layout.kind
+    }
+
+    /// The simulator profile (TOML text) the trials were made with, if simulated.
+    pub fn profile(&self) -> Option<&str> {
+        self.layout.profile.as_deref()
+    }
+
+    /// The data-set seed.
+    pub fn seed(&self) -> u64 {
+        self.layout.seed
+    }
+
+    /// The metadata of every trial, in file order.
+    pub fn metas(&self) -> &[TrialMeta] {
+        &self.layout.metas
+    }
+
+    /// Number of trials.
+    pub fn len(&self) -> usize {
+        self.layout.metas.len()
+    }
+
+    /// Whether the file holds no trials.
+    pub fn is_empty(&self) -> bool {
+        self.layout.metas.is_empty()
+    }
+
+    /// Reads the trials `range` (indices into [`DatasetReader::metas`]).
+    pub fn read_trials(&self, range: Range<usize>) -> Result<Vec<RawTrial>, DataError> {
+        if range.start > range.end || range.end > self.len() {
+            return Err(DataError::Format {
+                path: self.path.clone(),
+                message: format!("trials {range:?} asked of {} trials", self.len()),
+            });
+        }
+        self.layout
+            .read_trials(&self.file, range)
+            .map_err(|e| e.into_data_error(&self.path))
+    }
+
+    /// Calls `f(index, trial)` on every trial in file order, reading a chunk of
+    /// trials at a time; stops at the first error (`f`'s, or a read's).
+    pub fn for_each<E: From<DataError>>(
+        &self,
+        mut f: impl FnMut(usize, &RawTrial) -> Result<(), E>,
+    ) -> Result<(), E> {
+        for range in self.layout.chunks() {
+            let first = range.start;
+            for (k, t) in self.read_trials(range)?.iter().enumerate() {
+                f(first + k, t)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads every trial into an in-memory [`Dataset`].
+    pub fn read_all(self) -> Result<Dataset, DataError> {
+        let trials = self.read_trials(0..self.len())?;
+        Ok(self.layout.into_dataset(trials))
     }
 }
 
@@ -318,6 +635,12 @@ fn with_path(e: DataError, path: &Path) -> DataError {
             path: path.to_path_buf(),
             message,
         },
+        DataError::Io(crate::fsio::FileError { path: p, source }) if p.as_os_str().is_empty() => {
+            DataError::Io(crate::fsio::FileError {
+                path: path.to_path_buf(),
+                source,
+            })
+        }
         other => other,
     }
 }
@@ -383,5 +706,163 @@ mod tests {
                 ..
             })
         ));
+    }
+
+    fn sample_set(trials: Vec<RawTrial>) -> Dataset {
+        Dataset {
+            kind: DatasetKind::Train,
+            profile: Some("p".into()),
+            seed: 7,
+            trials,
+        }
+    }
+
+    /// The message of a safetensors-level error, or "" for any other result.
+    fn st_message(r: Result<Dataset, DataError>) -> String {
+        match r {
+            Err(DataError::Safetensors { message, .. }) => message,
+            other => format!("not a safetensors error: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn reader_round_trips_in_chunks_and_writes_the_same_bytes() {
+        // 100 000 samples: more than one chunk of CHUNK_SAMPLES, split between trials.
+        let ds = sample_set(
+            (0..5)
+                .map(|i| trial(i, 20_000))
+                .chain([trial(5, 0)])
+                .collect(),
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("d.safetensors");
+        ds.write(&path).unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), ds.to_bytes().unwrap());
+        let r = DatasetReader::open(&path).unwrap();
+        assert!(r.layout.chunks().len() > 1);
+        assert_eq!(
+            (r.len(), r.kind(), r.seed(), r.profile()),
+            (6, DatasetKind::Train, 7, Some("p"))
+        );
+        let mut seen = Vec::new();
+        r.for_each(|i, t| {
+            seen.push((i, t.clone()));
+            Ok::<(), DataError>(())
+        })
+        .unwrap();
+        assert_eq!(seen.len(), 6);
+        for (k, (i, t)) in seen.iter().enumerate() {
+            assert_eq!((*i, t), (k, &ds.trials[k]));
+        }
+        assert_eq!(r.read_trials(2..4).unwrap(), ds.trials[2..4].to_vec());
+        assert!(r.read_trials(4..9).is_err());
+        assert_eq!(r.read_all().unwrap(), ds);
+        assert_eq!(Dataset::read(&path).unwrap(), ds);
+    }
+
+    #[test]
+    fn header_checks_match_the_safetensors_crate() {
+        let bytes = sample_set(vec![trial(0, 4), trial(1, 3)])
+            .to_bytes()
+            .unwrap();
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        let head = std::str::from_utf8(&bytes[8..8 + n]).unwrap().to_string();
+        let with_head = |h: &str| {
+            let mut h = h.as_bytes().to_vec();
+            while h.len() % 8 != 0 {
+                h.push(b' ');
+            }
+            let mut out = (h.len() as u64).to_le_bytes().to_vec();
+            out.extend(h);
+            out.extend(&bytes[8 + n..]);
+            out
+        };
+        let edit = |f: &dyn Fn(&mut serde_json::Value)| {
+            let mut h: serde_json::Value = serde_json::from_str(&head).unwrap();
+            f(&mut h);
+            with_head(&serde_json::to_string(&h).unwrap())
+        };
+        let mut longer = bytes.clone();
+        longer.extend([0u8; 8]);
+        let mut huge = bytes.clone();
+        huge[..8].copy_from_slice(&(u64::MAX - 7).to_le_bytes());
+        let cases: Vec<(&str, Vec<u8>)> = vec![
+            ("empty", vec![]),
+            ("short", bytes[..5].to_vec()),
+            ("truncated", bytes[..bytes.len() - 1].to_vec()),
+            ("header cut", bytes[..8 + n / 2].to_vec()),
+            ("longer", longer),
+            ("huge header", huge),
+            ("not json", with_head(&head.replacen('{', "z", 1))),
+            // `y` claims more samples than the file has: its range ends outside.
+            (
+                "range outside",
+                edit(&|h| {
+                    h["y"]["shape"][0] = 9.into();
+                    let end = h["y"]["data_offsets"][1].as_u64().unwrap();
+                    h["y"]["data_offsets"][1] = (end + 16).into();
+                    h["offsets"]["data_offsets"][0] = (end + 16).into();
+                    let oe = h["offsets"]["data_offsets"][1].as_u64().unwrap();
+                    h["offsets"]["data_offsets"][1] = (oe + 16).into();
+                }),
+            ),
+            ("gap", edit(&|h| h["time"]["data_offsets"][0] = 8.into())),
+            ("bad size", edit(&|h| h["Fx"]["shape"][0] = 6.into())),
+        ];
+        for (name, b) in cases {
+            let want = safetensors::SafeTensors::deserialize(&b)
+                .err()
+                .map(|e| e.to_string());
+            assert!(want.is_some(), "{name}: the crate accepts it");
+            assert_eq!(st_message(Dataset::from_bytes(&b)), want.unwrap(), "{name}");
+        }
+    }
+
+    #[test]
+    fn bad_files_name_the_file() {
+        let ds = sample_set(vec![trial(0, 4), trial(1, 3)]);
+        let bytes = ds.to_bytes().unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let put = |name: &str, b: &[u8]| {
+            let p = dir.path().join(name);
+            std::fs::write(&p, b).unwrap();
+            p
+        };
+        let open_err = |p: &Path| DatasetReader::open(p).unwrap_err().to_string();
+        let p = put("trunc.safetensors", &bytes[..bytes.len() - 3]);
+        let e = open_err(&p);
+        assert!(
+            e.contains("trunc.safetensors") && e.contains("not a safetensors file"),
+            "{e}"
+        );
+        assert_eq!(e, Dataset::read(&p).unwrap_err().to_string());
+        // The last offset (the file's last 8 bytes) no longer matches the samples.
+        let mut bad = bytes.clone();
+        let end = bad.len();
+        bad[end - 8..].copy_from_slice(&5i64.to_le_bytes());
+        let p = put("offsets.safetensors", &bad);
+        let e = open_err(&p);
+        assert!(
+            e.contains("offsets.safetensors") && e.contains("not a partition"),
+            "{e}"
+        );
+        assert!(Dataset::from_bytes(&bad)
+            .unwrap_err()
+            .to_string()
+            .ends_with("offsets are not a partition of the 7 samples"));
+        // Decreasing offsets.
+        let mut bad = bytes.clone();
+        bad[end - 16..end - 8].copy_from_slice(&9i64.to_le_bytes());
+        assert!(open_err(&put("dec.safetensors", &bad)).contains("not a partition"));
+        let e = open_err(&dir.path().join("missing.safetensors"));
+        assert!(e.contains("missing.safetensors"), "{e}");
+        let e = open_err(dir.path());
+        assert!(!e.is_empty());
+        // A file cut after opening: the read fails with an I/O error naming it.
+        let p = put("shrinks.safetensors", &bytes);
+        let r = DatasetReader::open(&p).unwrap();
+        std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
+        let e = r.read_trials(0..2).unwrap_err().to_string();
+        assert!(e.contains("shrinks.safetensors"), "{e}");
     }
 }
