@@ -51,40 +51,11 @@ impl ChannelStats {
                 channels,
             });
         }
-        let rows = data.len() / channels;
-        if rows == 0 {
-            return Err(NormaliseError::Empty);
-        }
-        let mut mean = vec![0.0; channels];
-        for row in data.chunks_exact(channels) {
-            for (m, v) in mean.iter_mut().zip(row) {
-                *m += v;
-            }
-        }
-        mean.iter_mut().for_each(|m| *m /= rows as f64);
-        let mut var = vec![0.0; channels];
-        for row in data.chunks_exact(channels) {
-            for ((s, v), m) in var.iter_mut().zip(row).zip(&mean) {
-                *s += (v - m) * (v - m);
-            }
-        }
-        let std: Vec<f64> = var
-            .iter()
-            .map(|s| {
-                let sd = (s / rows as f64).sqrt();
-                if sd < MIN_STD {
-                    1.0
-                } else {
-                    sd
-                }
-            })
-            .collect();
-        for channel in 0..channels {
-            if !mean[channel].is_finite() || !std[channel].is_finite() {
-                return Err(NormaliseError::NotFinite { what, channel });
-            }
-        }
-        Ok(ChannelStats { mean, std })
+        let mut fit = StatsFit::new(channels);
+        fit.add_to_mean(data);
+        fit.end_mean();
+        fit.add_to_var(data);
+        fit.finish(what)
     }
 
     /// Number of channels.
@@ -102,14 +73,24 @@ impl ChannelStats {
                 channels: c,
             });
         }
-        Ok(data
-            .chunks_exact(c)
-            .flat_map(|row| {
-                row.iter()
-                    .enumerate()
-                    .map(|(i, v)| ((v - self.mean[i]) / self.std[i]) as f32)
-            })
-            .collect())
+        let mut out = Vec::with_capacity(data.len());
+        self.apply_to(data, &mut out);
+        Ok(out)
+    }
+
+    /// [`ChannelStats::apply`] appending to `out`, for a buffer of whole rows
+    /// (the caller checks the shape): the same arithmetic, so a set normalised
+    /// block by block has the same bits as one normalised at once.
+    pub fn apply_to(&self, data: &[f64], out: &mut Vec<f32>) {
+        let c = self.channels();
+        if c == 0 {
+            return;
+        }
+        out.extend(data.chunks_exact(c).flat_map(|row| {
+            row.iter()
+                .enumerate()
+                .map(|(i, v)| ((v - self.mean[i]) / self.std[i]) as f32)
+        }));
     }
 
     /// v = z std + mean: back to physical units.
@@ -129,6 +110,87 @@ impl ChannelStats {
                     .map(|(i, &v)| v as f64 * self.std[i] + self.mean[i])
             })
             .collect())
+    }
+}
+
+/// [`ChannelStats::fit`] fed a block of rows at a time, for data too large to
+/// hold at once: pass 1 gives every row to [`StatsFit::add_to_mean`], then
+/// [`StatsFit::end_mean`]; pass 2 gives the same rows in the same order to
+/// [`StatsFit::add_to_var`]; [`StatsFit::finish`] checks and returns the
+/// statistics. The additions are those of `fit` in the same order, so the
+/// result has the same bits however the rows are split into blocks.
+#[derive(Clone, Debug)]
+pub struct StatsFit {
+    rows: usize,
+    /// Per channel: the running sum in pass 1, the mean after `end_mean`.
+    mean: Vec<f64>,
+    /// Per channel: the running sum of squared deviations (pass 2).
+    var: Vec<f64>,
+}
+
+impl StatsFit {
+    /// An empty fit of `channels` channels.
+    pub fn new(channels: usize) -> StatsFit {
+        StatsFit {
+            rows: 0,
+            mean: vec![0.0; channels],
+            var: vec![0.0; channels],
+        }
+    }
+
+    /// Pass 1: adds whole rows (`data.len()` a multiple of the channels) to the sums.
+    pub fn add_to_mean(&mut self, data: &[f64]) {
+        let c = self.mean.len().max(1);
+        for row in data.chunks_exact(c) {
+            for (m, v) in self.mean.iter_mut().zip(row) {
+                *m += v;
+            }
+            self.rows += 1;
+        }
+    }
+
+    /// Ends pass 1: the sums become means.
+    pub fn end_mean(&mut self) {
+        let rows = self.rows as f64;
+        self.mean.iter_mut().for_each(|m| *m /= rows);
+    }
+
+    /// Pass 2: adds the squared deviations of the same rows, in the same order.
+    pub fn add_to_var(&mut self, data: &[f64]) {
+        let c = self.mean.len().max(1);
+        for row in data.chunks_exact(c) {
+            for ((s, v), m) in self.var.iter_mut().zip(row).zip(&self.mean) {
+                *s += (v - m) * (v - m);
+            }
+        }
+    }
+
+    /// The mean and population standard deviation per channel (std 1 for a
+    /// channel below [`MIN_STD`]); errors for no rows or non-finite statistics.
+    pub fn finish(self, what: &'static str) -> Result<ChannelStats, NormaliseError> {
+        if self.rows == 0 {
+            return Err(NormaliseError::Empty);
+        }
+        let rows = self.rows as f64;
+        let std: Vec<f64> = self
+            .var
+            .iter()
+            .map(|s| {
+                let sd = (s / rows).sqrt();
+                if sd < MIN_STD {
+                    1.0
+                } else {
+                    sd
+                }
+            })
+            .collect();
+        let mean = self.mean;
+        for channel in 0..mean.len() {
+            if !mean[channel].is_finite() || !std[channel].is_finite() {
+                return Err(NormaliseError::NotFinite { what, channel });
+            }
+        }
+        Ok(ChannelStats { mean, std })
     }
 }
 
