@@ -41,12 +41,13 @@ pub fn run(args: AblateArgs) -> anyhow::Result<()> {
     }
     cfg.validate("command line")
         .context("checking the training config")?;
+    // Streamed from the file for each model trained (see `fivebar train`).
     let train =
-        super::train::read_dataset(&args.data.join("train.safetensors"), "train.safetensors")?;
+        super::train::open_dataset(&args.data.join("train.safetensors"), "train.safetensors")?;
     let test = super::train::read_dataset(&args.data.join("test.safetensors"), "test.safetensors")?;
     let mut times = BTreeMap::new();
     let rows = pipeline::ablate(
-        &train.trials,
+        &train,
         &test.trials,
         &cfg,
         &args.features,

@@ -4,8 +4,8 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use crate::data::dataset::Sequences;
 use crate::data::features::FeatureSet;
+use crate::data::store::DatasetReader;
 use crate::train::config::TrainConfig;
 use crate::train::trainer::{self, TrainOptions};
 
@@ -45,18 +45,30 @@ pub fn load_config(path: Option<&PathBuf>) -> anyhow::Result<TrainConfig> {
     }
 }
 
+/// `path`, or `path/<default_name>` when `path` is a folder.
+pub fn data_file(path: &std::path::Path, default_name: &str) -> PathBuf {
+    if path.is_dir() {
+        path.join(default_name)
+    } else {
+        path.to_path_buf()
+    }
+}
+
 /// Reads a data set file, or `dir/<default_name>` when given a folder.
 pub fn read_dataset(
     path: &std::path::Path,
     default_name: &str,
 ) -> anyhow::Result<crate::data::store::Dataset> {
-    let file = if path.is_dir() {
-        path.join(default_name)
-    } else {
-        path.to_path_buf()
-    };
+    let file = data_file(path, default_name);
     crate::data::store::Dataset::read(&file)
         .with_context(|| format!("reading data set {}", file.display()))
+}
+
+/// Opens a data set file (or `dir/<default_name>`) to be read a few trials at
+/// a time, checking its header.
+pub fn open_dataset(path: &std::path::Path, default_name: &str) -> anyhow::Result<DatasetReader> {
+    let file = data_file(path, default_name);
+    DatasetReader::open(&file).with_context(|| format!("reading data set {}", file.display()))
 }
 
 /// Runs `fivebar train`.
@@ -70,14 +82,14 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     }
     cfg.validate("command line")
         .context("checking the training config")?;
-    let ds = read_dataset(&args.data, "train.safetensors")?;
-    let seqs = Sequences::from_trials(&ds.trials, &cfg.data)
-        .with_context(|| format!("preprocessing {}", args.data.display()))?;
-    let steps = seqs.len() / cfg.batch_size;
+    // The trials are streamed from the file into the training tensors: the
+    // paper's training set (275 MB) is never held whole, in bytes or features.
+    let data = open_dataset(&args.data, "train.safetensors")?;
+    let steps = data.len() / cfg.batch_size;
     eprintln!(
         "training {} inputs on {} sequences: {} epochs x {} steps of {} (seed {})",
         cfg.data.features,
-        seqs.len(),
+        data.len(),
         cfg.epochs,
         steps,
         cfg.batch_size,
@@ -89,7 +101,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         progress: true,
         label: format!("{} inputs", cfg.data.features),
     };
-    let run = trainer::train(&seqs, &cfg, &opts)
+    let run = trainer::train(&data, &cfg, &opts)
         .with_context(|| format!("training into {}", args.out.display()))?;
     let series = vec![(
         format!("{} inputs", cfg.data.features),

@@ -4,11 +4,14 @@
 //! Shapes: a set of N sequences is `(N, T, C)` inputs and `(N, T, 2)` targets
 //! (X, Y in mm before normalisation), channels-last row-major.
 
+use std::path::{Path, PathBuf};
+
 use serde::{Deserialize, Serialize};
 
 use crate::data::features::{self, FeatureSet, DEFAULT_MA_WINDOW};
-use crate::data::normalise::{NormaliseError, Normaliser};
+use crate::data::normalise::{NormaliseError, Normaliser, StatsFit};
 use crate::data::resample::{resample_trial, ResampleError, SEQ_LEN};
+use crate::data::store::DataError;
 use crate::data::trial::{RawTrial, TrialMeta};
 
 /// Number of model outputs: X, Y.
@@ -86,19 +89,14 @@ impl Sequences {
         let mut targets = Vec::with_capacity(trials.len() * t * OUTPUTS);
         let mut time = Vec::with_capacity(trials.len() * t);
         for (index, trial) in trials.iter().enumerate() {
-            let r = resample_trial(trial, t).map_err(|source| DatasetError::Resample {
+            featurise(
                 index,
-                position: trial.meta.position_index,
-                trial: trial.meta.trial_index,
-                source,
-            })?;
-            let all = features::twelve_channels(&r.fx, &r.fy, &r.enc1, &r.enc2, pre.ma_window);
-            inputs.extend(features::select(&all, pre.features));
-            time.extend_from_slice(&r.time);
-            for s in 0..t {
-                targets.push(r.x[s]);
-                targets.push(r.y[s]);
-            }
+                trial,
+                pre,
+                &mut inputs,
+                &mut targets,
+                Some(&mut time),
+            )?;
         }
         Ok(Sequences {
             seq_len: t,
@@ -173,6 +171,189 @@ impl Tensors {
             y[b * sy..(b + 1) * sy].copy_from_slice(&self.y[i * sy..(i + 1) * sy]);
         }
     }
+}
+
+/// Resamples trial `index` and appends its `(T, C)` inputs, `(T, 2)` targets
+/// and (if asked) its `T` times: one trial's share of [`Sequences`].
+fn featurise(
+    index: usize,
+    trial: &RawTrial,
+    pre: &Preprocess,
+    inputs: &mut Vec<f64>,
+    targets: &mut Vec<f64>,
+    time: Option<&mut Vec<f64>>,
+) -> Result<(), DatasetError> {
+    let t = pre.seq_len;
+    let r = resample_trial(trial, t).map_err(|source| DatasetError::Resample {
+        index,
+        position: trial.meta.position_index,
+        trial: trial.meta.trial_index,
+        source,
+    })?;
+    let all = features::twelve_channels(&r.fx, &r.fy, &r.enc1, &r.enc2, pre.ma_window);
+    inputs.extend(features::select(&all, pre.features));
+    if let Some(time) = time {
+        time.extend_from_slice(&r.time);
+    }
+    for s in 0..t {
+        targets.push(r.x[s]);
+        targets.push(r.y[s]);
+    }
+    Ok(())
+}
+
+/// Raw trials that can be visited in order as often as needed: a slice in
+/// memory, or a data-set file read a few trials at a time
+/// ([`crate::data::store::DatasetReader`]). Training tensors are built from
+/// one with [`fit_normaliser`] and [`tensors`], which hold one trial's
+/// features at a time instead of the whole set's.
+pub trait TrialSource {
+    /// Number of trials.
+    fn trial_count(&self) -> usize;
+
+    /// The file the trials are read from, if any (named in errors).
+    fn file(&self) -> Option<&Path> {
+        None
+    }
+
+    /// Calls `f(index, trial)` on every trial in order; stops at the first
+    /// error, `f`'s or the source's own (a failed read).
+    fn for_each_trial(
+        &self,
+        f: &mut dyn FnMut(usize, &RawTrial) -> Result<(), DatasetError>,
+    ) -> Result<(), PrepareError>;
+}
+
+impl TrialSource for [RawTrial] {
+    fn trial_count(&self) -> usize {
+        self.len()
+    }
+
+    fn for_each_trial(
+        &self,
+        f: &mut dyn FnMut(usize, &RawTrial) -> Result<(), DatasetError>,
+    ) -> Result<(), PrepareError> {
+        for (i, t) in self.iter().enumerate() {
+            f(i, t).map_err(|source| PrepareError::Dataset { file: None, source })?;
+        }
+        Ok(())
+    }
+}
+
+impl TrialSource for Vec<RawTrial> {
+    fn trial_count(&self) -> usize {
+        self.len()
+    }
+
+    fn for_each_trial(
+        &self,
+        f: &mut dyn FnMut(usize, &RawTrial) -> Result<(), DatasetError>,
+    ) -> Result<(), PrepareError> {
+        self.as_slice().for_each_trial(f)
+    }
+}
+
+/// Why training tensors could not be built from a [`TrialSource`].
+#[derive(Debug, thiserror::Error)]
+pub enum PrepareError {
+    /// The trials do not make valid sequences (the file, if they came from one).
+    #[error("{}{source}", in_file(.file))]
+    Dataset {
+        file: Option<PathBuf>,
+        #[source]
+        source: DatasetError,
+    },
+    /// The trials could not be read.
+    #[error(transparent)]
+    Read(#[from] DataError),
+}
+
+fn in_file(file: &Option<PathBuf>) -> String {
+    file.as_ref()
+        .map(|p| format!("preprocessing {}: ", p.display()))
+        .unwrap_or_default()
+}
+
+/// Runs `f` on every trial's features (inputs `(T, C)`, targets `(T, 2)`).
+fn for_each_sequence<S: TrialSource + ?Sized>(
+    source: &S,
+    pre: &Preprocess,
+    mut f: impl FnMut(&[f64], &[f64]),
+) -> Result<(), PrepareError> {
+    let mut inputs = Vec::new();
+    let mut targets = Vec::new();
+    source.for_each_trial(&mut |index, trial| {
+        inputs.clear();
+        targets.clear();
+        featurise(index, trial, pre, &mut inputs, &mut targets, None)?;
+        f(&inputs, &targets);
+        Ok(())
+    })
+}
+
+/// Fits the z-score normaliser on the sequences `pre` makes of `source`'s
+/// trials: the statistics of `Sequences::from_trials(trials, pre)?.fit_normaliser()`
+/// bit for bit (the same additions in the same order), from two passes over
+/// the trials (one for the means, one for the variances).
+pub fn fit_normaliser<S: TrialSource + ?Sized>(
+    source: &S,
+    pre: &Preprocess,
+) -> Result<Normaliser, PrepareError> {
+    let named = |e: DatasetError| PrepareError::Dataset {
+        file: source.file().map(Path::to_path_buf),
+        source: e,
+    };
+    if source.trial_count() == 0 {
+        return Err(named(DatasetError::Empty));
+    }
+    let mut x = StatsFit::new(pre.features.c_in());
+    let mut y = StatsFit::new(OUTPUTS);
+    for_each_sequence(source, pre, |i, t| {
+        x.add_to_mean(i);
+        y.add_to_mean(t);
+    })?;
+    x.end_mean();
+    y.end_mean();
+    for_each_sequence(source, pre, |i, t| {
+        x.add_to_var(i);
+        y.add_to_var(t);
+    })?;
+    let inputs = x.finish("inputs").map_err(|e| named(e.into()))?;
+    let outputs = y.finish("targets").map_err(|e| named(e.into()))?;
+    Ok(Normaliser { inputs, outputs })
+}
+
+/// The normalised tensors of the sequences `pre` makes of `source`'s trials:
+/// `Sequences::from_trials(trials, pre)?.normalised(norm)` bit for bit, from
+/// one pass over the trials, holding only the `f32` result.
+pub fn tensors<S: TrialSource + ?Sized>(
+    source: &S,
+    pre: &Preprocess,
+    norm: &Normaliser,
+) -> Result<Tensors, PrepareError> {
+    let named = |e: DatasetError| PrepareError::Dataset {
+        file: source.file().map(Path::to_path_buf),
+        source: e,
+    };
+    let n = source.trial_count();
+    if n == 0 {
+        return Err(named(DatasetError::Empty));
+    }
+    let (t, c) = (pre.seq_len, pre.features.c_in());
+    norm.check(c, OUTPUTS).map_err(|e| named(e.into()))?;
+    let mut x = Vec::with_capacity(n * t * c);
+    let mut y = Vec::with_capacity(n * t * OUTPUTS);
+    for_each_sequence(source, pre, |i, tg| {
+        norm.inputs.apply_to(i, &mut x);
+        norm.outputs.apply_to(tg, &mut y);
+    })?;
+    Ok(Tensors {
+        n,
+        seq_len: t,
+        c_in: c,
+        x,
+        y,
+    })
 }
 
 /// The stream index under the training seed that the per-epoch shuffles use

@@ -625,6 +625,28 @@ impl DatasetReader {
     }
 }
 
+impl crate::data::dataset::TrialSource for DatasetReader {
+    fn trial_count(&self) -> usize {
+        self.len()
+    }
+
+    fn file(&self) -> Option<&Path> {
+        Some(&self.path)
+    }
+
+    fn for_each_trial(
+        &self,
+        f: &mut dyn FnMut(usize, &RawTrial) -> Result<(), crate::data::dataset::DatasetError>,
+    ) -> Result<(), crate::data::dataset::PrepareError> {
+        self.for_each(|i, t| {
+            f(i, t).map_err(|source| crate::data::dataset::PrepareError::Dataset {
+                file: Some(self.path.clone()),
+                source,
+            })
+        })
+    }
+}
+
 fn with_path(e: DataError, path: &Path) -> DataError {
     match e {
         DataError::Safetensors { message, .. } => DataError::Safetensors {
@@ -864,5 +886,68 @@ mod tests {
         std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
         let e = r.read_trials(0..2).unwrap_err().to_string();
         assert!(e.contains("shrinks.safetensors"), "{e}");
+    }
+
+    #[cfg(feature = "full")]
+    #[test]
+    fn streamed_tensors_equal_the_in_memory_ones_bit_for_bit() {
+        use crate::data::dataset::{self, Preprocess, Sequences};
+        use crate::data::features::FeatureSet;
+        let profile = crate::robot::profile::Profile::paper();
+        let ds = crate::robot::experiment::simulate_positions(
+            &profile,
+            &[(30.0, -300.0), (-10.0, -320.0), (150.0, -320.0)],
+            DatasetKind::Train,
+            3,
+            5,
+            None,
+        )
+        .unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("train.safetensors");
+        ds.write(&path).unwrap();
+        let reader = DatasetReader::open(&path).unwrap();
+        for features in FeatureSet::ALL {
+            let pre = Preprocess {
+                seq_len: 64,
+                features,
+                ..Default::default()
+            };
+            let seqs = Sequences::from_trials(&ds.trials, &pre).unwrap();
+            let norm = seqs.fit_normaliser().unwrap();
+            let want = seqs.normalised(&norm).unwrap();
+            for got_norm in [
+                dataset::fit_normaliser(&reader, &pre).unwrap(),
+                dataset::fit_normaliser(&ds.trials, &pre).unwrap(),
+            ] {
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&got_norm.inputs.mean), bits(&norm.inputs.mean));
+                assert_eq!(bits(&got_norm.inputs.std), bits(&norm.inputs.std));
+                assert_eq!(bits(&got_norm.outputs.mean), bits(&norm.outputs.mean));
+                assert_eq!(bits(&got_norm.outputs.std), bits(&norm.outputs.std));
+            }
+            for got in [
+                dataset::tensors(&reader, &pre, &norm).unwrap(),
+                dataset::tensors(&ds.trials, &pre, &norm).unwrap(),
+            ] {
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(
+                    (got.n, got.seq_len, got.c_in),
+                    (want.n, want.seq_len, want.c_in)
+                );
+                assert_eq!(bits(&got.x), bits(&want.x));
+                assert_eq!(bits(&got.y), bits(&want.y));
+            }
+        }
+        // A bad trial in the file is named with the file, as in the in-memory path.
+        let mut bad = ds.clone();
+        bad.trials[4].fx[17] = f64::NAN;
+        let p = dir.path().join("nan.safetensors");
+        bad.write(&p).unwrap();
+        let e = dataset::fit_normaliser(&DatasetReader::open(&p).unwrap(), &Preprocess::default())
+            .unwrap_err()
+            .to_string();
+        let inner = Sequences::from_trials(&bad.trials, &Preprocess::default()).unwrap_err();
+        assert_eq!(e, format!("preprocessing {}: {inner}", p.display()));
     }
 }

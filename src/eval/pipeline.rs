@@ -8,9 +8,9 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::data::dataset::Sequences;
+use crate::data::dataset::{Sequences, TrialSource};
 use crate::data::features::FeatureSet;
-use crate::data::store::{Dataset, DatasetKind};
+use crate::data::store::{DatasetKind, DatasetReader};
 use crate::data::trial::RawTrial;
 use crate::eval::metrics::Evaluation;
 use crate::eval::paper::FIGURE_POSITIONS_MM;
@@ -175,9 +175,10 @@ pub fn write_sequence_csv(path: &Path, e: &Evaluation) -> Result<(), PipelineErr
 }
 
 /// Trains the model of `features` in `dir`, reusing a finished model trained
-/// with the same config, or resuming a checkpoint made with it.
-pub fn train_or_reuse(
-    train: &[RawTrial],
+/// with the same config, or resuming a checkpoint made with it. `train` may be
+/// a data-set file read a few trials at a time ([`DatasetReader`]).
+pub fn train_or_reuse<S: TrialSource + ?Sized>(
+    train: &S,
     cfg: &TrainConfig,
     dir: &Path,
     progress: bool,
@@ -200,26 +201,21 @@ pub fn train_or_reuse(
             }),
             Ok(true)
         );
-    let seqs =
-        Sequences::from_trials(train, &cfg.data).map_err(|source| PipelineError::Dataset {
-            context: "training set".into(),
-            source,
-        })?;
     let opts = TrainOptions {
         out_dir: dir.to_path_buf(),
         resume,
         progress,
         label: format!("{inputs:>2} inputs"),
     };
-    let run = trainer::train(&seqs, cfg, &opts)
+    let run = trainer::train(train, cfg, &opts)
         .map_err(|source| PipelineError::Train { inputs, source })?;
     Ok((run.trained, run.seconds))
 }
 
 /// Table 2: trains and scores one model per feature set with the same protocol.
 /// Models go to `dir/<inputs>/`. Returns the rows and each model's scores.
-pub fn ablate(
-    train: &[RawTrial],
+pub fn ablate<S: TrialSource + ?Sized>(
+    train: &S,
     test: &[RawTrial],
     cfg: &TrainConfig,
     sets: &[FeatureSet],
@@ -309,8 +305,10 @@ pub const QUICK_EPOCHS: usize = 25;
 /// protocol halves it every 25 of 100 epochs; here every 10 of 25).
 pub const QUICK_DROP_PERIOD: usize = 10;
 
-/// Loads `path` if it holds the trials this protocol asks for, else simulates
-/// and writes them there.
+/// Opens `path` if it holds the trials this protocol asks for, else simulates
+/// them, writes them there and opens the file written. Only the header is kept
+/// (the trials are read again when needed), so a simulated set is not held in
+/// memory while training.
 fn data_set(
     path: &Path,
     p: &Protocol,
@@ -319,21 +317,24 @@ fn data_set(
     trials: usize,
     seed: u64,
     what: &'static str,
-) -> Result<(Dataset, f64), PipelineError> {
-    if path.exists() {
-        let ds = Dataset::read(path).map_err(|source| PipelineError::Data {
-            context: format!("reading {}", path.display()),
+) -> Result<(DatasetReader, f64), PipelineError> {
+    let open = |context: &str| {
+        DatasetReader::open(path).map_err(|source| PipelineError::Data {
+            context: format!("{context} {}", path.display()),
             source,
-        })?;
-        let same_grid = ds.trials.len() == positions.len() * trials
-            && ds.seed == seed
-            && ds.trials.iter().all(|t| {
-                t.meta.trial_index < trials
-                    && positions.get(t.meta.position_index).is_some_and(|&(x, y)| {
-                        (x - t.meta.grid_x_mm).abs() < 1e-9 && (y - t.meta.grid_y_mm).abs() < 1e-9
+        })
+    };
+    if path.exists() {
+        let ds = open("reading")?;
+        let same_grid = ds.len() == positions.len() * trials
+            && ds.seed() == seed
+            && ds.metas().iter().all(|m| {
+                m.trial_index < trials
+                    && positions.get(m.position_index).is_some_and(|&(x, y)| {
+                        (x - m.grid_x_mm).abs() < 1e-9 && (y - m.grid_y_mm).abs() < 1e-9
                     })
             });
-        if same_grid && ds.profile.as_deref() == Some(p.profile.to_toml().as_str()) {
+        if same_grid && ds.profile() == Some(p.profile.to_toml().as_str()) {
             return Ok((ds, 0.0));
         }
     }
@@ -357,7 +358,9 @@ fn data_set(
         context: format!("writing {}", path.display()),
         source,
     })?;
-    Ok((ds, t0.elapsed().as_secs_f64()))
+    drop(ds);
+    let seconds = t0.elapsed().as_secs_f64();
+    Ok((open("reading back")?, seconds))
 }
 
 /// The estimated wall time of a protocol, s: simulation from timing a few
@@ -404,7 +407,7 @@ pub fn reproduce(p: &Protocol, out: &Path) -> Result<Report, PipelineError> {
     )?;
     times.insert("simulate train".to_string(), t);
     let test_seed = crate::seed::derive(p.data_seed, &[1]);
-    let (test, t) = data_set(
+    let (test_file, t) = data_set(
         &out.join("data/test.safetensors"),
         p,
         &p.test_positions,
@@ -414,12 +417,17 @@ pub fn reproduce(p: &Protocol, out: &Path) -> Result<Report, PipelineError> {
         "test",
     )?;
     times.insert("simulate test".to_string(), t);
+    // The test set (126 trials) is read whole; the training set is streamed.
+    let test = test_file.read_all().map_err(|source| PipelineError::Data {
+        context: format!("reading {}", out.join("data/test.safetensors").display()),
+        source,
+    })?;
 
     let mut sets = p.feature_sets.clone();
     // The 12-input model is the paper's main one; train it first.
     sets.sort_by_key(|s| std::cmp::Reverse(s.c_in()));
     let rows = ablate(
-        &train.trials,
+        &train,
         &test.trials,
         &p.train,
         &sets,
@@ -475,10 +483,10 @@ pub fn reproduce(p: &Protocol, out: &Path) -> Result<Report, PipelineError> {
         figures.push(format!("figures/{}", file_name(&f)));
     }
     let stopped = train
-        .trials
+        .metas()
         .iter()
-        .chain(&test.trials)
-        .filter(|t| t.meta.stopped)
+        .chain(test.trials.iter().map(|t| &t.meta))
+        .filter(|m| m.stopped)
         .count();
     if p.mode == "quick" {
         notes.push(format!(
@@ -496,7 +504,7 @@ pub fn reproduce(p: &Protocol, out: &Path) -> Result<Report, PipelineError> {
             profile: p.profile_name.clone(),
             train_positions: p.train_positions.len(),
             trials_per_position: p.trials_per_position,
-            train_sequences: train.trials.len(),
+            train_sequences: train.len(),
             test_sequences: test.trials.len(),
             stopped_trials: stopped,
             epochs: p.train.epochs,

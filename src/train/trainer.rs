@@ -14,7 +14,7 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use crate::data::dataset::{batches, epoch_order, Sequences, Tensors, OUTPUTS};
+use crate::data::dataset::{self, batches, epoch_order, Tensors, TrialSource, OUTPUTS};
 use crate::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
 use crate::train::adam::Adam;
 use crate::train::checkpoint::{Checkpoint, CheckpointError, OptimState, TrainedModel};
@@ -49,13 +49,8 @@ pub enum TrainError {
     },
     #[error("model config: {0}")]
     Model(#[from] crate::nn::model::ConfigError),
-    #[error("training data have feature set {got} / {got_len} steps, the config asks for {want} / {want_len}")]
-    DataMismatch {
-        got: usize,
-        got_len: usize,
-        want: usize,
-        want_len: usize,
-    },
+    #[error(transparent)]
+    Prepare(#[from] dataset::PrepareError),
     #[error("the loss became non-finite at epoch {epoch}, step {step}: training stopped; the checkpoint of the last finished epoch is kept (lower the learning rate, or check the data)")]
     Diverged { epoch: usize, step: usize },
     #[error("{path}: nothing to resume from (no checkpoint)")]
@@ -217,26 +212,20 @@ fn progress_bar(opts: &TrainOptions, total: u64) -> ProgressBar {
     bar
 }
 
-/// Trains on `train` (built with `cfg.data`) following `cfg`, writing the run
-/// folder described in the module docs. Returns the trained model.
-pub fn train(
-    train: &Sequences,
+/// Trains on the sequences `cfg.data` makes of the trials `train` following
+/// `cfg`, writing the run folder described in the module docs. Returns the
+/// trained model.
+///
+/// The normalised tensors are built from `train` without holding its `f64`
+/// features ([`dataset::fit_normaliser`], [`dataset::tensors`]), so `train`
+/// can be a data-set file read a few trials at a time. Bad data are reported
+/// before the run folder is created.
+pub fn train<S: TrialSource + ?Sized>(
+    train: &S,
     cfg: &TrainConfig,
     opts: &TrainOptions,
 ) -> Result<TrainRun, TrainError> {
     let started = Instant::now();
-    if train.features != cfg.data.features || train.seq_len != cfg.data.seq_len {
-        return Err(TrainError::DataMismatch {
-            got: train.features.c_in(),
-            got_len: train.seq_len,
-            want: cfg.data.features.c_in(),
-            want_len: cfg.data.seq_len,
-        });
-    }
-    std::fs::create_dir_all(&opts.out_dir).map_err(|source| TrainError::RunDir {
-        dir: opts.out_dir.clone(),
-        source,
-    })?;
     let ckpt_path = opts.out_dir.join(CHECKPOINT_FILE);
     let (trained, optim, start) = if opts.resume {
         if !ckpt_path.exists() {
@@ -256,7 +245,7 @@ pub fn train(
             model_config(cfg),
             crate::seed::derive(cfg.seed, &[INIT_STREAM]),
         )?;
-        let normaliser = train.fit_normaliser()?;
+        let normaliser = dataset::fit_normaliser(train, &cfg.data)?;
         (
             TrainedModel {
                 model,
@@ -269,7 +258,11 @@ pub fn train(
             0,
         )
     };
-    let tensors: Tensors = train.normalised(&trained.normaliser)?;
+    let tensors: Tensors = dataset::tensors(train, &cfg.data, &trained.normaliser)?;
+    std::fs::create_dir_all(&opts.out_dir).map_err(|source| TrainError::RunDir {
+        dir: opts.out_dir.clone(),
+        source,
+    })?;
     let TrainedModel {
         model,
         normaliser,
@@ -278,7 +271,7 @@ pub fn train(
         mut losses,
     } = trained;
     losses.truncate(start);
-    let mut s = Stepper::new(model, cfg, optim, train.seq_len);
+    let mut s = Stepper::new(model, cfg, optim, cfg.data.seq_len);
     let n = tensors.n;
     let per_epoch = batches(&(0..n).collect::<Vec<_>>(), cfg.batch_size)?.len();
     let sched = schedule(cfg);
@@ -444,9 +437,8 @@ mod tests {
     fn loss_falls_and_run_folder_is_complete() {
         let mut c = cfg(12);
         c.optim.learning_rate = 1e-2;
-        let seqs = Sequences::from_trials(&trials(8), &c.data).unwrap();
         let dir = tempfile::tempdir().unwrap();
-        let run = train(&seqs, &c, &opts(dir.path(), false)).unwrap();
+        let run = train(&trials(8), &c, &opts(dir.path(), false)).unwrap();
         let l = &run.trained.losses;
         assert_eq!(l.len(), 12);
         assert!(l[11] < 0.6 * l[0], "{l:?}");
@@ -468,24 +460,24 @@ mod tests {
 
     #[test]
     fn resume_continues_bit_identically() {
-        let seqs = Sequences::from_trials(&trials(6), &cfg(1).data).unwrap();
+        let data = trials(6);
         let a = tempfile::tempdir().unwrap();
-        let straight = train(&seqs, &cfg(3), &opts(a.path(), false)).unwrap();
+        let straight = train(&data, &cfg(3), &opts(a.path(), false)).unwrap();
         let b = tempfile::tempdir().unwrap();
-        train(&seqs, &cfg(1), &opts(b.path(), false)).unwrap();
-        let resumed = train(&seqs, &cfg(3), &opts(b.path(), true)).unwrap();
+        train(&data, &cfg(1), &opts(b.path(), false)).unwrap();
+        let resumed = train(&data, &cfg(3), &opts(b.path(), true)).unwrap();
         assert_eq!(resumed.trained.model.params, straight.trained.model.params);
         assert_eq!(resumed.trained.model.state, straight.trained.model.state);
         assert_eq!(resumed.trained.losses, straight.trained.losses);
         let mut other = cfg(3);
         other.optim.learning_rate = 1e-3;
         assert!(matches!(
-            train(&seqs, &other, &opts(b.path(), true)),
+            train(&data, &other, &opts(b.path(), true)),
             Err(TrainError::ConfigChanged { .. })
         ));
         let empty = tempfile::tempdir().unwrap();
         assert!(matches!(
-            train(&seqs, &cfg(1), &opts(empty.path(), true)),
+            train(&data, &cfg(1), &opts(empty.path(), true)),
             Err(TrainError::NoCheckpoint { .. })
         ));
     }
