@@ -256,8 +256,8 @@ impl TrialSource for Vec<RawTrial> {
 /// Why training tensors could not be built from a [`TrialSource`].
 #[derive(Debug, thiserror::Error)]
 pub enum PrepareError {
-    /// The trials do not make valid sequences (the file, if they came from one).
-    #[error("{}{source}", in_file(.file))]
+    /// The trials do not make valid sequences (`file`: where they came from).
+    #[error("preprocessing {}", in_file(.file))]
     Dataset {
         file: Option<PathBuf>,
         #[source]
@@ -269,9 +269,10 @@ pub enum PrepareError {
 }
 
 fn in_file(file: &Option<PathBuf>) -> String {
-    file.as_ref()
-        .map(|p| format!("preprocessing {}: ", p.display()))
-        .unwrap_or_default()
+    match file {
+        Some(p) => p.display().to_string(),
+        None => "the trials".into(),
+    }
 }
 
 /// Runs `f` on every trial's features (inputs `(T, C)`, targets `(T, 2)`).

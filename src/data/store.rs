@@ -945,9 +945,10 @@ mod tests {
         let p = dir.path().join("nan.safetensors");
         bad.write(&p).unwrap();
         let e = dataset::fit_normaliser(&DatasetReader::open(&p).unwrap(), &Preprocess::default())
-            .unwrap_err()
-            .to_string();
+            .unwrap_err();
         let inner = Sequences::from_trials(&bad.trials, &Preprocess::default()).unwrap_err();
-        assert_eq!(e, format!("preprocessing {}: {inner}", p.display()));
+        assert_eq!(e.to_string(), format!("preprocessing {}", p.display()));
+        let source = std::error::Error::source(&e).map(|s| s.to_string());
+        assert_eq!(source, Some(inner.to_string()));
     }
 }
