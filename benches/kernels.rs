@@ -60,11 +60,16 @@ fn bench_gemm_with(
                 } else {
                     (Mat::new(&bm, k, n), Op::N)
                 };
+                let (amat, op_a) = if name.contains("_dw") {
+                    (Mat::new(black_box(&a), k, m), Op::T)
+                } else {
+                    (Mat::new(black_box(&a), m, k), Op::N)
+                };
                 gemm(
                     MatMut::new(&mut c, m, n),
                     false,
-                    Mat::new(black_box(&a), m, k),
-                    Op::N,
+                    amat,
+                    op_a,
                     bmat,
                     op,
                     1.0,
@@ -113,6 +118,12 @@ fn gemms(cr: &mut Criterion) {
         1,
         gemm_faer,
     );
+    // Backward of one LSTM direction: weight gradients d_pre^T x and (per
+    // batch row) d_pre^T h_prev take A transposed ("_dw" in the name), and
+    // the input gradient d_pre W_ih.
+    bench_gemm(cr, "lstm_dw_ih_256x36x1536", (4 * H, F, B * T), false, 1);
+    bench_gemm(cr, "lstm_dw_hh_256x64x256_x6", (4 * H, H, T), false, B);
+    bench_gemm(cr, "lstm_dx_1536x36x256", (B * T, F, 4 * H), false, 1);
     bench_gemm(cr, "fc1_1536x128x64", (B * T, 64, 2 * H), true, 1);
     bench_gemm(cr, "fc2_1536x64x2", (B * T, 2, 64), true, 1);
     bench_gemm_with(cr, "square_512", (512, 512, 512), false, 1, gemm_faer);
