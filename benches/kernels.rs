@@ -65,15 +65,7 @@ fn bench_gemm_with(
                 } else {
                     (Mat::new(black_box(&a), m, k), Op::N)
                 };
-                gemm(
-                    MatMut::new(&mut c, m, n),
-                    false,
-                    amat,
-                    op_a,
-                    bmat,
-                    op,
-                    1.0,
-                );
+                gemm(MatMut::new(&mut c, m, n), false, amat, op_a, bmat, op, 1.0);
             }
             black_box(c[0])
         })

@@ -791,7 +791,7 @@ mod tests {
         let head = std::str::from_utf8(&bytes[8..8 + n]).unwrap().to_string();
         let with_head = |h: &str| {
             let mut h = h.as_bytes().to_vec();
-            while h.len() % 8 != 0 {
+            while !h.len().is_multiple_of(8) {
                 h.push(b' ');
             }
             let mut out = (h.len() as u64).to_le_bytes().to_vec();
