@@ -285,8 +285,8 @@ mod avx512 {
     use core::arch::x86_64::*;
 
     /// As the AVX2 path with 16-lane registers: rows in blocks of at most 6,
-    /// strips of `16 NV` columns with `M x NV <= 24` accumulators (of 32
-    /// registers); the last strip has the remaining vectors, its last vector
+    /// strips of `16 NV` columns with `M x NV <= 24` accumulators (16 for one
+    /// row; of 32 registers); the last strip has the remaining vectors, its last vector
     /// masked to the columns left (masked lanes load zeros and are not stored).
     #[allow(clippy::too_many_arguments)]
     #[target_feature(enable = "avx512f")]
@@ -314,9 +314,10 @@ mod avx512 {
                     4 => block::<4, 4>(cb, ldc, acc, ab, b, ldb, k, n),
                     3 => block::<3, 4>(cb, ldc, acc, ab, b, ldb, k, n),
                     // Few rows: more columns per strip, so that enough
-                    // independent FMA chains hide the FMA latency.
+                    // independent FMA chains hide the FMA latency (one row:
+                    // 256 columns, the whole B=1 recurrence, in one sweep).
                     2 => block::<2, 8>(cb, ldc, acc, ab, b, ldb, k, n),
-                    _ => block::<1, 8>(cb, ldc, acc, ab, b, ldb, k, n),
+                    _ => block::<1, 16>(cb, ldc, acc, ab, b, ldb, k, n),
                 }
             }
             i0 += mr;
@@ -350,18 +351,24 @@ mod avx512 {
             unsafe { strip::<M, NV>(c, ldc, acc, a, b, ldb, k, 16 * v0, mask) };
             v0 += NV;
         }
-        let (j, r) = (16 * v0, vectors - v0);
-        unsafe {
-            match r {
-                0 => {}
-                1 => strip::<M, 1>(c, ldc, acc, a, b, ldb, k, j, last),
-                2 => strip::<M, 2>(c, ldc, acc, a, b, ldb, k, j, last),
-                3 => strip::<M, 3>(c, ldc, acc, a, b, ldb, k, j, last),
-                4 => strip::<M, 4>(c, ldc, acc, a, b, ldb, k, j, last),
-                5 => strip::<M, 5>(c, ldc, acc, a, b, ldb, k, j, last),
-                6 => strip::<M, 6>(c, ldc, acc, a, b, ldb, k, j, last),
-                _ => strip::<M, 7>(c, ldc, acc, a, b, ldb, k, j, last),
+        // The remaining vectors (fewer than NV), at most 8 per strip.
+        while v0 < vectors {
+            let r = (vectors - v0).min(8);
+            let mask = if v0 + r == vectors { last } else { u16::MAX };
+            let j = 16 * v0;
+            unsafe {
+                match r {
+                    1 => strip::<M, 1>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    2 => strip::<M, 2>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    3 => strip::<M, 3>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    4 => strip::<M, 4>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    5 => strip::<M, 5>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    6 => strip::<M, 6>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    7 => strip::<M, 7>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    _ => strip::<M, 8>(c, ldc, acc, a, b, ldb, k, j, mask),
+                }
             }
+            v0 += r;
         }
     }
 
