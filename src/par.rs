@@ -44,3 +44,11 @@ where
             .for_each(|(i, c)| f(i, c));
     }
 }
+
+/// Runs `f` once on every thread of the pool and once on the calling thread,
+/// e.g. to reserve per-thread scratch before work that must not allocate.
+pub fn on_every_thread<F: Fn() + Sync>(f: F) {
+    #[cfg(feature = "full")]
+    rayon::broadcast(|_| f());
+    f();
+}

@@ -74,7 +74,10 @@ fn training_step_of_the_paper_model_allocates_nothing() {
         (loss, norm)
     };
 
-    // Warm-up: starts rayon's pool and lets any lazily created thread state exist.
+    // Warm-up: starts rayon's pool, gives every pool thread its GEMM scratch
+    // (as the trainer does; which thread runs which product varies between
+    // steps) and lets any other lazily created state exist.
+    fivebar::par::on_every_thread(fivebar::kernels::reserve_scratch);
     let (l0, _) = step(&mut model);
     let before = ALLOCATIONS.load(Ordering::SeqCst);
     let (l1, norm) = step(&mut model);

@@ -8,7 +8,6 @@ use crate::activation::{as_f32, as_f32_mut};
 use crate::small_gemm::Lhs;
 use crate::Real;
 use faer::{Accum, Par};
-use std::sync::Mutex;
 
 /// Whether an operand is used as stored (`N`) or transposed (`T`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -87,25 +86,40 @@ impl<'a, T> MatMut<'a, T> {
     }
 }
 
-/// Scratch buffers for transposed right operands, shared by all threads: a
-/// caller takes the first free one. Each grows once to at least
-/// [`SCRATCH_MIN`] elements, so after the first training step no GEMM
-/// allocates (the model's largest transposed weight has 16,384 elements).
-static SCRATCH: [Mutex<Vec<f32>>; 8] = [const { Mutex::new(Vec::new()) }; 8];
-const SCRATCH_MIN: usize = 1 << 16;
+thread_local! {
+    /// This thread's buffer for transposed right operands (see [`reserve_scratch`]).
+    static SCRATCH: core::cell::RefCell<Vec<f32>> = const { core::cell::RefCell::new(Vec::new()) };
+}
 
-/// Runs `f` on a scratch slice of `len` elements; `None` if every buffer is in
-/// use (the caller then falls back to faer).
-fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> Option<R> {
-    for slot in &SCRATCH {
-        if let Ok(mut buf) = slot.try_lock() {
-            if buf.len() < len {
-                buf.resize(len.max(SCRATCH_MIN), 0.0);
-            }
-            return Some(f(&mut buf[..len]));
+/// Elements [`reserve_scratch`] gives each thread: more than any transposed
+/// weight of the paper's model (the largest has 9,216), so once a thread has
+/// reserved, its products allocate nothing.
+pub const SCRATCH_MIN: usize = 1 << 16;
+
+/// Allocates the calling thread's scratch for transposed right operands now
+/// ([`SCRATCH_MIN`] f32, 256 KiB) rather than on its first such product. The
+/// trainer calls it on every pool thread before the first step, so that no
+/// training step allocates (`tests/alloc_free.rs`). Idempotent.
+pub fn reserve_scratch() {
+    SCRATCH.with(|s| {
+        let mut buf = s.borrow_mut();
+        if buf.len() < SCRATCH_MIN {
+            buf.resize(SCRATCH_MIN, 0.0);
         }
-    }
-    None
+    });
+}
+
+/// Runs `f` on `len` elements of this thread's scratch, growing it if needed.
+/// Per thread, not pooled: a product never has to fall back to another path
+/// (which would change its bits) because a buffer is busy.
+fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
+    SCRATCH.with(|s| {
+        let mut buf = s.borrow_mut();
+        if buf.len() < len {
+            buf.resize(len.max(SCRATCH_MIN), 0.0);
+        }
+        f(&mut buf[..len])
+    })
 }
 
 /// `C = alpha * op(A) op(B)` (`accumulate = false`) or
@@ -156,7 +170,7 @@ pub fn gemm<T: Real>(
                     crate::small_gemm::gemm_f32(cd, c.ld, accumulate, lhs, bd, b.ld, (m, k, n))
                 }
                 // B is stored (n, k): the kernel wants its rows, so transpose it
-                // into a pooled scratch buffer first (k n copies against m k n
+                // into this thread's scratch buffer first (k n copies against m k n
                 // multiply-adds).
                 Op::T => with_scratch(k * n, |bt| {
                     for (p, row) in bt.chunks_exact_mut(n).enumerate() {
@@ -165,8 +179,7 @@ pub fn gemm<T: Real>(
                         }
                     }
                     crate::small_gemm::gemm_f32(cd, c.ld, accumulate, lhs, bt, n, (m, k, n))
-                })
-                .unwrap_or(false),
+                }),
             };
             if done {
                 return;

@@ -17,5 +17,5 @@ pub mod real;
 pub mod reduce;
 pub mod small_gemm;
 
-pub use gemm::{gemm, gemm_faer, Mat, MatMut, Op};
+pub use gemm::{gemm, gemm_faer, reserve_scratch, Mat, MatMut, Op};
 pub use real::Real;

@@ -148,6 +148,9 @@ impl Stepper {
             adam.t = o.t;
         }
         let c = model.cfg.c_in;
+        // Per-thread GEMM scratch, so that the first step on each thread does
+        // not allocate it (every step allocates nothing: tests/alloc_free.rs).
+        crate::par::on_every_thread(crate::kernels::reserve_scratch);
         Stepper {
             ws: model.workspace(b, t),
             infos: model.tensors(),
