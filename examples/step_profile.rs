@@ -22,17 +22,6 @@ fn fill(n: usize, seed: u64) -> Vec<f32> {
 }
 
 fn main() {
-    if std::env::var_os("INSTALL").is_some() {
-        rayon::ThreadPoolBuilder::new()
-            .build()
-            .unwrap()
-            .install(run);
-    } else {
-        run();
-    }
-}
-
-fn run() {
     let cfg = ModelConfig::default();
     let mut model = Model::<f32>::new(cfg.clone(), 1);
     let x = fill(B * T * cfg.c_in, 2);

@@ -261,6 +261,17 @@ mod tests {
         c
     }
 
+    /// Deterministic A (m x k values) and B (k x n values) in [-1, 1].
+    fn operands<T: Real>(m: usize, n: usize, k: usize) -> (Vec<T>, Vec<T>) {
+        let a = (0..m * k)
+            .map(|i| T::from_f64(((i * 7919) % 101) as f64 / 50.0 - 1.0))
+            .collect();
+        let b = (0..k * n)
+            .map(|i| T::from_f64(((i * 104729) % 97) as f64 / 48.0 - 1.0))
+            .collect();
+        (a, b)
+    }
+
     #[test]
     fn matches_naive_across_block_edges() {
         for &(m, n, k) in &[
@@ -270,12 +281,7 @@ mod tests {
             (6, 256, 64),
             (33, 1, 7),
         ] {
-            let a: Vec<f64> = (0..m * k)
-                .map(|i| ((i * 7919) % 101) as f64 / 50.0 - 1.0)
-                .collect();
-            let b: Vec<f64> = (0..k * n)
-                .map(|i| ((i * 104729) % 97) as f64 / 48.0 - 1.0)
-                .collect();
+            let (a, b) = operands::<f64>(m, n, k);
             for ta in [Op::N, Op::T] {
                 for tb in [Op::N, Op::T] {
                     let (ar, ac) = if ta == Op::N { (m, k) } else { (k, m) };
@@ -316,12 +322,7 @@ mod tests {
             (300, 36, 180),
             (37, 5, 9),
         ] {
-            let a: Vec<f32> = (0..m * k)
-                .map(|i| ((i * 7919) % 101) as f32 / 50.0 - 1.0)
-                .collect();
-            let b: Vec<f32> = (0..k * n)
-                .map(|i| ((i * 104729) % 97) as f32 / 48.0 - 1.0)
-                .collect();
+            let (a, b) = operands::<f32>(m, n, k);
             for ta in [Op::N, Op::T] {
                 for tb in [Op::N, Op::T] {
                     let (ar, ac) = if ta == Op::N { (m, k) } else { (k, m) };
