@@ -1,8 +1,9 @@
-//! The LSTM layer's gradients against central finite differences in f64, over
+//! The LSTM layer's gradients against finite differences in f64, over
 //! every parameter of both directions and the input; plus tests that pin its
 //! semantics (hand-computed values, the reverse direction walking backwards,
 //! bit-identical results with 1 and 2 threads).
 
+use fivebar::nn::gradcheck::{check_coords, dot2, Tolerance};
 use fivebar::nn::lstm::{Lstm, LstmCache};
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -51,13 +52,9 @@ impl Case {
         y
     }
 
-    /// L = sum(w * y).
+    /// L = sum(w * y), summed in doubled precision.
     fn loss(&self, p: &[f64], x: &[f64]) -> f64 {
-        self.forward(p, x)
-            .iter()
-            .zip(&self.w)
-            .map(|(y, w)| y * w)
-            .sum()
+        dot2(&self.forward(p, x), &self.w)
     }
 
     /// (dL/dp, dL/dx) from the layer's backward with dy = w.
@@ -82,50 +79,37 @@ impl Case {
     }
 }
 
-/// Central difference of `f` in coordinate `i` of `v`.
-fn central(v: &[f64], i: usize, f: impl Fn(&[f64]) -> f64) -> f64 {
-    let eps = 1e-5;
-    let mut w = v.to_vec();
-    w[i] = v[i] + eps;
-    let up = f(&w);
-    w[i] = v[i] - eps;
-    let down = f(&w);
-    (up - down) / (2.0 * eps)
-}
-
-/// Relative error 1e-6, with an absolute floor for gradients near zero (the
-/// rounding noise of a central difference of an O(B T H) sum at eps = 1e-5).
-fn close(fd: f64, an: f64) -> bool {
-    (fd - an).abs() <= 1e-6 * fd.abs().max(an.abs()) + 1e-8
-}
-
+/// Every coordinate of the layer's parameters and of the input against the
+/// library's extrapolated central differences (`fivebar::nn::gradcheck`).
 fn check(case: &Case) -> Result<(), TestCaseError> {
     let (g, dx) = case.analytic();
     let range = case.lstm.range();
-    let tensors = case.lstm.tensors();
     for (i, &an) in g.iter().enumerate() {
         if !range.contains(&i) {
             prop_assert_eq!(an, 0.0, "gradient written outside the layer at {}", i);
-            continue;
         }
-        let fd = central(&case.p, i, |p| case.loss(p, &case.x));
-        let (name, _, r) = tensors
-            .iter()
-            .find(|(_, _, r)| r.contains(&i))
-            .expect("every index in range belongs to a tensor");
-        prop_assert!(
-            close(fd, an),
-            "{}[{}]: fd {:e} vs analytic {:e}",
-            name,
-            i - r.start,
-            fd,
-            an
-        );
     }
-    for (i, &an) in dx.iter().enumerate() {
-        let fd = central(&case.x, i, |x| case.loss(&case.p, x));
-        prop_assert!(close(fd, an), "x[{}]: fd {:e} vs analytic {:e}", i, fd, an);
+    let tol = Tolerance::default();
+    let mut p = case.p.clone();
+    for (name, _, r) in case.lstm.tensors() {
+        let coords: Vec<usize> = r.collect();
+        let res = check_coords(&name, &g, &coords, tol, 0, &mut |i, d| {
+            p[i] += d;
+            let l = case.loss(&p, &case.x);
+            p[i] -= d;
+            (l, 0)
+        });
+        prop_assert!(res.pass && res.checked == coords.len(), "{:?}", res);
     }
+    let mut x = case.x.clone();
+    let coords: Vec<usize> = (0..x.len()).collect();
+    let res = check_coords("input", &dx, &coords, tol, 0, &mut |i, d| {
+        x[i] += d;
+        let l = case.loss(&case.p, &x);
+        x[i] -= d;
+        (l, 0)
+    });
+    prop_assert!(res.pass && res.checked == coords.len(), "{:?}", res);
     Ok(())
 }
 

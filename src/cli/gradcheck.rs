@@ -25,8 +25,9 @@ pub struct GradcheckArgs {
     /// Absolute floor of the tolerance.
     #[arg(long, default_value_t = 1e-8)]
     pub abs: f64,
-    /// Central-difference step.
-    #[arg(long, default_value_t = 1e-5)]
+    /// Central-difference step h (extrapolated from h and h/2; retried at
+    /// h/10 and h/100 next to a ReLU kink).
+    #[arg(long, default_value_t = 1e-4)]
     pub step: f64,
 }
 

@@ -4,10 +4,19 @@
 //! Every check builds a scalar loss `L = sum(w * out)` with random weights `w`
 //! (so every output element gets a distinct, non-trivial gradient), runs the
 //! analytic backward once, then compares each selected coordinate with the
-//! central difference `(L(x + h) - L(x - h)) / 2h`. A coordinate is *skipped*
-//! when either perturbed evaluation changes which ReLU inputs are positive (the
-//! difference then straddles a kink and measures nothing); the number of skips
-//! is reported and the tests bound it, so the check cannot hollow itself out.
+//! Richardson-extrapolated central difference `fd = (4 D(h/2) - D(h)) / 3`,
+//! where `D(h) = (L(x + h) - L(x - h)) / 2h`. The plain central difference is
+//! off by `h^2 L''' / 6`, and `L'''` is large where BatchNorm normalises a
+//! handful of values (a batch of 3 one-step sequences): there `D(1e-5)` missed a
+//! correct gradient by 3.5e-6 relative, shrinking exactly as `h^2`.
+//! Extrapolation cancels that term and leaves `O(h^4)` plus rounding, so the
+//! step can be 1e-4 (rounding, which grows as `1/h`, ten times smaller). A
+//! perturbation that changes which ReLU inputs are positive straddles a kink
+//! and measures nothing: then the clean side alone is used (one-sided
+//! differences), else the step is cut to a tenth and a hundredth, and only
+//! then is the coordinate *skipped*; the number of skips is reported and the
+//! tests bound it, so the check cannot hollow itself out. The loss is summed in
+//! doubled precision so that rounding stays far below the tolerance.
 //!
 //! Pass criterion per coordinate: `|a - fd| <= rel * max(|a|, |fd|) + abs`.
 
@@ -33,7 +42,7 @@ pub struct Tolerance {
 impl Default for Tolerance {
     fn default() -> Self {
         Self {
-            step: 1e-5,
+            step: 1e-4,
             rel: 1e-6,
             abs: 1e-8,
         }
@@ -107,7 +116,7 @@ pub fn pick(len: usize, max: usize, rng: &mut SplitMix) -> Vec<usize> {
     }
 }
 
-/// Compares `analytic[i]` with central differences at the coordinates `coords`.
+/// Compares `analytic[i]` with extrapolated central differences at `coords`.
 /// `eval(i, delta)` returns the loss with coordinate `i` shifted by `delta` (and
 /// restores it) and a fingerprint of the ReLU masks (0 where there are none).
 pub fn check_coords(
@@ -127,13 +136,16 @@ pub fn check_coords(
         pass: true,
     };
     for &i in coords {
-        let (lp, mp) = eval(i, tol.step);
-        let (lm, mm) = eval(i, -tol.step);
-        if mp != base_mask || mm != base_mask {
+        // The step, or a tenth or a hundredth of it when a ReLU input sits
+        // within reach of its kink (BatchNorm over a few values can amplify a
+        // parameter's step 300x).
+        let fd = [tol.step, tol.step / 10.0, tol.step / 100.0]
+            .into_iter()
+            .find_map(|h| difference(&mut *eval, i, h, base_mask));
+        let Some(fd) = fd else {
             r.skipped += 1;
             continue;
-        }
-        let fd = (lp - lm) / (2.0 * tol.step);
+        };
         let a = analytic[i];
         let err = (a - fd).abs();
         let scale = a.abs().max(fd.abs());
@@ -151,8 +163,57 @@ pub fn check_coords(
     r
 }
 
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+/// The derivative at coordinate `i` from steps of `h`, or `None` when a ReLU
+/// kink lies within `h` on both sides. Central differences at `h` and `h/2`,
+/// extrapolated (error `O(h^4)`); when one side crosses a kink (a pre-activation
+/// 1e-7 from zero that every upstream weight moves), the second-order one-sided
+/// difference `D1(s) = (-3 L(0) + 4 L(s) - L(2s)) / 2s` on the other side at
+/// `s = h/2` and `h/4`, extrapolated as `(4 D1(h/4) - D1(h/2)) / 3` (error
+/// `O(h^3)`).
+fn difference(
+    eval: &mut dyn FnMut(usize, f64) -> (f64, u64),
+    i: usize,
+    h: f64,
+    base_mask: u64,
+) -> Option<f64> {
+    let mut at = |d: f64| {
+        let (l, m) = eval(i, d);
+        (m == base_mask).then_some(l)
+    };
+    let (p1, p2, m1, m2) = (at(h), at(h / 2.0), at(-h), at(-h / 2.0));
+    if let (Some(p1), Some(p2), Some(m1), Some(m2)) = (p1, p2, m1, m2) {
+        let d_h = (p1 - m1) / (2.0 * h);
+        let d_half = (p2 - m2) / h;
+        return Some((4.0 * d_half - d_h) / 3.0);
+    }
+    let (s, l_s, l_2s) = match (p1, p2, m1, m2) {
+        (Some(p1), Some(p2), _, _) => (h / 2.0, p2, p1),
+        (_, _, Some(m1), Some(m2)) => (-h / 2.0, m2, m1),
+        _ => return None,
+    };
+    let l0 = at(0.0)?;
+    let l_half = at(s / 2.0)?;
+    let d1 = (-3.0 * l0 + 4.0 * l_s - l_2s) / (2.0 * s);
+    let d1_half = (-3.0 * l0 + 4.0 * l_half - l_s) / s;
+    Some((4.0 * d1_half - d1) / 3.0)
+}
+
+/// `sum(a * b)` as if computed in twice the precision (Ogita, Rump and Oishi's
+/// Dot2: error-free products by FMA, error-free sums by TwoSum). A plain sum of a
+/// few thousand terms loses about `sqrt(n)` ulps of the loss, and a difference
+/// quotient divides that by `h`: for a BatchNorm over 120 x 19 values this
+/// alone put 6e-8 into a gradient of 1.5e-2.
+pub fn dot2(a: &[f64], b: &[f64]) -> f64 {
+    let (mut s, mut c) = (0.0f64, 0.0f64);
+    for (&x, &y) in a.iter().zip(b) {
+        let p = x * y;
+        let pe = x.mul_add(y, -p);
+        let t = s + p;
+        let z = t - s;
+        c += (s - (t - z)) + (p - z) + pe;
+        s = t;
+    }
+    s + c
 }
 
 /// Linear layer over `n` rows: weight, bias and input.
@@ -186,13 +247,13 @@ pub fn check_linear(
         p[i] += d;
         lin.forward(&p, &x, &mut y, n);
         p[i] -= d;
-        (dot(&y, &w), 0)
+        (dot2(&y, &w), 0)
     });
     let rx = check_coords("linear.input", &dx, &cx, tol, 0, &mut |i, d| {
         x[i] += d;
         lin.forward(&p, &x, &mut y, n);
         x[i] -= d;
-        (dot(&y, &w), 0)
+        (dot2(&y, &w), 0)
     });
     vec![rp, rx]
 }
@@ -259,13 +320,13 @@ pub fn check_conv1d(
         p[i] += d;
         fwd(&p, &x, &mut wt, &mut xpad, &mut y);
         p[i] -= d;
-        (dot(&y, &w), 0)
+        (dot2(&y, &w), 0)
     });
     let rx = check_coords("conv1d.input", &dx, &cx, tol, 0, &mut |i, d| {
         x[i] += d;
         fwd(&p, &x, &mut wt, &mut xpad, &mut y);
         x[i] -= d;
-        (dot(&y, &w), 0)
+        (dot2(&y, &w), 0)
     });
     vec![rp, rx]
 }
@@ -334,13 +395,13 @@ pub fn check_batchnorm(
         p[i] += d;
         fwd(&p, &x, &mut y, &mut mean, &mut rstd);
         p[i] -= d;
-        (dot(&y, &w), 0)
+        (dot2(&y, &w), 0)
     });
     let rx = check_coords("batchnorm.input", &dx, &cx, tol, 0, &mut |i, d| {
         x[i] += d;
         fwd(&p, &x, &mut y, &mut mean, &mut rstd);
         x[i] -= d;
-        (dot(&y, &w), 0)
+        (dot2(&y, &w), 0)
     });
     vec![rp, rx]
 }
@@ -371,7 +432,7 @@ pub fn check_relu(seed: u64, n: usize, tol: Tolerance) -> Vec<CheckResult> {
             let mut y = x.clone();
             x[i] -= d;
             super::relu::forward_inplace(&mut y);
-            (dot(&y, &w), 0)
+            (dot2(&y, &w), 0)
         },
     )]
 }
@@ -417,7 +478,7 @@ pub fn check_lstm(
                 p[i] += d;
                 lstm.forward(&p, &x, &mut y, &mut cache, b, t);
                 p[i] -= d;
-                (dot(&y, &w), 0)
+                (dot2(&y, &w), 0)
             },
         ));
     }
@@ -426,7 +487,7 @@ pub fn check_lstm(
         x[i] += d;
         lstm.forward(&p, &x, &mut y, &mut cache, b, t);
         x[i] -= d;
-        (dot(&y, &w), 0)
+        (dot2(&y, &w), 0)
     }));
     out
 }
@@ -504,7 +565,7 @@ pub fn check_model(
         |m: &mut Model<f64>, ws: &mut super::model::Workspace<f64>, x: &[f64]| -> (f64, u64) {
             m.state.copy_from_slice(&state0);
             let out = m.forward(ws, x, mode);
-            (dot(out, &w), ws.relu_fingerprint())
+            (dot2(out, &w), ws.relu_fingerprint())
         };
     let (_, mask) = eval(&mut m, &mut ws, &x);
     m.zero_grad();
