@@ -5,9 +5,11 @@ use std::fs;
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
-/// An I/O error that names the file.
+/// An I/O error that names the file. Like every error of this crate that wraps
+/// another, its message is its own context and the cause is its `source()`
+/// (the CLI prints the whole chain, `path: cause`), so a chain never repeats.
 #[derive(Debug, thiserror::Error)]
-#[error("{path}: {source}")]
+#[error("{path}")]
 pub struct FileError {
     pub path: PathBuf,
     #[source]
@@ -92,7 +94,7 @@ mod tests {
             Err(io::Error::other("stopped"))
         })
         .unwrap_err();
-        assert!(e.to_string().contains("stopped"), "{e}");
+        assert!(crate::error_chain(&e).ends_with(": stopped"), "{e}");
         assert_eq!(
             fs::read(&p).unwrap(),
             b"two",

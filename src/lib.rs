@@ -14,6 +14,10 @@
 //!
 //! With default features off only the inference path is built (no rayon, CLI,
 //! plotting or simulator).
+//!
+//! Errors: an error that wraps another says only what it was doing (and which
+//! file) and returns the cause from `source()`; print the whole chain with
+//! [`error_chain`] (the CLI does, through anyhow's `{:#}`).
 
 pub use fivebar_kernels as kernels;
 pub use fivebar_kernels::Real;
@@ -34,3 +38,15 @@ pub mod seed;
 pub mod st;
 #[cfg(feature = "full")]
 pub mod train;
+
+/// An error and its causes, joined by `: ` ("x.toml: TOML parse error ...").
+pub fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut out = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        out.push_str(": ");
+        out.push_str(&c.to_string());
+        cause = c.source();
+    }
+    out
+}

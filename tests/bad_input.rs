@@ -5,7 +5,8 @@
 //! The valid base files (a tiny simulated training and test set, a CSV trial, a
 //! profile, a training config, a model trained for one epoch) are made at the
 //! start; each case then breaks one thing. The table lists, per case, the command
-//! line and the substrings stderr must contain (the input's name and the problem).
+//! line and the substrings stderr must contain (the input's name and the problem);
+//! no part of the message may be said twice.
 
 use fivebar::data::csv::trial_to_csv;
 use fivebar::data::features::FeatureSet;
@@ -751,6 +752,18 @@ fn cases(f: &Files) -> Vec<Case> {
     v
 }
 
+/// A `: `-separated part of the `error:` line said twice ("x.toml: x.toml: ..."
+/// when a context and its cause both name the file).
+fn repeated_segment(stderr: &str) -> Option<String> {
+    let line = stderr.lines().find(|l| l.starts_with("error: "))?;
+    let parts: Vec<&str> = line["error: ".len()..].split(": ").collect();
+    parts
+        .iter()
+        .enumerate()
+        .find(|(i, p)| parts[..*i].contains(p))
+        .map(|(_, p)| p.to_string())
+}
+
 #[test]
 fn every_malformed_input_is_refused_clearly() {
     let files = setup();
@@ -771,6 +784,9 @@ fn every_malformed_input_is_refused_clearly() {
             if !stderr.contains(e.as_str()) {
                 problems.push(format!("stderr lacks {e:?}"));
             }
+        }
+        if let Some(seg) = repeated_segment(&stderr) {
+            problems.push(format!("the message says {seg:?} twice"));
         }
         if !problems.is_empty() {
             failures.push(format!(

@@ -219,8 +219,11 @@ fn a_bad_profile_file_is_an_error_naming_the_file_and_field() {
     let text = fivebar::robot::profile::PAPER_TOML
         .replace("distal_mass_kg = 0.5", "distal_mass_kg = -0.5");
     std::fs::write(&path, text).unwrap();
-    let e = Profile::from_toml_file(&path).unwrap_err().to_string();
-    assert!(e.contains("bodies.distal_mass_kg"), "{e}");
+    let e = fivebar::error_chain(&Profile::from_toml_file(&path).unwrap_err());
+    assert!(
+        e.contains("heavy.toml") && e.contains("bodies.distal_mass_kg"),
+        "{e}"
+    );
     let e = Profile::from_toml_file(&dir.path().join("missing.toml"))
         .unwrap_err()
         .to_string();

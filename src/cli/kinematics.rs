@@ -145,8 +145,7 @@ fn geometry(links: Option<&[f64]>, profile: Option<&Path>) -> anyhow::Result<Geo
             Geometry::new(*l1, *l2, *l3, *l4, *l5, *l6).context("--links")
         }
         (None, Some(path)) => {
-            let p = Profile::from_toml_file(path)
-                .with_context(|| format!("reading {}", path.display()))?;
+            let p = Profile::from_toml_file(path).context("reading the simulator profile")?;
             let g = p.kinematic_geometry();
             g.validate()
                 .with_context(|| format!("geometry in {}", path.display()))?;

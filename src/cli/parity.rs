@@ -73,8 +73,7 @@ fn tensor_f32(
 
 /// Runs the command.
 pub fn run(args: ParityArgs) -> anyhow::Result<()> {
-    let (mut model, _meta) = load_model(&args.weights)
-        .with_context(|| format!("loading weights {}", args.weights.display()))?;
+    let (mut model, _meta) = load_model(&args.weights).context("loading the weights")?;
     let bytes = crate::fsio::read(&args.input)?;
     let st = SafeTensors::deserialize(&bytes)
         .map_err(|e| anyhow::anyhow!("{}: not a safetensors file: {e:?}", args.input.display()))?;

@@ -27,8 +27,7 @@ pub struct PredictArgs {
 
 /// Runs `fivebar predict`.
 pub fn run(args: PredictArgs) -> anyhow::Result<()> {
-    let mut model = TrainedModel::load(&args.model)
-        .with_context(|| format!("loading model {}", args.model.display()))?;
+    let mut model = TrainedModel::load(&args.model).context("loading the model")?;
     let trials = super::reproduce::read_trials(&args.input)?;
     let seqs = Sequences::from_trials(&trials, &model.preprocess)
         .with_context(|| format!("preprocessing {}", args.input.display()))?;

@@ -42,11 +42,9 @@ pub fn read_trials(path: &Path) -> anyhow::Result<Vec<RawTrial>> {
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
     if is_csv {
-        return crate::data::csv::read_csv_file(path)
-            .with_context(|| format!("reading CSV {}", path.display()));
+        return crate::data::csv::read_csv_file(path).context("reading the CSV log");
     }
-    let ds = crate::data::store::Dataset::read(path)
-        .with_context(|| format!("reading {}", path.display()))?;
+    let ds = crate::data::store::Dataset::read(path).context("reading the data set")?;
     Ok(ds.trials)
 }
 
@@ -77,7 +75,7 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
     }
     if let Some(path) = &args.profile {
         p.profile = crate::robot::profile::Profile::from_toml_file(path)
-            .with_context(|| format!("reading profile {}", path.display()))?;
+            .context("reading the simulator profile")?;
         p.profile_name = path.display().to_string();
         p.mode = "custom".into();
     }

@@ -38,9 +38,7 @@ pub struct SimulateArgs {
 
 fn load_profile(path: &Option<PathBuf>) -> anyhow::Result<Profile> {
     match path {
-        Some(p) => {
-            Profile::from_toml_file(p).with_context(|| format!("reading profile {}", p.display()))
-        }
+        Some(p) => Profile::from_toml_file(p).context("reading the simulator profile"),
         None => Ok(Profile::paper()),
     }
 }
@@ -142,8 +140,7 @@ pub struct ExportCsvArgs {
 
 /// Runs `fivebar export-csv`.
 pub fn run_export_csv(args: ExportCsvArgs) -> anyhow::Result<()> {
-    let ds =
-        Dataset::read(&args.data).with_context(|| format!("reading {}", args.data.display()))?;
+    let ds = Dataset::read(&args.data).context("reading the data set")?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let write = |path: &Path, text: String| {
@@ -244,8 +241,7 @@ pub struct PlotTrialsArgs {
 
 /// Runs `fivebar plot-trials`.
 pub fn run_plot_trials(args: PlotTrialsArgs) -> anyhow::Result<()> {
-    let ds =
-        Dataset::read(&args.data).with_context(|| format!("reading {}", args.data.display()))?;
+    let ds = Dataset::read(&args.data).context("reading the data set")?;
     let picks = if args.trials.is_empty() {
         crate::robot::trial_figures::default_picks(&ds)
     } else {

@@ -38,9 +38,7 @@ pub struct TrainArgs {
 /// Reads a training config, or the paper's defaults.
 pub fn load_config(path: Option<&PathBuf>) -> anyhow::Result<TrainConfig> {
     match path {
-        Some(p) => {
-            TrainConfig::from_toml_file(p).with_context(|| format!("reading {}", p.display()))
-        }
+        Some(p) => TrainConfig::from_toml_file(p).context("reading the training config"),
         None => Ok(TrainConfig::default()),
     }
 }
@@ -60,15 +58,14 @@ pub fn read_dataset(
     default_name: &str,
 ) -> anyhow::Result<crate::data::store::Dataset> {
     let file = data_file(path, default_name);
-    crate::data::store::Dataset::read(&file)
-        .with_context(|| format!("reading data set {}", file.display()))
+    crate::data::store::Dataset::read(&file).context("reading the data set")
 }
 
 /// Opens a data set file (or `dir/<default_name>`) to be read a few trials at
 /// a time, checking its header.
 pub fn open_dataset(path: &std::path::Path, default_name: &str) -> anyhow::Result<DatasetReader> {
     let file = data_file(path, default_name);
-    DatasetReader::open(&file).with_context(|| format!("reading data set {}", file.display()))
+    DatasetReader::open(&file).context("reading the data set")
 }
 
 /// Runs `fivebar train`.

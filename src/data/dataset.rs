@@ -43,7 +43,7 @@ impl Default for Preprocess {
 /// Why trials could not be turned into tensors.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum DatasetError {
-    #[error("trial {index} (position {position}, trial {trial}): {source}")]
+    #[error("trial {index} (position {position}, trial {trial})")]
     Resample {
         index: usize,
         position: usize,

@@ -30,35 +30,35 @@ pub const EVAL_BATCH: usize = 32;
 /// Anything that can go wrong in the pipeline; each names what it was doing.
 #[derive(Debug, thiserror::Error)]
 pub enum PipelineError {
-    #[error("{context}: {source}")]
+    #[error("{context}")]
     Data {
         context: String,
         source: crate::data::store::DataError,
     },
-    #[error("simulating the {what} set: {source}")]
+    #[error("simulating the {what} set")]
     Sim {
         what: &'static str,
         source: crate::robot::experiment::SimError,
     },
-    #[error("{context}: {source}")]
+    #[error("{context}")]
     Dataset {
         context: String,
         source: crate::data::dataset::DatasetError,
     },
-    #[error("training the {inputs}-input model: {source}")]
+    #[error("training the {inputs}-input model")]
     Train {
         inputs: usize,
         source: trainer::TrainError,
     },
-    #[error("evaluating: {0}")]
+    #[error("evaluating")]
     Checkpoint(#[from] crate::train::checkpoint::CheckpointError),
-    #[error("figure: {0}")]
+    #[error("figure")]
     Plot(#[from] plots::PlotError),
-    #[error("report: {0}")]
+    #[error("report")]
     Report(#[from] crate::eval::report::ReportError),
     #[error(transparent)]
     File(#[from] crate::fsio::FileError),
-    #[error("{dir}: cannot create folder: {source}")]
+    #[error("{dir}: cannot create folder")]
     Dir {
         dir: PathBuf,
         source: std::io::Error,

@@ -48,7 +48,7 @@ pub enum WeightsError {
     #[error("{path}: tensor {name} is not part of a PaperNet state_dict")]
     Unexpected { path: PathBuf, name: String },
     /// The shapes give an unusable configuration.
-    #[error("{path}: the tensor shapes describe no valid model: {source}")]
+    #[error("{path}: the tensor shapes describe no valid model")]
     Config { path: PathBuf, source: ConfigError },
 }
 

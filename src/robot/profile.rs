@@ -35,6 +35,23 @@ pub enum ProfileError {
         field: &'static str,
         message: String,
     },
+    /// A value of the named profile text or file failed its check
+    /// ([`ProfileError::Invalid`] or [`ProfileError::Mode`] as the source).
+    #[error("profile {source_name}")]
+    Check {
+        source_name: String,
+        source: Box<ProfileError>,
+    },
+}
+
+impl ProfileError {
+    /// The error itself, or the failed check inside [`ProfileError::Check`].
+    pub fn innermost(&self) -> &ProfileError {
+        match self {
+            ProfileError::Check { source, .. } => source.innermost(),
+            e => e,
+        }
+    }
 }
 
 /// Link lengths and the kinematic branches. See the TOML for the meaning.
@@ -276,7 +293,10 @@ impl Profile {
             source_name: source_name.to_string(),
             message: e.to_string(),
         })?;
-        p.validate()?;
+        p.validate().map_err(|e| ProfileError::Check {
+            source_name: source_name.to_string(),
+            source: Box::new(e),
+        })?;
         Ok(p)
     }
 
@@ -474,9 +494,10 @@ mod tests {
         assert!(e.contains("mas_kg") && e.contains("x.toml"), "{e}");
         let bad = PAPER_TOML.replace("l2_m = 0.28", "l2_m = -0.28");
         let e = Profile::from_toml_str(&bad, "x.toml").unwrap_err();
+        assert!(e.to_string().contains("x.toml"), "{e}");
         assert!(
             matches!(
-                e,
+                e.innermost(),
                 ProfileError::Invalid {
                     field: "geometry.l2_m",
                     ..
@@ -488,7 +509,7 @@ mod tests {
         let e = Profile::from_toml_str(&bad, "x.toml").unwrap_err();
         assert!(
             matches!(
-                e,
+                e.innermost(),
                 ProfileError::Invalid {
                     field: "bodies.platform_mass_kg",
                     ..
@@ -500,7 +521,7 @@ mod tests {
         let e = Profile::from_toml_str(&bad, "x.toml").unwrap_err();
         assert!(
             matches!(
-                e,
+                e.innermost(),
                 ProfileError::Mode {
                     field: "geometry.working_mode",
                     ..

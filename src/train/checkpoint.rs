@@ -159,7 +159,12 @@ impl TrainedModel {
                 ),
             });
         }
-        t.normaliser.check(t.model.cfg.c_in, t.model.cfg.out)?;
+        t.normaliser
+            .check(t.model.cfg.c_in, t.model.cfg.out)
+            .map_err(|e| CheckpointError::Format {
+                path: path.to_path_buf(),
+                message: format!("the stored normaliser does not fit the model: {e}"),
+            })?;
         Ok(t)
     }
 

@@ -16,7 +16,7 @@ pub enum ConfigError {
     Io(#[from] crate::fsio::FileError),
     #[error("{path}: not valid UTF-8")]
     Utf8 { path: String },
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Toml {
         path: String,
         #[source]
@@ -259,21 +259,17 @@ mod tests {
         assert_eq!(cfg.epochs, 3);
         assert_eq!(cfg.optim.clip, ClipMode::Global);
         assert_eq!(cfg.optim.learning_rate, 3e-4);
-        let e = TrainConfig::from_toml_str("epoch = 3\n", "t.toml")
-            .unwrap_err()
-            .to_string();
+        let e = TrainConfig::from_toml_str("epoch = 3\n", "t.toml").unwrap_err();
+        let e = crate::error_chain(&e);
         assert!(e.contains("t.toml") && e.contains("epoch"), "{e}");
-        let e = TrainConfig::from_toml_str("[optim]\nlearning_rat = 1\n", "t")
-            .unwrap_err()
-            .to_string();
+        let e = TrainConfig::from_toml_str("[optim]\nlearning_rat = 1\n", "t").unwrap_err();
+        let e = crate::error_chain(&e);
         assert!(e.contains("learning_rat"), "{e}");
-        let e = TrainConfig::from_toml_str("batch_size = 0\n", "t")
-            .unwrap_err()
-            .to_string();
+        let e = TrainConfig::from_toml_str("batch_size = 0\n", "t").unwrap_err();
+        let e = crate::error_chain(&e);
         assert!(e.contains("batch_size"), "{e}");
-        let e = TrainConfig::from_toml_str("[data]\nfeatures = 5\n", "t")
-            .unwrap_err()
-            .to_string();
+        let e = TrainConfig::from_toml_str("[data]\nfeatures = 5\n", "t").unwrap_err();
+        let e = crate::error_chain(&e);
         assert!(e.contains("2, 4 or 12"), "{e}");
     }
 

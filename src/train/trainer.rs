@@ -41,13 +41,13 @@ pub enum TrainError {
     Dataset(#[from] crate::data::dataset::DatasetError),
     #[error(transparent)]
     File(#[from] crate::fsio::FileError),
-    #[error("{dir}: cannot create the run folder: {source}")]
+    #[error("{dir}: cannot create the run folder")]
     RunDir {
         dir: PathBuf,
         #[source]
         source: std::io::Error,
     },
-    #[error("model config: {0}")]
+    #[error("model config")]
     Model(#[from] crate::nn::model::ConfigError),
     #[error(transparent)]
     Prepare(#[from] dataset::PrepareError),
