@@ -204,7 +204,7 @@ impl Report {
         }
         let _ = writeln!(s, "## Wall time\n");
         let _ = writeln!(s, "| stage | s |\n|---|---|");
-        for (k, v) in &r.wall_time_s {
+        for (k, v) in stages_in_run_order(&r.wall_time_s) {
             let _ = writeln!(s, "| {k} | {v:.1} |");
         }
         let _ = writeln!(s);
@@ -310,10 +310,55 @@ pub enum ReportError {
     Json { message: String },
 }
 
+/// Wall-time stages in the order a run does them (simulate, train, evaluate,
+/// anything else), `total` last; the map itself is sorted by name.
+fn stages_in_run_order(times: &BTreeMap<String, f64>) -> Vec<(&str, f64)> {
+    let rank = |k: &str| match k.split(' ').next() {
+        Some("simulate") => 0,
+        Some("train") => 1,
+        Some("evaluate") => 2,
+        Some("total") => 4,
+        _ => 3,
+    };
+    let mut v: Vec<(&str, f64)> = times.iter().map(|(k, t)| (k.as_str(), *t)).collect();
+    v.sort_by_key(|(k, _)| rank(k));
+    v
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::data::trial::TrialMeta;
+
+    #[test]
+    fn wall_time_stages_follow_the_run() {
+        let times: BTreeMap<String, f64> = [
+            "evaluate 12",
+            "simulate test",
+            "total",
+            "train 12",
+            "simulate train",
+            "train 2",
+        ]
+        .iter()
+        .map(|k| (k.to_string(), 1.0))
+        .collect();
+        let order: Vec<&str> = stages_in_run_order(&times)
+            .into_iter()
+            .map(|(k, _)| k)
+            .collect();
+        assert_eq!(
+            order,
+            [
+                "simulate test",
+                "simulate train",
+                "train 12",
+                "train 2",
+                "evaluate 12",
+                "total"
+            ]
+        );
+    }
 
     #[test]
     fn markdown_has_every_table_and_labels_both_sources() {
