@@ -115,13 +115,23 @@ impl Report {
              simulator** (profile `{}`), so the paper's numbers are a reference, not a target.\n",
             r.profile
         );
-        if r.mode != "full" {
-            let _ = writeln!(
-                s,
-                "> This is a **{}** run with a reduced protocol (see below); its numbers are not \
-                 comparable with a full run's.\n",
-                r.mode
-            );
+        match r.mode.as_str() {
+            "full" => {}
+            "quick" => {
+                let _ = writeln!(
+                    s,
+                    "> This is a **quick** run with a reduced protocol (fewer trials and epochs, \
+                     see below); its numbers are not comparable with a full run's.\n"
+                );
+            }
+            mode => {
+                let _ = writeln!(
+                    s,
+                    "> This is a **{mode}** run: its protocol, training config or simulator \
+                     profile differs from the paper's (see the profile above and the protocol \
+                     below), so compare it with a full run only with that in mind.\n"
+                );
+            }
         }
         let _ = writeln!(s, "## Protocol\n");
         let _ = writeln!(
