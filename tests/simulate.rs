@@ -295,3 +295,25 @@ fn cli_export_csv_import_and_plot_round_trip() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("bad.csv:3"), "{err}");
 }
+
+/// Every profile shipped under `fixtures/profiles/` reads and validates, and the
+/// friction study differs from the paper profile in its stiction ratio only.
+#[test]
+fn shipped_profiles_are_valid_and_the_study_changes_one_value() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/profiles");
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            Profile::from_toml_file(&path)
+                .unwrap_or_else(|e| panic!("{}", fivebar::error_chain(&e)));
+            names.push(path.file_name().unwrap().to_string_lossy().into_owned());
+        }
+    }
+    assert!(names.len() >= 2, "{names:?}");
+    let study = Profile::from_toml_file(&dir.join("stiction-equals-coulomb.toml")).unwrap();
+    let mut paper = Profile::paper();
+    assert_eq!(study.friction.stiction_ratio, 1.0);
+    paper.friction.stiction_ratio = 1.0;
+    assert_eq!(study, paper);
+}
