@@ -33,7 +33,7 @@ pub fn load_model_or_checkpoint(path: &std::path::Path) -> anyhow::Result<Traine
         Ok(m) => Ok(m),
         Err(model_err) => match crate::train::checkpoint::Checkpoint::load(path) {
             Ok(c) => Ok(c.trained),
-            Err(_) => Err(model_err).with_context(|| "loading the model"),
+            Err(_) => Err(model_err).context("loading the model"),
         },
     }
 }
