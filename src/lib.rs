@@ -10,10 +10,12 @@
 //!   normalisation, batching.
 //! - [`nn`]: the hand-written CNN-BiLSTM engine (explicit forward and backward).
 //! - [`train`]: Adam, gradient clipping, learning-rate schedule, the trainer.
-//! - [`eval`]: RMSE, the paper's tables, reports and figures.
+//! - [`eval`]: RMSE, the paper's tables, reports.
+//!
+//! - [`plot`]: every figure.
 //!
 //! With default features off only the inference path is built (no rayon, CLI,
-//! plotting or simulator).
+//! plotting or simulator; of [`robot`] only the kinematics).
 //!
 //! Errors: an error that wraps another says only what it was doing (and which
 //! file) and returns the cause from `source()`; print the whole chain with
@@ -32,7 +34,6 @@ pub mod nn;
 pub mod par;
 #[cfg(feature = "full")]
 pub mod plot;
-#[cfg(feature = "full")]
 pub mod robot;
 pub mod seed;
 pub mod st;

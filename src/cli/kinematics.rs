@@ -1,6 +1,6 @@
 //! `fivebar kinematics ik|fk|jacobian` and `fivebar manipulability`.
 
-use crate::robot::figures::{self, Figure4Options};
+use crate::plot::robot::{self as figures, Figure4Options};
 use crate::robot::kinematics::{self, AssemblyMode, Geometry, Joints, WorkingMode};
 use crate::robot::manipulability::{self, Ellipse};
 use crate::robot::profile::Profile;

@@ -112,8 +112,8 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     print_summary("test", &summarize(&test));
     if args.figures {
         let path = args.out.join("trials.png");
-        let picks = crate::robot::trial_figures::default_picks(&train);
-        crate::robot::trial_figures::plot_trials(&train, &picks, &path)
+        let picks = crate::plot::trials::default_picks(&train);
+        crate::plot::trials::plot_trials(&train, &picks, &path)
             .with_context(|| format!("drawing {}", path.display()))?;
         println!("wrote {}", path.display());
     }
@@ -243,11 +243,11 @@ pub struct PlotTrialsArgs {
 pub fn run_plot_trials(args: PlotTrialsArgs) -> anyhow::Result<()> {
     let ds = Dataset::read(&args.data).context("reading the data set")?;
     let picks = if args.trials.is_empty() {
-        crate::robot::trial_figures::default_picks(&ds)
+        crate::plot::trials::default_picks(&ds)
     } else {
         args.trials
     };
-    crate::robot::trial_figures::plot_trials(&ds, &picks, &args.out)
+    crate::plot::trials::plot_trials(&ds, &picks, &args.out)
         .with_context(|| format!("drawing {}", args.out.display()))?;
     println!("wrote {}", args.out.display());
     Ok(())

@@ -104,7 +104,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         format!("{} inputs", cfg.data.features),
         run.trained.losses.clone(),
     )];
-    crate::eval::plots::loss_curve(&args.out.join("loss"), "Training loss per epoch", &series)
+    crate::plot::eval::loss_curve(&args.out.join("loss"), "Training loss per epoch", &series)
         .context("plotting the loss curve")?;
     let last = run.trained.losses.last().copied().unwrap_or(f64::NAN);
     eprintln!(

@@ -3,5 +3,4 @@
 pub mod metrics;
 pub mod paper;
 pub mod pipeline;
-pub mod plots;
 pub mod report;

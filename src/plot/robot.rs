@@ -2,9 +2,9 @@
 //! colour map of Yoshikawa's w, for the exact Jacobian and for the paper's
 //! averaged-arm approximation, as SVG and PNG.
 
-use super::kinematics::{self, AssemblyMode, Geometry, WorkingMode};
-use super::manipulability::{self, Manipulability};
 use crate::fsio::{self, FileError};
+use crate::robot::kinematics::{self, AssemblyMode, Geometry, WorkingMode};
+use crate::robot::manipulability::{self, Manipulability};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};

@@ -1,5 +1,14 @@
-//! Shared set-up for figures: plotters draws text with the DejaVu Sans font that
-//! ships in `fixtures/fonts/` (compiled in), so figures need no system fonts.
+//! Every figure the tool draws, in one place, and their shared set-up: plotters
+//! draws text with the DejaVu Sans font that ships in `fixtures/fonts/` (compiled
+//! in), so figures need no system fonts.
+//!
+//! - [`robot`]: the paper's Figure 4 (manipulability ellipses, the w map).
+//! - [`trials`]: a few simulated trials (signals and paths).
+//! - [`eval`]: loss curves, Figures 6-8, the error map over the test grid.
+
+pub mod eval;
+pub mod robot;
+pub mod trials;
 
 use std::path::{Path, PathBuf};
 use std::sync::Once;
@@ -12,7 +21,7 @@ static REGISTER: Once = Once::new();
 /// Registers the bundled font with plotters; call before drawing any text.
 pub fn register_font() {
     REGISTER.call_once(|| {
-        let bytes: &'static [u8] = include_bytes!("../fixtures/fonts/DejaVuSans.ttf");
+        let bytes: &'static [u8] = include_bytes!("../../fixtures/fonts/DejaVuSans.ttf");
         // The bytes are a valid TrueType font compiled into the binary, so the
         // only failure is a plotters bug; figures then lack text but still draw.
         let _ = plotters::style::register_font(FONT, plotters::style::FontStyle::Normal, bytes);
