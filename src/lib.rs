@@ -34,6 +34,7 @@ pub mod nn;
 pub mod par;
 #[cfg(feature = "full")]
 pub mod plot;
+pub mod provenance;
 pub mod robot;
 pub mod seed;
 pub mod st;

@@ -496,8 +496,10 @@ fn a_resting_trial_records_only_sensor_noise_and_bias() {
     let mut p = Profile::paper();
     p.drive.command_torque_nm = 0.0;
     p.drive.ripple_fraction = 0.0;
+    // 500 samples, so the noise RMS is known to 3 % (1 / sqrt(2 n)).
+    p.trial.duration_s = 0.5;
     let t = fivebar::robot::experiment::simulate_trial(&p, 3, 4, (20.0, -300.0), 9).unwrap();
-    assert_eq!(t.len(), 500);
+    assert_eq!(t.len(), p.samples_per_trial());
     assert!(!t.meta.stopped);
     let n = t.len() as f64;
     for f in [&t.fx, &t.fy] {
@@ -510,5 +512,6 @@ fn a_resting_trial_records_only_sensor_noise_and_bias() {
         t.enc1.iter().chain(&t.enc2).all(|&v| v == 0.0),
         "encoders moved at rest"
     );
-    assert!((t.x[499] - t.x[0]).abs() < 1e-9 && (t.y[499] - t.y[0]).abs() < 1e-9);
+    let last = t.len() - 1;
+    assert!((t.x[last] - t.x[0]).abs() < 1e-9 && (t.y[last] - t.y[0]).abs() < 1e-9);
 }

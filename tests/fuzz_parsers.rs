@@ -96,6 +96,7 @@ fn trained() -> TrainedModel {
         preprocess: preprocess(),
         config: TrainConfig::default(),
         losses: vec![1.0, 0.5],
+        profile: None,
     }
 }
 
@@ -114,6 +115,7 @@ fn bases() -> &'static Bases {
         let ds = Dataset {
             kind: DatasetKind::Train,
             profile: Some("[x]\na = 1\n".into()),
+            profile_stamp: None,
             seed: 4,
             trials: trials.clone(),
         };

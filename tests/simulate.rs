@@ -89,13 +89,14 @@ fn the_watchdog_stops_trials_near_singularities() {
     // A strong torque drives the robot into the margin during the trial: the trial
     // is cut there, with the samples so far.
     let mut p = Profile::paper();
-    p.drive.command_torque_nm = 6.0;
+    p.drive.command_torque_nm = 30.0;
     let t = simulate_trial(&p, 0, 0, (0.0, -300.0), 1).unwrap();
     assert!(t.meta.stopped, "expected a stop");
-    assert!(t.len() > 10 && t.len() < 500, "{} samples", t.len());
+    let n = p.samples_per_trial();
+    assert!(t.len() > 10 && t.len() < n, "{} samples", t.len());
     // A normal trial runs to the end.
     let t = simulate_trial(&Profile::paper(), 0, 0, (-100.0, -300.0), 1).unwrap();
-    assert!(!t.meta.stopped && t.len() == 500);
+    assert!(!t.meta.stopped && t.len() == n);
 }
 
 #[test]
@@ -296,24 +297,41 @@ fn cli_export_csv_import_and_plot_round_trip() {
     assert!(!out.status.success() && err.contains("bad.csv:3"), "{err}");
 }
 
-/// Every profile shipped under `fixtures/profiles/` reads and validates, and the
-/// friction study differs from the paper profile in its stiction ratio only.
+/// Every profile shipped under `fixtures/profiles/` reads and validates under a
+/// name of its own; revision 1 (`friction-dominated`) differs from the paper
+/// profile in the torque and the duration only (SIMULATOR.md revision 2), and the
+/// friction study differs from revision 1 in its stiction ratio only.
 #[test]
-fn shipped_profiles_are_valid_and_the_study_changes_one_value() {
+fn shipped_profiles_are_valid_and_differ_where_documented() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/profiles");
     let mut names = Vec::new();
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "toml") {
-            Profile::from_toml_file(&path)
+            let p = Profile::from_toml_file(&path)
                 .unwrap_or_else(|e| panic!("{}", fivebar::error_chain(&e)));
-            names.push(path.file_name().unwrap().to_string_lossy().into_owned());
+            names.push(p.name);
         }
     }
-    assert!(names.len() >= 2, "{names:?}");
+    names.sort();
+    let n = names.len();
+    names.dedup();
+    assert!(n >= 3 && names.len() == n, "{names:?}");
+    let paper = Profile::paper();
+    let r1 = Profile::from_toml_file(&dir.join("friction-dominated.toml")).unwrap();
+    assert_eq!((r1.name.as_str(), r1.revision), ("friction-dominated", 1));
+    assert_eq!(
+        (r1.drive.command_torque_nm, r1.trial.duration_s),
+        (0.9, 0.5)
+    );
+    let mut as_r1 = paper.clone();
+    as_r1.drive.command_torque_nm = 0.9;
+    as_r1.trial.duration_s = 0.5;
+    assert_eq!(as_r1.stamp().hash, r1.stamp().hash);
     let study = Profile::from_toml_file(&dir.join("stiction-equals-coulomb.toml")).unwrap();
-    let mut paper = Profile::paper();
     assert_eq!(study.friction.stiction_ratio, 1.0);
-    paper.friction.stiction_ratio = 1.0;
-    assert_eq!(study, paper);
+    let mut as_study = r1.clone();
+    as_study.friction.stiction_ratio = 1.0;
+    assert_eq!(as_study.stamp().hash, study.stamp().hash);
+    assert_ne!(study.stamp().hash, r1.stamp().hash);
 }

@@ -7,6 +7,7 @@ use anyhow::Context;
 
 use crate::eval::pipeline;
 use crate::eval::report::evaluation_markdown;
+use crate::provenance::ProfileStamp;
 use crate::train::checkpoint::TrainedModel;
 
 /// Arguments of `fivebar evaluate`.
@@ -26,6 +27,19 @@ pub struct EvaluateArgs {
     pub out: PathBuf,
 }
 
+/// `evaluation.json`: the scores and what they were computed from.
+#[derive(serde::Serialize)]
+struct EvaluationFile<'a> {
+    model: String,
+    data: String,
+    /// The simulator profile of the model's training data, if recorded.
+    model_profile: Option<&'a ProfileStamp>,
+    /// The profile of the test data, if simulated.
+    data_profile: Option<&'a ProfileStamp>,
+    #[serde(flatten)]
+    evaluation: &'a crate::eval::metrics::Evaluation,
+}
+
 /// Loads a trained model, or the model inside a run's checkpoint (so a run in
 /// progress can be evaluated at its last finished epoch).
 pub fn load_model_or_checkpoint(path: &std::path::Path) -> anyhow::Result<TrainedModel> {
@@ -42,6 +56,12 @@ pub fn load_model_or_checkpoint(path: &std::path::Path) -> anyhow::Result<Traine
 pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
     let mut model = load_model_or_checkpoint(&args.model)?;
     let ds = super::train::read_dataset(&args.data, "test.safetensors")?;
+    super::reproduce::warn_on_profile_mismatch(
+        &model,
+        &args.model,
+        ds.profile_stamp.as_ref(),
+        &super::train::data_file(&args.data, "test.safetensors"),
+    );
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let scored = pipeline::score(&mut model, &ds.trials)
@@ -50,16 +70,30 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
     let label = format!("{} inputs", e.inputs);
     let files = pipeline::evaluation_figures(&args.out, &scored, &label)?;
     pipeline::write_sequence_csv(&args.out.join("test_sequences.csv"), e)?;
-    let md = evaluation_markdown(
-        e,
-        &format!(
-            "Evaluation of {} on {}",
-            args.model.display(),
-            args.data.display()
+    let show =
+        |s: Option<&ProfileStamp>| s.map_or_else(|| "none recorded".into(), |s| format!("`{s}`"));
+    let md = format!(
+        "{}\nSimulator profile of the model's training data: {}; of the test data: {}.\n",
+        evaluation_markdown(
+            e,
+            &format!(
+                "Evaluation of {} on {}",
+                args.model.display(),
+                args.data.display()
+            ),
         ),
+        show(model.profile.as_ref()),
+        show(ds.profile_stamp.as_ref()),
     );
     crate::fsio::write_atomic(&args.out.join("evaluation.md"), md.as_bytes())?;
-    let json = serde_json::to_string_pretty(e).context("serialising the evaluation")?;
+    let file = EvaluationFile {
+        model: args.model.display().to_string(),
+        data: args.data.display().to_string(),
+        model_profile: model.profile.as_ref(),
+        data_profile: ds.profile_stamp.as_ref(),
+        evaluation: e,
+    };
+    let json = serde_json::to_string_pretty(&file).context("serialising the evaluation")?;
     crate::fsio::write_atomic(&args.out.join("evaluation.json"), json.as_bytes())?;
     print!("{md}");
     eprintln!(

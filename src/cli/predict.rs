@@ -29,6 +29,12 @@ pub struct PredictArgs {
 pub fn run(args: PredictArgs) -> anyhow::Result<()> {
     let mut model = TrainedModel::load(&args.model).context("loading the model")?;
     let trials = super::reproduce::read_trials(&args.input)?;
+    super::reproduce::warn_on_profile_mismatch(
+        &model,
+        &args.model,
+        super::reproduce::input_profile(&args.input).as_ref(),
+        &args.input,
+    );
     let seqs = Sequences::from_trials(&trials, &model.preprocess)
         .with_context(|| format!("preprocessing {}", args.input.display()))?;
     let pred = model

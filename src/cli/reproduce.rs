@@ -6,6 +6,8 @@ use anyhow::Context;
 
 use crate::data::trial::RawTrial;
 use crate::eval::pipeline::{self, Protocol};
+use crate::provenance::ProfileStamp;
+use crate::train::checkpoint::TrainedModel;
 
 /// Arguments of `fivebar reproduce`.
 #[derive(clap::Args, Debug)]
@@ -46,6 +48,40 @@ pub fn read_trials(path: &Path) -> anyhow::Result<Vec<RawTrial>> {
     }
     let ds = crate::data::store::Dataset::read(path).context("reading the data set")?;
     Ok(ds.trials)
+}
+
+/// Prints a warning when `model` was trained on data of another simulator
+/// profile than the data at `data_path` (`data`: their profile, if known).
+pub fn warn_on_profile_mismatch(
+    model: &TrainedModel,
+    model_path: &Path,
+    data: Option<&ProfileStamp>,
+    data_path: &Path,
+) {
+    if let Some(w) = crate::provenance::mismatch_warning(
+        model.profile.as_ref(),
+        data,
+        &model_path.display().to_string(),
+        &data_path.display().to_string(),
+    ) {
+        eprintln!("{w}");
+    }
+}
+
+/// The simulator profile of the input at `path`: a data set's (read from its
+/// header), or none for a CSV log or a file that is not a data set (reading the
+/// trials reports that).
+pub fn input_profile(path: &Path) -> Option<ProfileStamp> {
+    let is_csv = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+    if is_csv {
+        return None;
+    }
+    crate::data::store::DatasetReader::open(path)
+        .ok()?
+        .profile_stamp()
+        .cloned()
 }
 
 fn human(seconds: f64) -> String {

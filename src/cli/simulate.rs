@@ -208,6 +208,7 @@ pub fn run_import(args: ImportArgs) -> anyhow::Result<()> {
     let ds = Dataset {
         kind: DatasetKind::Imported,
         profile: None,
+        profile_stamp: None,
         seed: 0,
         trials,
     };

@@ -216,6 +216,11 @@ pub trait TrialSource {
         None
     }
 
+    /// The simulator profile the trials were made with, if known.
+    fn profile_stamp(&self) -> Option<&crate::provenance::ProfileStamp> {
+        None
+    }
+
     /// Calls `f(index, trial)` on every trial in order; stops at the first
     /// error, `f`'s or the source's own (a failed read).
     fn for_each_trial(

@@ -5,10 +5,13 @@
 //! plus `offsets` (I64, n_trials + 1): trial i is rows offsets[i]..offsets[i+1].
 //! The header metadata (string map) holds `format`, `version`, `kind`
 //! (train/test/imported), `seed`, `profile` (the simulator profile TOML, if any),
+//! `profile_stamp` (JSON [`ProfileStamp`]: the profile's name, revision and value
+//! hash, if any),
 //! `signals` (JSON list of the tensor names in order) and `trials` (JSON list of
 //! each trial's [`TrialMeta`]). numpy/PyTorch read it with the `safetensors` package.
 
 use crate::data::trial::{RawTrial, TrialMeta, SIGNALS};
+use crate::provenance::ProfileStamp;
 use safetensors::tensor::{Dtype, Metadata, SafeTensorError, TensorInfo};
 use serde::{Deserialize, Serialize};
 use std::fs::File;
@@ -67,6 +70,8 @@ pub struct Dataset {
     pub kind: DatasetKind,
     /// The simulator profile (TOML text) the trials were made with, if simulated.
     pub profile: Option<String>,
+    /// That profile's name, revision and value hash, if simulated.
+    pub profile_stamp: Option<ProfileStamp>,
     /// The data-set seed trial seeds were derived from (0 for imported data).
     pub seed: u64,
     /// The trials, in grid order (position-major, then trial index).
@@ -136,6 +141,13 @@ impl Dataset {
         md.insert("version".into(), s(&VERSION.to_string()));
         md.insert("kind".into(), s(self.kind.as_str()));
         md.insert("seed".into(), s(&self.seed.to_string()));
+        if let Some(st) = &self.profile_stamp {
+            // A struct of strings and an integer always serialises.
+            md.insert(
+                "profile_stamp".into(),
+                s(&serde_json::to_string(st).unwrap_or_default()),
+            );
+        }
         if let Some(p) = &self.profile {
             md.insert("profile".into(), s(p));
         }
@@ -311,6 +323,7 @@ impl ParseError {
 struct Layout {
     kind: DatasetKind,
     profile: Option<String>,
+    profile_stamp: Option<ProfileStamp>,
     seed: u64,
     metas: Vec<TrialMeta>,
     /// n_trials + 1 row offsets: trial i is rows offsets[i]..offsets[i + 1].
@@ -413,6 +426,11 @@ impl Layout {
             .map_err(|_| fmt("seed is not a u64".into()))?;
         let metas: Vec<TrialMeta> = serde_json::from_str(get("trials")?)
             .map_err(|e| fmt(format!("metadata \"trials\": {e}")))?;
+        let profile_stamp = md
+            .get("profile_stamp")
+            .map(|v| serde_json::from_str::<ProfileStamp>(v))
+            .transpose()
+            .map_err(|e| fmt(format!("metadata \"profile_stamp\": {e}")))?;
         // (byte position, element count) of a 1-D tensor of `dtype`; the range
         // lies inside the file (checked by `read_safetensors_header`).
         let tensor = |name: &str, dtype: Dtype| -> Result<(u64, usize), DataError> {
@@ -460,6 +478,7 @@ impl Layout {
         Ok(Layout {
             kind,
             profile: md.get("profile").cloned(),
+            profile_stamp,
             seed,
             metas,
             offsets: offsets.iter().map(|&o| o as usize).collect(),
@@ -519,6 +538,7 @@ impl Layout {
         Dataset {
             kind: self.kind,
             profile: self.profile,
+            profile_stamp: self.profile_stamp,
             seed: self.seed,
             trials,
         }
@@ -568,6 +588,11 @@ impl DatasetReader {
     /// The simulator profile (TOML text) the trials were made with, if simulated.
     pub fn profile(&self) -> Option<&str> {
         self.layout.profile.as_deref()
+    }
+
+    /// That profile's name, revision and value hash, if simulated.
+    pub fn profile_stamp(&self) -> Option<&ProfileStamp> {
+        self.layout.profile_stamp.as_ref()
     }
 
     /// The data-set seed.
@@ -632,6 +657,10 @@ impl crate::data::dataset::TrialSource for DatasetReader {
 
     fn file(&self) -> Option<&Path> {
         Some(&self.path)
+    }
+
+    fn profile_stamp(&self) -> Option<&ProfileStamp> {
+        DatasetReader::profile_stamp(self)
     }
 
     fn for_each_trial(
@@ -703,6 +732,11 @@ mod tests {
         let ds = Dataset {
             kind: DatasetKind::Test,
             profile: Some("[a]\nb = 1\n".into()),
+            profile_stamp: Some(ProfileStamp {
+                name: "toy".into(),
+                revision: 3,
+                hash: "0123456789abcdef".into(),
+            }),
             seed: u64::MAX,
             trials: vec![trial(0, 5), trial(1, 0), trial(2, 3)],
         };
@@ -734,6 +768,7 @@ mod tests {
         Dataset {
             kind: DatasetKind::Train,
             profile: Some("p".into()),
+            profile_stamp: None,
             seed: 7,
             trials,
         }

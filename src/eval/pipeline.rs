@@ -187,7 +187,10 @@ pub fn train_or_reuse<S: TrialSource + ?Sized>(
     let model_path = dir.join(MODEL_FILE);
     if model_path.exists() {
         if let Ok(m) = TrainedModel::load(&model_path) {
-            if m.config == *cfg && m.losses.len() == cfg.epochs {
+            if m.config == *cfg
+                && m.losses.len() == cfg.epochs
+                && m.profile.as_ref() == train.profile_stamp()
+            {
                 return Ok((m, 0.0));
             }
         }
@@ -197,7 +200,9 @@ pub fn train_or_reuse<S: TrialSource + ?Sized>(
             crate::train::checkpoint::Checkpoint::load(&dir.join(CHECKPOINT_FILE)).map(|c| {
                 let mut same = c.trained.config.clone();
                 same.epochs = cfg.epochs;
-                same == *cfg && c.next_epoch <= cfg.epochs
+                same == *cfg
+                    && c.next_epoch <= cfg.epochs
+                    && c.trained.profile.as_ref() == train.profile_stamp()
             }),
             Ok(true)
         );
@@ -502,6 +507,7 @@ pub fn reproduce(p: &Protocol, out: &Path) -> Result<Report, PipelineError> {
         run: RunInfo {
             mode: p.mode.clone(),
             profile: p.profile_name.clone(),
+            profile_stamp: p.profile.stamp(),
             train_positions: p.train_positions.len(),
             trials_per_position: p.trials_per_position,
             train_sequences: train.len(),

@@ -10,14 +10,17 @@ use serde::{Deserialize, Serialize};
 
 use crate::eval::metrics::{Evaluation, THRESHOLDS_MM};
 use crate::eval::paper;
+use crate::provenance::ProfileStamp;
 
 /// How the run was set up.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunInfo {
     /// "full" (the paper's protocol), "quick" (reduced, see `notes`) or "custom".
     pub mode: String,
-    /// Simulator profile name (e.g. "paper").
+    /// Where the simulator profile came from: "paper" (built in) or its file.
     pub profile: String,
+    /// The profile's name, revision and value hash.
+    pub profile_stamp: ProfileStamp,
     /// Training-grid positions and trials at each.
     pub train_positions: usize,
     pub trials_per_position: usize,
@@ -112,8 +115,14 @@ impl Report {
         let _ = writeln!(
             s,
             "Baek 2026 (Sensors 26(2) 470) reproduced end to end. **Paper: a real robot. Ours: the \
-             simulator** (profile `{}`), so the paper's numbers are a reference, not a target.\n",
-            r.profile
+             simulator** (profile `{}`, {}), so the paper's numbers are a reference, not a \
+             target.\n",
+            r.profile_stamp,
+            if r.profile == "paper" {
+                "built in".to_string()
+            } else {
+                format!("from `{}`", r.profile)
+            }
         );
         match r.mode.as_str() {
             "full" => {}
@@ -379,6 +388,11 @@ mod tests {
             run: RunInfo {
                 mode: "quick".into(),
                 profile: "paper".into(),
+                profile_stamp: ProfileStamp {
+                    name: "paper".into(),
+                    revision: 2,
+                    hash: "0123456789abcdef".into(),
+                },
                 train_positions: 152,
                 trials_per_position: 4,
                 train_sequences: 608,

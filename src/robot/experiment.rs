@@ -292,6 +292,7 @@ pub fn simulate_positions(
     Ok(Dataset {
         kind,
         profile: Some(profile.to_toml()),
+        profile_stamp: Some(profile.stamp()),
         seed,
         trials: out?,
     })

@@ -3,6 +3,7 @@
 //! documents each field with its unit). Unknown keys are rejected and every value
 //! is checked, so a typo or a negative mass is an error naming the field.
 
+use crate::provenance::{fnv1a64, ProfileStamp};
 use crate::robot::kinematics::{AssemblyMode, Geometry, WorkingMode};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -227,6 +228,10 @@ pub struct WatchdogProfile {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Profile {
+    /// The profile's name ("paper" for the default), recorded with its data.
+    pub name: String,
+    /// Its revision (the paper profile's is SIMULATOR.md's).
+    pub revision: u32,
     pub geometry: GeometryProfile,
     pub bodies: BodiesProfile,
     pub payload: PayloadProfile,
@@ -316,6 +321,19 @@ impl Profile {
         toml::to_string(self).unwrap_or_default()
     }
 
+    /// The name, revision and a hash of every value but those two: what data
+    /// sets, model files and reports record of the profile.
+    pub fn stamp(&self) -> ProfileStamp {
+        let mut values = self.clone();
+        values.name.clear();
+        values.revision = 0;
+        ProfileStamp {
+            name: self.name.clone(),
+            revision: self.revision,
+            hash: format!("{:016x}", fnv1a64(values.to_toml().as_bytes())),
+        }
+    }
+
     /// The link lengths as a kinematics [`Geometry`].
     pub fn kinematic_geometry(&self) -> Geometry {
         let g = &self.geometry;
@@ -354,6 +372,15 @@ impl Profile {
 
     /// Checks every value against its physical range.
     pub fn validate(&self) -> Result<(), ProfileError> {
+        if self.name.trim().is_empty() || self.name.chars().any(char::is_control) {
+            return Err(ProfileError::Mode {
+                field: "name",
+                message: format!(
+                    "{:?}: a profile needs a printable, non-empty name",
+                    self.name
+                ),
+            });
+        }
         let g = &self.geometry;
         positive("geometry.l1_m", g.l1_m)?;
         positive("geometry.l2_m", g.l2_m)?;
@@ -475,14 +502,35 @@ mod tests {
         let p = Profile::paper();
         assert_eq!(p.geometry.l1_m, 0.18);
         assert_eq!(p.payload.mass_kg, 1.6);
-        assert_eq!(p.drive.command_torque_nm, 0.9);
-        assert_eq!(p.samples_per_trial(), 500);
+        assert_eq!((p.name.as_str(), p.revision), ("paper", 2));
+        assert_eq!(p.drive.command_torque_nm, 2.0);
+        assert_eq!(p.trial.duration_s, 0.15);
+        assert_eq!(p.samples_per_trial(), 150);
         assert_eq!(p.steps_per_sample(), 10);
         // The inertias are the uniform-rod values m L^2 / 12.
         assert!((p.bodies.proximal_inertia_kg_m2 - 0.6 * 0.18 * 0.18 / 12.0).abs() < 1e-15);
         assert!((p.bodies.distal_inertia_kg_m2 - 0.5 * 0.28 * 0.28 / 12.0).abs() < 1e-15);
         let back = Profile::from_toml_str(&p.to_toml(), "round trip").unwrap();
         assert_eq!(back, p);
+    }
+
+    #[test]
+    fn the_stamp_hashes_the_values_not_the_name() {
+        let p = Profile::paper();
+        let s = p.stamp();
+        assert_eq!(
+            (s.name.as_str(), s.revision, s.hash.len()),
+            ("paper", 2, 16)
+        );
+        assert_eq!(s, Profile::paper().stamp(), "the hash is stable");
+        let mut renamed = p.clone();
+        renamed.name = "copy".into();
+        renamed.revision = 9;
+        assert_eq!(renamed.stamp().hash, s.hash);
+        let mut edited = p.clone();
+        edited.payload.mass_kg = 3.2;
+        assert_ne!(edited.stamp().hash, s.hash);
+        assert_eq!(edited.stamp().name, "paper");
     }
 
     #[test]
@@ -517,6 +565,15 @@ mod tests {
             ),
             "{e}"
         );
+        let bad = PAPER_TOML.replace("name = \"paper\"", "name = \" \"");
+        let e = Profile::from_toml_str(&bad, "x.toml").unwrap_err();
+        assert!(
+            matches!(e.innermost(), ProfileError::Mode { field: "name", .. }),
+            "{e}"
+        );
+        let bad = PAPER_TOML.replace("revision = 2\n", "");
+        let e = Profile::from_toml_str(&bad, "x.toml").unwrap_err();
+        assert!(e.to_string().contains("revision"), "{e}");
         let bad = PAPER_TOML.replace("working_mode = \"-+\"", "working_mode = \"up\"");
         let e = Profile::from_toml_str(&bad, "x.toml").unwrap_err();
         assert!(

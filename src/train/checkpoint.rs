@@ -21,6 +21,7 @@ use crate::data::dataset::{Preprocess, Sequences, OUTPUTS};
 use crate::data::normalise::Normaliser;
 use crate::nn::weights::{load_model, save_model, WeightsError};
 use crate::nn::{Mode, Model, ModelConfig, Store};
+use crate::provenance::ProfileStamp;
 use crate::train::config::TrainConfig;
 
 /// `format` metadata value of a trained-model file.
@@ -66,6 +67,9 @@ pub struct TrainedModel {
     pub config: TrainConfig,
     /// Mean training loss per epoch.
     pub losses: Vec<f64>,
+    /// The simulator profile of the training data (`None`: imported logs, or a
+    /// file written before profiles were recorded).
+    pub profile: Option<ProfileStamp>,
 }
 
 fn json<T: serde::Serialize>(v: &T) -> String {
@@ -112,6 +116,9 @@ impl TrainedModel {
         m.insert("normaliser".into(), json(&self.normaliser));
         m.insert("train_config".into(), json(&self.config));
         m.insert("loss_history".into(), json(&self.losses));
+        if let Some(p) = &self.profile {
+            m.insert("profile_stamp".into(), json(p));
+        }
         m.insert(
             "num_batches_tracked".into(),
             self.model.num_batches_tracked.to_string(),
@@ -149,6 +156,10 @@ impl TrainedModel {
             preprocess: parse(meta, "preprocess", path)?,
             config: parse(meta, "train_config", path)?,
             losses: parse(meta, "loss_history", path)?,
+            profile: match meta.get("profile_stamp") {
+                Some(_) => Some(parse(meta, "profile_stamp", path)?),
+                None => None,
+            },
         };
         if t.preprocess.features.c_in() != t.model.cfg.c_in {
             return Err(CheckpointError::Format {
@@ -394,6 +405,11 @@ mod tests {
             },
             config: TrainConfig::default(),
             losses: vec![1.0, 0.5],
+            profile: Some(ProfileStamp {
+                name: "toy".into(),
+                revision: 1,
+                hash: "00000000deadbeef".into(),
+            }),
         }
     }
 

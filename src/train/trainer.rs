@@ -57,6 +57,12 @@ pub enum TrainError {
     NoCheckpoint { path: PathBuf },
     #[error("{path}: the checkpoint was made with a different config (only `epochs` may change on resume)")]
     ConfigChanged { path: PathBuf },
+    #[error("{path}: the checkpoint was trained on data of simulator profile {checkpoint}, these data are {data}")]
+    ProfileChanged {
+        path: PathBuf,
+        checkpoint: String,
+        data: String,
+    },
 }
 
 /// Where and how to train.
@@ -240,6 +246,16 @@ pub fn train<S: TrialSource + ?Sized>(
         if same != *cfg {
             return Err(TrainError::ConfigChanged { path: ckpt_path });
         }
+        if c.trained.profile.as_ref() != train.profile_stamp() {
+            let show = |s: Option<&crate::provenance::ProfileStamp>| {
+                s.map_or_else(|| "unknown".to_string(), |s| s.to_string())
+            };
+            return Err(TrainError::ProfileChanged {
+                path: ckpt_path,
+                checkpoint: show(c.trained.profile.as_ref()),
+                data: show(train.profile_stamp()),
+            });
+        }
         let mut trained = c.trained;
         trained.config = cfg.clone();
         (trained, Some(c.optim), c.next_epoch)
@@ -256,6 +272,7 @@ pub fn train<S: TrialSource + ?Sized>(
                 preprocess: cfg.data.clone(),
                 config: cfg.clone(),
                 losses: Vec::new(),
+                profile: train.profile_stamp().cloned(),
             },
             None,
             0,
@@ -272,6 +289,7 @@ pub fn train<S: TrialSource + ?Sized>(
         preprocess,
         config,
         mut losses,
+        profile,
     } = trained;
     losses.truncate(start);
     let mut s = Stepper::new(model, cfg, optim, cfg.data.seq_len);
@@ -321,6 +339,7 @@ pub fn train<S: TrialSource + ?Sized>(
                 preprocess: preprocess.clone(),
                 config: config.clone(),
                 losses: losses.clone(),
+                profile: profile.clone(),
             },
             optim,
             next_epoch: epoch + 1,
@@ -334,6 +353,7 @@ pub fn train<S: TrialSource + ?Sized>(
         preprocess,
         config,
         losses,
+        profile,
     };
     let model_path = opts.out_dir.join(MODEL_FILE);
     trained.save(&model_path)?;
