@@ -141,4 +141,70 @@ fn tiny_reproduction_has_every_table_and_figure() {
         assert!((a - b).abs() <= 1e-9 * b, "{a} vs {b}");
     }
     assert_eq!(again.run.wall_time_s["simulate train"], 0.0);
+    assert_eq!(again.run.profile_stamp, report.run.profile_stamp);
+    assert_eq!(report.run.profile_stamp.name, "paper");
+
+    // A model meeting data of another profile says so, naming both.
+    let model = dir.path().join("runs/12/model.safetensors");
+    let other = dir.path().join("other");
+    let fivebar = env!("CARGO_BIN_EXE_fivebar");
+    let profile = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/fixtures/profiles/friction-dominated.toml"
+    );
+    let out = std::process::Command::new(fivebar)
+        .args([
+            "simulate",
+            "--profile",
+            profile,
+            "--train-trials",
+            "1",
+            "--test-trials",
+            "1",
+            "--out",
+        ])
+        .arg(&other)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let eval = |data: &std::path::Path| {
+        let out = std::process::Command::new(fivebar)
+            .args(["evaluate", "--model"])
+            .arg(&model)
+            .arg("--data")
+            .arg(data)
+            .arg("--out")
+            .arg(dir.path().join("eval"))
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let err = eval(&other);
+    assert!(
+        err.contains("warning:")
+            && err.contains(&report.run.profile_stamp.to_string())
+            && err.contains("friction-dominated r1"),
+        "{err}"
+    );
+    let err = eval(&dir.path().join("data"));
+    assert!(!err.contains("warning:"), "same profile, no warning: {err}");
+
+    // Another profile under the same name: new data, and no model is reused.
+    let mut heavier = p.clone();
+    heavier.profile.payload.mass_kg = 3.2;
+    let third = reproduce(&heavier, dir.path()).unwrap();
+    assert!(third.run.wall_time_s["simulate train"] > 0.0);
+    let retrained = fivebar::train::checkpoint::TrainedModel::load(&model).unwrap();
+    assert_eq!(retrained.profile.as_ref(), Some(&third.run.profile_stamp));
+    assert_eq!(third.run.profile_stamp.name, "paper");
+    assert_ne!(third.run.profile_stamp.hash, report.run.profile_stamp.hash);
 }
