@@ -1,25 +1,27 @@
 //! `fivebar ablate`: the paper's Table 2, one model per input set (2, 4, 12)
-//! trained and evaluated with the same protocol.
+//! trained with the same protocol on one or more training seeds and scored on
+//! every test draw of the data folder, with bootstrap intervals.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use anyhow::Context;
+use anyhow::{bail, Context};
 
 use crate::data::features::FeatureSet;
-use crate::eval::pipeline;
-use crate::eval::report::{table2_markdown, AblationRow};
+use crate::eval::metrics::Bootstrap;
+use crate::eval::pipeline::{self, RowSpec};
+use crate::eval::report::{table2_markdown, RowResult};
 
 /// Arguments of `fivebar ablate`.
 #[derive(clap::Args, Debug)]
 #[command(
-    after_help = "Example:\n  fivebar simulate --out data\n  fivebar ablate --data data --out ablation\n  fivebar ablate --data data --out ablation --config my.toml --epochs 20 --features 2,12"
+    after_help = "Examples:\n  fivebar simulate --out data --test-draws 5\n  fivebar ablate --data data --out ablation\n  fivebar ablate --data data --out ablation --config my.toml --epochs 20 --features 2,12 --seeds 3\n\nModels go to OUT/runs/direct-<inputs>/seed-<j>/ (finished ones are reused); every model is\nscored on test.safetensors and every test_<k>.safetensors of --data."
 )]
 pub struct AblateArgs {
-    /// Folder holding train.safetensors and test.safetensors (as `fivebar simulate` writes).
+    /// Folder holding train.safetensors and the test draws (as `fivebar simulate` writes).
     #[arg(long)]
     pub data: PathBuf,
-    /// Output folder: one run folder per input set, table2.md, table2.json.
+    /// Output folder: runs/, table2.md, table2.json.
     #[arg(long)]
     pub out: PathBuf,
     /// Training config (TOML; its feature set is replaced by each of --features).
@@ -31,10 +33,16 @@ pub struct AblateArgs {
     /// Input sets to train, comma separated.
     #[arg(long, value_delimiter = ',', default_values_t = FeatureSet::ALL.to_vec())]
     pub features: Vec<FeatureSet>,
+    /// Training seeds per input set (seed j: `seed::training_seed(config seed, j)`).
+    #[arg(long, default_value_t = 1)]
+    pub seeds: usize,
 }
 
 /// Runs `fivebar ablate`.
 pub fn run(args: AblateArgs) -> anyhow::Result<()> {
+    if args.seeds == 0 {
+        bail!("--seeds 0: at least 1 training seed is needed");
+    }
     let mut cfg = super::train::load_config(args.config.as_ref())?;
     if let Some(e) = args.epochs {
         cfg.epochs = e;
@@ -44,22 +52,31 @@ pub fn run(args: AblateArgs) -> anyhow::Result<()> {
     // Streamed from the file for each model trained (see `fivebar train`).
     let train =
         super::train::open_dataset(&args.data.join("train.safetensors"), "train.safetensors")?;
-    let test = super::train::read_dataset(&args.data.join("test.safetensors"), "test.safetensors")?;
+    let files = super::evaluate::draw_files(std::slice::from_ref(&args.data))?;
+    let draws = super::evaluate::read_draws(&files)?;
+    let trials: Vec<&[crate::data::trial::RawTrial]> =
+        draws.iter().map(|d| d.trials.as_slice()).collect();
+    let rows: Vec<RowSpec> = args
+        .features
+        .iter()
+        .map(|&f| RowSpec::paper_model(f, args.seeds))
+        .collect();
+    let boot = Bootstrap::default();
     let mut times = BTreeMap::new();
-    let rows = pipeline::ablate(
-        &train,
-        &test.trials,
-        &cfg,
-        &args.features,
-        &args.out,
-        true,
-        &mut times,
+    let runs = pipeline::run_rows(
+        &train, &trials, &cfg, &rows, &args.out, &boot, true, &mut times,
     )
     .context("ablation")?;
-    let table: Vec<AblationRow> = rows.into_iter().map(|(r, _, _)| r).collect();
-    let md = table2_markdown(&table);
+    let table: Vec<RowResult> = runs.iter().map(|r| r.result(&boot)).collect();
+    let sequences = trials.iter().map(|t| t.len()).sum();
+    let md = table2_markdown(&table, sequences, &boot);
     crate::fsio::write_atomic(&args.out.join("table2.md"), md.as_bytes())?;
-    let json = serde_json::json!({ "ours_simulator": table, "wall_time_s": times });
+    let json = serde_json::json!({
+        "ours_simulator": table,
+        "test_draws": files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>(),
+        "bootstrap": boot,
+        "wall_time_s": times,
+    });
     crate::fsio::write_atomic(
         &args.out.join("table2.json"),
         serde_json::to_string_pretty(&json)?.as_bytes(),

@@ -3,8 +3,10 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
+use anyhow::{bail, Context};
 
+use crate::data::store::{Dataset, DatasetKind};
+use crate::eval::metrics::Bootstrap;
 use crate::eval::pipeline;
 use crate::eval::report::evaluation_markdown;
 use crate::provenance::ProfileStamp;
@@ -13,15 +15,15 @@ use crate::train::checkpoint::TrainedModel;
 /// Arguments of `fivebar evaluate`.
 #[derive(clap::Args, Debug)]
 #[command(
-    after_help = "Example:\n  fivebar evaluate --model runs/paper/model.safetensors --data data --out eval/paper\n  (writes evaluation.md, evaluation.json, test_sequences.csv, fig6-8 and error_map as SVG+PNG)"
+    after_help = "Examples:\n  fivebar evaluate --model runs/paper/model.safetensors --data data --out eval/paper\n  fivebar evaluate --model M.safetensors --data data/test.safetensors data/test_1.safetensors --out eval\n\nA folder given to --data stands for its test.safetensors and every test_<k>.safetensors\n(`fivebar simulate --test-draws K` writes them); each file is one test draw. Writes\nevaluation.md, evaluation.json, test_sequences.csv, Figures 6-8 (first draw) and the error\nmap (all draws) as SVG+PNG; every pooled RMSE and Table 1 share has its 95 % bootstrap\ninterval over the test sequences of all draws."
 )]
 pub struct EvaluateArgs {
     /// Trained model (model.safetensors from `fivebar train`) or a run's checkpoint.safetensors.
     #[arg(long)]
     pub model: PathBuf,
-    /// Test data set (.safetensors), or a folder holding test.safetensors.
-    #[arg(long)]
-    pub data: PathBuf,
+    /// Test draws: data-set files (.safetensors) or folders of test.safetensors + test_<k>.safetensors.
+    #[arg(long, required = true, num_args = 1..)]
+    pub data: Vec<PathBuf>,
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
@@ -31,13 +33,61 @@ pub struct EvaluateArgs {
 #[derive(serde::Serialize)]
 struct EvaluationFile<'a> {
     model: String,
-    data: String,
+    /// The test-draw files, in draw order (`test_draw` in the sequences).
+    data: Vec<String>,
+    /// Their data-set seeds.
+    data_seeds: Vec<u64>,
     /// The simulator profile of the model's training data, if recorded.
     model_profile: Option<&'a ProfileStamp>,
-    /// The profile of the test data, if simulated.
-    data_profile: Option<&'a ProfileStamp>,
+    /// The profile of each test draw, if simulated.
+    data_profiles: Vec<Option<&'a ProfileStamp>>,
+    bootstrap: Bootstrap,
     #[serde(flatten)]
     evaluation: &'a crate::eval::metrics::Evaluation,
+}
+
+/// The test-draw files `--data` names: files as given, folders expanded to
+/// their test draws.
+pub fn draw_files(data: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    for d in data {
+        if d.is_dir() {
+            let found = pipeline::test_draw_files(d)?;
+            if found.is_empty() {
+                bail!(
+                    "{}: no test.safetensors or test_<k>.safetensors in this folder",
+                    d.display()
+                );
+            }
+            files.extend(found);
+        } else {
+            files.push(d.clone());
+        }
+    }
+    Ok(files)
+}
+
+/// Reads the test draws, refusing the same simulated draw twice (its
+/// sequences would count double and narrow the intervals).
+pub fn read_draws(files: &[PathBuf]) -> anyhow::Result<Vec<Dataset>> {
+    let mut draws: Vec<Dataset> = Vec::with_capacity(files.len());
+    for (i, f) in files.iter().enumerate() {
+        let ds = Dataset::read(f).context("reading the test set")?;
+        if ds.kind != DatasetKind::Imported {
+            if let Some(j) = draws.iter().position(|o| {
+                o.kind == ds.kind && o.seed == ds.seed && o.profile_stamp == ds.profile_stamp
+            }) {
+                bail!(
+                    "{} and {} are the same simulated test draw (seed {}, same profile): give each draw once",
+                    files[j].display(),
+                    files[i].display(),
+                    ds.seed
+                );
+            }
+        }
+        draws.push(ds);
+    }
+    Ok(draws)
 }
 
 /// Loads a trained model, or the model inside a run's checkpoint (so a run in
@@ -55,50 +105,69 @@ pub fn load_model_or_checkpoint(path: &std::path::Path) -> anyhow::Result<Traine
 /// Runs `fivebar evaluate`.
 pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
     let mut model = load_model_or_checkpoint(&args.model)?;
-    let ds = super::train::read_dataset(&args.data, "test.safetensors")?;
-    super::reproduce::warn_on_profile_mismatch(
-        &model,
-        &args.model,
-        ds.profile_stamp.as_ref(),
-        &super::train::data_file(&args.data, "test.safetensors"),
-    );
+    let files = draw_files(&args.data)?;
+    let draws = read_draws(&files)?;
+    for (ds, f) in draws.iter().zip(&files) {
+        super::reproduce::warn_on_profile_mismatch(
+            &model,
+            &args.model,
+            ds.profile_stamp.as_ref(),
+            f,
+        );
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let scored = pipeline::score(&mut model, &ds.trials)
-        .with_context(|| format!("evaluating on {}", args.data.display()))?;
-    let e = &scored.evaluation;
+    let boot = Bootstrap::default();
+    let trials: Vec<&[crate::data::trial::RawTrial]> =
+        draws.iter().map(|d| d.trials.as_slice()).collect();
+    let names = files
+        .iter()
+        .map(|f| f.display().to_string())
+        .collect::<Vec<_>>();
+    let (e, draw0) = pipeline::score_draws(&mut model, &trials, &boot)
+        .with_context(|| format!("evaluating on {}", names.join(", ")))?;
     let label = format!("{} inputs", e.inputs);
-    let files = pipeline::evaluation_figures(&args.out, &scored, &label)?;
-    pipeline::write_sequence_csv(&args.out.join("test_sequences.csv"), e)?;
+    let figures = pipeline::evaluation_figures(&args.out, &draw0, &e, &label)?;
+    pipeline::write_sequence_csv(&args.out.join(pipeline::SEQUENCES_CSV), &e)?;
     let show =
         |s: Option<&ProfileStamp>| s.map_or_else(|| "none recorded".into(), |s| format!("`{s}`"));
+    let mut data_profiles: Vec<String> = draws
+        .iter()
+        .map(|d| show(d.profile_stamp.as_ref()))
+        .collect();
+    data_profiles.dedup();
     let md = format!(
-        "{}\nSimulator profile of the model's training data: {}; of the test data: {}.\n",
+        "{}\nTest draws (draw 0 first): {}.\n\nSimulator profile of the model's training data: {}; of the test data: {}.\n",
         evaluation_markdown(
-            e,
-            &format!(
-                "Evaluation of {} on {}",
-                args.model.display(),
-                args.data.display()
-            ),
+            &e,
+            &format!("Evaluation of {}", args.model.display()),
+            &boot,
         ),
+        names
+            .iter()
+            .zip(&draws)
+            .map(|(n, d)| format!("`{n}` (seed {})", d.seed))
+            .collect::<Vec<_>>()
+            .join(", "),
         show(model.profile.as_ref()),
-        show(ds.profile_stamp.as_ref()),
+        data_profiles.join(", "),
     );
     crate::fsio::write_atomic(&args.out.join("evaluation.md"), md.as_bytes())?;
     let file = EvaluationFile {
         model: args.model.display().to_string(),
-        data: args.data.display().to_string(),
+        data: names,
+        data_seeds: draws.iter().map(|d| d.seed).collect(),
         model_profile: model.profile.as_ref(),
-        data_profile: ds.profile_stamp.as_ref(),
-        evaluation: e,
+        data_profiles: draws.iter().map(|d| d.profile_stamp.as_ref()).collect(),
+        bootstrap: boot,
+        evaluation: &e,
     };
     let json = serde_json::to_string_pretty(&file).context("serialising the evaluation")?;
     crate::fsio::write_atomic(&args.out.join("evaluation.json"), json.as_bytes())?;
     print!("{md}");
     eprintln!(
         "wrote {} figures and evaluation.md/json to {}",
-        files.len(),
+        figures.len(),
         args.out.display()
     );
     Ok(())

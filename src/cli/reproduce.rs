@@ -12,7 +12,7 @@ use crate::train::checkpoint::TrainedModel;
 /// Arguments of `fivebar reproduce`.
 #[derive(clap::Args, Debug)]
 #[command(
-    after_help = "Example:\n  fivebar reproduce --quick              # < 5 min: every grid position, fewer trials and epochs\n  fivebar reproduce --out reproduction   # the paper's full protocol (hours; says how long up front)\n\nExisting data sets and finished or checkpointed models in --out are reused, so an\ninterrupted run continues where it stopped."
+    after_help = "Examples:\n  fivebar reproduce --quick              # < 5 min: every grid position and row, fewer trials, epochs and seeds\n  fivebar reproduce --out reproduction   # the paper's full protocol (hours; says how long up front)\n  fivebar reproduce --quick --test-draws 2 --seeds 2 --out small\n\nExisting data sets and finished or checkpointed models in --out are reused, so an\ninterrupted run continues where it stopped. data/ holds exactly what\n`fivebar simulate --seed S --test-draws K` writes for the same data seed S and draws K."
 )]
 pub struct ReproduceArgs {
     /// Output folder: data/, runs/, figures/, report.md, report.json.
@@ -33,6 +33,15 @@ pub struct ReproduceArgs {
     /// Simulator profile (TOML); default: the paper profile.
     #[arg(long)]
     pub profile: Option<PathBuf>,
+    /// Data seed of the training set and the test draws (the seed rule of `fivebar simulate`).
+    #[arg(long)]
+    pub data_seed: Option<u64>,
+    /// Independent test draws of the test grid every model is scored on (default: 5).
+    #[arg(long)]
+    pub test_draws: Option<usize>,
+    /// Training seeds of the 12-input rows (default: 3, quick: 1).
+    #[arg(long)]
+    pub seeds: Option<usize>,
     /// Skip the up-front time estimate.
     #[arg(long)]
     pub no_estimate: bool,
@@ -123,17 +132,44 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
         p.train.epochs = e;
         p.mode = "custom".into();
     }
+    if let Some(s) = args.data_seed {
+        p.data_seed = s;
+        p.mode = "custom".into();
+    }
+    if let Some(k) = args.test_draws {
+        if k == 0 {
+            anyhow::bail!("--test-draws 0: at least 1 is needed (draw 0 is the test set)");
+        }
+        p.test_draws = k;
+        p.mode = "custom".into();
+    }
+    if let Some(n) = args.seeds {
+        if n == 0 {
+            anyhow::bail!("--seeds 0: at least 1 training seed is needed");
+        }
+        p.set_seeds_12(n);
+        p.mode = "custom".into();
+    }
+    if args.trials == Some(0) {
+        anyhow::bail!("--trials 0: at least 1 trial per training position is needed (0 would train on nothing)");
+    }
     p.train
         .validate("command line")
         .context("checking the training config")?;
+    p.validate().context("checking the protocol")?;
     eprintln!(
-        "fivebar reproduce ({}): {} training positions x {} trials, {} test positions, {} epochs, inputs {:?} -> {}",
+        "fivebar reproduce ({}): {} training positions x {} trials, {} test draws x {} positions, {} epochs, rows {} -> {}",
         p.mode,
         p.train_positions.len(),
         p.trials_per_position,
+        p.test_draws,
         p.test_positions.len(),
         p.train.epochs,
-        p.feature_sets.iter().map(|f| f.c_in()).collect::<Vec<_>>(),
+        p.rows
+            .iter()
+            .map(|r| format!("{} x{}", r.key, r.seeds))
+            .collect::<Vec<_>>()
+            .join(", "),
         args.out.display()
     );
     if !args.no_estimate {
@@ -142,11 +178,33 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
         eprintln!("estimated wall time: about {} (from timing a few trials and training steps; reused data and models are faster)", human(est));
     }
     let report = pipeline::reproduce(&p, &args.out).context("reproducing the paper")?;
-    let e = &report.ours_simulator;
+    let (x, y) = crate::eval::paper::POOLED_RMSE_MM;
+    for key in [&report.headline_row, &report.best_row] {
+        if let Some(r) = report.row(key) {
+            eprintln!(
+                "{}{}: pooled RMSE X {:.2} mm [{:.2}, {:.2}], Y {:.2} mm [{:.2}, {:.2}] over {} test sequences{}",
+                if *key == report.headline_row { "paper's model, " } else { "our best, " },
+                r.label(),
+                r.rmse_mm[0],
+                r.rmse_ci95_mm[0][0],
+                r.rmse_ci95_mm[0][1],
+                r.rmse_mm[1],
+                r.rmse_ci95_mm[1][0],
+                r.rmse_ci95_mm[1][1],
+                r.test_sequences,
+                if r.seeds.len() > 1 {
+                    format!(", mean of {} training seeds", r.seeds.len())
+                } else {
+                    String::new()
+                }
+            );
+        }
+        if report.best_row == report.headline_row {
+            break;
+        }
+    }
     eprintln!(
-        "pooled RMSE X {:.2} mm, Y {:.2} mm (paper, real robot: 3.81, 2.94); report: {}",
-        e.pooled_rmse_mm[0],
-        e.pooled_rmse_mm[1],
+        "paper, real robot: X {x:.2} mm, Y {y:.2} mm; report: {}",
         args.out.join("report.md").display()
     );
     eprintln!(

@@ -12,25 +12,31 @@ use std::path::{Path, PathBuf};
 /// Arguments of `fivebar simulate`.
 #[derive(clap::Args, Debug)]
 #[command(
-    after_help = "Example: fivebar simulate --out data/paper --seed 1 --train-trials 50 --test-trials 1\n\
-The training set uses --seed, the test set --seed + 1, so the two never share random draws."
+    after_help = "Examples:\n  fivebar simulate --out data                        # the paper's data set, data seed 2026\n  fivebar simulate --out data --test-draws 5         # and four more independent test draws\n  fivebar simulate --out data/small --seed 7 --train-trials 6\n\n\
+Seed rule (src/seed.rs): data seed S gives the training set seed S and test draw k the\n\
+seed derive(S, [1 + k]); draw 0 is test.safetensors, draw k >= 1 test_<k>.safetensors.\n\
+`fivebar reproduce --data-seed S` builds its data/ with the same rule, so both write the\n\
+same files bit for bit and a published model can be re-evaluated on its own test draws."
 )]
 pub struct SimulateArgs {
     /// Simulator profile (TOML); default: the built-in paper profile.
     #[arg(long)]
     pub profile: Option<PathBuf>,
-    /// Output directory for train.safetensors and test.safetensors.
+    /// Output directory for train.safetensors, test.safetensors and test_<k>.safetensors.
     #[arg(long)]
     pub out: PathBuf,
-    /// Data-set seed.
-    #[arg(long, default_value_t = 1)]
+    /// Data seed (the seed rule above).
+    #[arg(long, default_value_t = crate::seed::DEFAULT_DATA_SEED)]
     pub seed: u64,
     /// Trials per training position (paper: 50).
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = crate::eval::paper::TRIALS_PER_POSITION)]
     pub train_trials: usize,
-    /// Trials per test position (paper: 1).
+    /// Trials per test position in each test draw (paper: 1).
     #[arg(long, default_value_t = 1)]
     pub test_trials: usize,
+    /// Independent test draws of the test grid (draw 0 is test.safetensors).
+    #[arg(long, default_value_t = 1)]
+    pub test_draws: usize,
     /// Also draw a figure of a few training trials to DIR/trials.png.
     #[arg(long)]
     pub figures: bool,
@@ -83,33 +89,73 @@ fn simulate_with_bar(
     Ok(ds)
 }
 
+/// Refuses a count of zero for `arg` (it would write an empty set).
+fn at_least_one(arg: &str, n: usize, what: &str) -> anyhow::Result<()> {
+    if n == 0 {
+        bail!("{arg} 0: at least 1 is needed ({what})");
+    }
+    Ok(())
+}
+
 /// Runs `fivebar simulate`.
 pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
+    at_least_one(
+        "--train-trials",
+        args.train_trials,
+        "0 would write an empty training set",
+    )?;
+    at_least_one(
+        "--test-trials",
+        args.test_trials,
+        "0 would write empty test sets",
+    )?;
+    at_least_one("--test-draws", args.test_draws, "draw 0 is the test set")?;
     let profile = load_profile(&args.profile)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let start = std::time::Instant::now();
-    let train = simulate_with_bar(&profile, Grid::Train, args.train_trials, args.seed, "train")?;
-    let test = simulate_with_bar(
+    let train = simulate_with_bar(
         &profile,
-        Grid::Test,
-        args.test_trials,
-        args.seed.wrapping_add(1),
-        "test",
+        Grid::Train,
+        args.train_trials,
+        crate::seed::train_set_seed(args.seed),
+        "train",
     )?;
-    let elapsed = start.elapsed().as_secs_f64();
-    for (ds, name) in [(&train, "train"), (&test, "test")] {
-        let path = args.out.join(format!("{name}.safetensors"));
-        ds.write(&path)
+    let path = args.out.join("train.safetensors");
+    train
+        .write(&path)
+        .with_context(|| format!("writing {}", path.display()))?;
+    println!("wrote {}", path.display());
+    let mut simulated = train.trials.len();
+    let mut first_test = None;
+    for k in 0..args.test_draws {
+        let label = if args.test_draws == 1 {
+            "test".to_string()
+        } else {
+            format!("test {k}")
+        };
+        let test = simulate_with_bar(
+            &profile,
+            Grid::Test,
+            args.test_trials,
+            crate::seed::test_draw_seed(args.seed, k),
+            &label,
+        )?;
+        let path = args.out.join(crate::eval::pipeline::test_draw_file(k));
+        test.write(&path)
             .with_context(|| format!("writing {}", path.display()))?;
         println!("wrote {}", path.display());
+        simulated += test.trials.len();
+        if k == 0 {
+            first_test = Some(test);
+        }
     }
-    println!(
-        "simulated {} trials in {elapsed:.1} s",
-        train.trials.len() + test.trials.len()
-    );
+    let elapsed = start.elapsed().as_secs_f64();
+    println!("simulated {simulated} trials in {elapsed:.1} s");
     print_summary("train", &summarize(&train));
-    print_summary("test", &summarize(&test));
+    if let Some(test) = &first_test {
+        print_summary("test", &summarize(test));
+    }
     if args.figures {
         let path = args.out.join("trials.png");
         let picks = crate::plot::trials::default_picks(&train);

@@ -30,3 +30,20 @@ pub const TEST_SEQUENCES: usize = 126;
 /// Figures 6-8: the test positions whose traces the paper plots, mm.
 pub const FIGURE_POSITIONS_MM: [(f64, f64); 3] =
     [(10.0, -310.0), (170.0, -310.0), (-170.0, -310.0)];
+
+/// The paper's Table 2 row for `inputs` inputs: (RMSE X, RMSE Y) mm.
+pub fn table2_rmse_mm(inputs: usize) -> Option<[f64; 2]> {
+    TABLE2
+        .iter()
+        .find(|r| r.0 == inputs)
+        .map(|&(_, x, y)| [x, y])
+}
+
+/// The paper's protocol (section 4): training grid positions x trials at each,
+/// epochs, mini-batch.
+pub const TRAIN_POSITIONS: usize = 152;
+pub const TRIALS_PER_POSITION: usize = 50;
+pub const EPOCHS: usize = 100;
+pub const BATCH_SIZE: usize = 6;
+/// Trainable parameters of the paper's 12-input network (PyTorch layout).
+pub const PARAMETERS_12: usize = 69_466;
