@@ -107,7 +107,13 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
     let mut model = load_model_or_checkpoint(&args.model)?;
     let files = draw_files(&args.data)?;
     let draws = read_draws(&files)?;
+    // One warning per profile the model meets, not one per draw.
+    let mut warned: Vec<Option<&ProfileStamp>> = Vec::new();
     for (ds, f) in draws.iter().zip(&files) {
+        if warned.contains(&ds.profile_stamp.as_ref()) {
+            continue;
+        }
+        warned.push(ds.profile_stamp.as_ref());
         super::reproduce::warn_on_profile_mismatch(
             &model,
             &args.model,

@@ -62,6 +62,28 @@ pub struct SequenceError {
 }
 
 impl SequenceError {
+    /// The error of one sequence of test draw `test_draw` from its
+    /// predictions and targets, both `(T, 2)` interleaved (X, Y) in mm, e.g.
+    /// an estimator's on a raw trial.
+    pub fn new(test_draw: usize, meta: &TrialMeta, pred: &[f64], target: &[f64]) -> SequenceError {
+        SequenceError {
+            test_draw,
+            position_index: meta.position_index,
+            trial_index: meta.trial_index,
+            grid_x_mm: meta.grid_x_mm,
+            grid_y_mm: meta.grid_y_mm,
+            rmse_x_mm: rmse(
+                pred.iter().step_by(2).copied(),
+                target.iter().step_by(2).copied(),
+            ),
+            rmse_y_mm: rmse(
+                pred.iter().skip(1).step_by(2).copied(),
+                target.iter().skip(1).step_by(2).copied(),
+            ),
+            steps: pred.len().min(target.len()) / 2,
+        }
+    }
+
     /// Sum of squared errors over the sequence's steps, [X, Y], mm^2.
     fn sum_sq(&self) -> [f64; 2] {
         let n = self.steps as f64;
@@ -99,19 +121,7 @@ pub fn per_sequence(
     pred.chunks_exact(step)
         .zip(target.chunks_exact(step))
         .zip(meta)
-        .map(|((p, t), m)| SequenceError {
-            test_draw,
-            position_index: m.position_index,
-            trial_index: m.trial_index,
-            grid_x_mm: m.grid_x_mm,
-            grid_y_mm: m.grid_y_mm,
-            rmse_x_mm: rmse(p.iter().step_by(2).copied(), t.iter().step_by(2).copied()),
-            rmse_y_mm: rmse(
-                p.iter().skip(1).step_by(2).copied(),
-                t.iter().skip(1).step_by(2).copied(),
-            ),
-            steps: seq_len,
-        })
+        .map(|((p, t), m)| SequenceError::new(test_draw, m, p, t))
         .collect()
 }
 
