@@ -1,9 +1,10 @@
 //! The deployment path on its own: load a trained model file and predict the
 //! absolute position X(t), Y(t) of every trial in one CSV log.
 //!
-//! It uses only what the library builds without default features (the `nn`
-//! engine and the `data` preprocessing: no rayon, CLI, plotting, simulator or
-//! trainer), so it shows what a controller needs:
+//! It uses only what the library builds without default features (the
+//! [`fivebar::infer`] path over the `nn` engine and the `data` preprocessing:
+//! no rayon, CLI, plotting, simulator or trainer), so it shows what a
+//! controller needs:
 //!
 //! ```text
 //! cargo build --release --example predict_minimal --no-default-features
@@ -17,65 +18,29 @@
 //! `trial,sample,time_s,x_mm,y_mm` on stdout.
 
 use fivebar::data::csv::read_csv_file;
-use fivebar::data::dataset::{Preprocess, Sequences, OUTPUTS};
-use fivebar::data::normalise::Normaliser;
-use fivebar::nn::weights::load_model;
-use fivebar::nn::Mode;
-use std::collections::BTreeMap;
+use fivebar::data::dataset::OUTPUTS;
+use fivebar::infer::Predictor;
 use std::error::Error;
 use std::fmt::Write as _;
 use std::path::Path;
 
-/// The model-file metadata value `key`, parsed from JSON.
-fn meta<T: serde::de::DeserializeOwned>(
-    meta: &BTreeMap<String, String>,
-    key: &str,
-    path: &Path,
-) -> Result<T, Box<dyn Error>> {
-    let text = meta.get(key).ok_or_else(|| {
-        format!(
-            "{}: metadata `{key}` is missing (not a model file from `fivebar train`)",
-            path.display()
-        )
-    })?;
-    serde_json::from_str(text)
-        .map_err(|e| format!("{}: metadata `{key}`: {e}", path.display()).into())
-}
-
 fn run(model_path: &Path, csv_path: &Path) -> Result<String, Box<dyn Error>> {
-    let (mut model, md) = load_model(model_path)?;
-    if md.get("format").map(String::as_str) != Some("fivebar-model") {
-        return Err(format!("{}: not a fivebar model file", model_path.display()).into());
-    }
-    let pre: Preprocess = meta(&md, "preprocess", model_path)?;
-    let norm: Normaliser = meta(&md, "normaliser", model_path)?;
-    if pre.features.c_in() != model.cfg.c_in {
-        return Err(format!(
-            "{}: feature set {} does not match the network's {} inputs",
-            model_path.display(),
-            pre.features,
-            model.cfg.c_in
-        )
-        .into());
-    }
+    let mut model = Predictor::load(model_path)?;
     let trials = read_csv_file(csv_path)?;
-    let seqs = Sequences::from_trials(&trials, &pre)
-        .map_err(|e| format!("{}: {e}", csv_path.display()))?;
-    let x = seqs.normalised(&norm)?.x;
-    let (n, t, c) = (seqs.len(), seqs.seq_len, seqs.c_in());
-    // One sequence at a time, as a controller would: a workspace for B = 1.
-    let mut ws = model.workspace(1, t);
+    // One trial at a time, as a controller would: a workspace for B = 1.
+    let mut ws = model.workspace(1);
     let mut out = String::from("trial,sample,time_s,x_mm,y_mm\n");
-    for i in 0..n {
-        let z = model.forward(&mut ws, &x[i * t * c..(i + 1) * t * c], Mode::Eval);
-        let xy = norm.outputs.invert(z, "predictions")?;
-        for k in 0..t {
+    for (i, trial) in trials.iter().enumerate() {
+        let path = model.predict_trial(&mut ws, trial).map_err(|e| {
+            let cause = fivebar::error_chain(&e);
+            format!("{}: trial {i}: {cause}", csv_path.display())
+        })?;
+        for (k, t) in path.time.iter().enumerate() {
             let _ = writeln!(
                 out,
-                "{i},{k},{:.6},{:.4},{:.4}",
-                seqs.time[i * t + k],
-                xy[OUTPUTS * k],
-                xy[OUTPUTS * k + 1]
+                "{i},{k},{t:.6},{:.4},{:.4}",
+                path.xy[OUTPUTS * k],
+                path.xy[OUTPUTS * k + 1]
             );
         }
     }
@@ -94,7 +59,7 @@ fn main() -> std::process::ExitCode {
             std::process::ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("error: {e}");
+            eprintln!("error: {}", fivebar::error_chain(e.as_ref()));
             std::process::ExitCode::FAILURE
         }
     }

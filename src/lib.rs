@@ -9,6 +9,8 @@
 //! - [`data`]: trials (simulated or real CSV logs), resampling, the 12 features,
 //!   normalisation, batching.
 //! - [`nn`]: the hand-written CNN-BiLSTM engine (explicit forward and backward).
+//! - [`infer`]: a trained model file and its predictions, the path `fivebar
+//!   predict`, the evaluation and the C interface (`src/capi/`) share.
 //! - [`train`]: Adam, gradient clipping, learning-rate schedule, the trainer.
 //! - [`eval`]: RMSE, the paper's tables, reports.
 //!
@@ -30,6 +32,7 @@ pub mod data;
 #[cfg(feature = "full")]
 pub mod eval;
 pub mod fsio;
+pub mod infer;
 pub mod nn;
 pub mod par;
 #[cfg(feature = "full")]

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use crate::data::dataset::Sequences;
-use crate::train::checkpoint::TrainedModel;
+use crate::infer::Predictor;
 
 /// Arguments of `fivebar predict`.
 #[derive(clap::Args, Debug)]
@@ -27,7 +27,7 @@ pub struct PredictArgs {
 
 /// Runs `fivebar predict`.
 pub fn run(args: PredictArgs) -> anyhow::Result<()> {
-    let mut model = TrainedModel::load(&args.model).context("loading the model")?;
+    let mut model = Predictor::load(&args.model).context("loading the model")?;
     let trials = super::reproduce::read_trials(&args.input)?;
     let seqs = Sequences::from_trials(&trials, &model.preprocess)
         .with_context(|| format!("preprocessing {}", args.input.display()))?;

@@ -17,18 +17,15 @@ use std::path::{Path, PathBuf};
 
 use safetensors::tensor::{Dtype, SafeTensors};
 
-use crate::data::dataset::{Preprocess, Sequences, OUTPUTS};
+use crate::data::dataset::{Preprocess, Sequences};
 use crate::data::normalise::Normaliser;
 use crate::nn::weights::{load_model, save_model, WeightsError};
-use crate::nn::{Mode, Model, ModelConfig, Store};
+use crate::nn::{Model, ModelConfig, Store};
 use crate::train::config::TrainConfig;
 
-/// `format` metadata value of a trained-model file.
-pub const MODEL_FORMAT: &str = "fivebar-model";
+pub use crate::infer::{FORMAT_VERSION, MODEL_FORMAT};
 /// `format` metadata value of a checkpoint file.
 pub const CHECKPOINT_FORMAT: &str = "fivebar-checkpoint";
-/// Version of both layouts.
-pub const FORMAT_VERSION: &str = "1";
 
 /// Why a model or checkpoint could not be written, read or used.
 #[derive(Debug, thiserror::Error)]
@@ -47,10 +44,8 @@ pub enum CheckpointError {
     },
     #[error("{path}: {message}")]
     Format { path: PathBuf, message: String },
-    #[error("model expects {expected} input channels, the data have {got}")]
-    Inputs { expected: usize, got: usize },
-    #[error("data were preprocessed for {got} steps, the model for {expected}")]
-    SeqLen { expected: usize, got: usize },
+    #[error(transparent)]
+    Infer(#[from] crate::infer::InferError),
     #[error(transparent)]
     Normalise(#[from] crate::data::normalise::NormaliseError),
     #[error(transparent)]
@@ -125,46 +120,16 @@ impl TrainedModel {
         path: &Path,
         format: &str,
     ) -> Result<Self, CheckpointError> {
-        let found = get(meta, "format", path)?;
-        if found != format {
-            return Err(CheckpointError::BadKey {
-                path: path.to_path_buf(),
-                key: "format",
-                message: format!("expected {format}, found {found}"),
-            });
-        }
-        let version = get(meta, "version", path)?;
-        if version != FORMAT_VERSION {
-            return Err(CheckpointError::BadKey {
-                path: path.to_path_buf(),
-                key: "version",
-                message: format!(
-                    "format version {version} is not supported (this build reads version {FORMAT_VERSION})"
-                ),
-            });
-        }
+        // The part every reader of a model shares (format, version,
+        // preprocessing, normaliser, and that they fit the network).
+        let p = crate::infer::Predictor::from_parts(model, meta, path, format)?;
         let t = TrainedModel {
-            model,
-            normaliser: parse(meta, "normaliser", path)?,
-            preprocess: parse(meta, "preprocess", path)?,
+            model: p.model,
+            normaliser: p.normaliser,
+            preprocess: p.preprocess,
             config: parse(meta, "train_config", path)?,
             losses: parse(meta, "loss_history", path)?,
         };
-        if t.preprocess.features.c_in() != t.model.cfg.c_in {
-            return Err(CheckpointError::Format {
-                path: path.to_path_buf(),
-                message: format!(
-                    "feature set {} does not match the model's {} inputs",
-                    t.preprocess.features, t.model.cfg.c_in
-                ),
-            });
-        }
-        t.normaliser
-            .check(t.model.cfg.c_in, t.model.cfg.out)
-            .map_err(|e| CheckpointError::Format {
-                path: path.to_path_buf(),
-                message: format!("the stored normaliser does not fit the model: {e}"),
-            })?;
         Ok(t)
     }
 
@@ -186,34 +151,13 @@ impl TrainedModel {
     /// Predicts X(t), Y(t) in mm for every sequence, `(N, T, 2)`, in batches of
     /// up to `batch` (BatchNorm uses its running statistics).
     pub fn predict(&mut self, seqs: &Sequences, batch: usize) -> Result<Vec<f64>, CheckpointError> {
-        if seqs.c_in() != self.model.cfg.c_in {
-            return Err(CheckpointError::Inputs {
-                expected: self.model.cfg.c_in,
-                got: seqs.c_in(),
-            });
-        }
-        if seqs.seq_len != self.preprocess.seq_len {
-            return Err(CheckpointError::SeqLen {
-                expected: self.preprocess.seq_len,
-                got: seqs.seq_len,
-            });
-        }
-        let tensors = seqs.normalised(&self.normaliser)?;
-        let (n, t, c) = (tensors.n, tensors.seq_len, tensors.c_in);
-        let batch = batch.max(1);
-        let mut out_z: Vec<f32> = Vec::with_capacity(n * t * OUTPUTS);
-        let mut ws = self.model.workspace(batch.min(n.max(1)), t);
-        let mut start = 0;
-        while start < n {
-            let b = batch.min(n - start);
-            if b != ws.b {
-                ws = self.model.workspace(b, t);
-            }
-            let x = &tensors.x[start * t * c..(start + b) * t * c];
-            out_z.extend_from_slice(self.model.forward(&mut ws, x, Mode::Eval));
-            start += b;
-        }
-        Ok(self.normaliser.outputs.invert(&out_z, "predictions")?)
+        Ok(crate::infer::predict_sequences(
+            &mut self.model,
+            &self.normaliser,
+            &self.preprocess,
+            seqs,
+            batch,
+        )?)
     }
 }
 
