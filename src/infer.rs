@@ -29,6 +29,10 @@ pub const FORMAT_VERSION: &str = "1";
 /// The columns of one raw sample given to [`trial_from_samples`], in order: the
 /// CSV columns of a trial without the labels (s, N m, N m, N, N, rad, rad).
 pub const SAMPLE_COLUMNS: [&str; 7] = ["time", "tau1", "tau4", "Fx", "Fy", "enc1", "enc2"];
+/// The longest sequence a model file may ask for (the paper's is 256). The
+/// length sizes every buffer of a prediction, and a damaged or crafted file
+/// must not make loading it allocate without bound.
+pub const MAX_SEQ_LEN: usize = 1 << 16;
 
 /// Why a model file could not be used or a prediction not be made.
 #[derive(Debug, thiserror::Error)]
@@ -187,6 +191,14 @@ impl Predictor {
             preprocess: parse_meta(meta, "preprocess", path)?,
             model,
         };
+        let t = p.preprocess.seq_len;
+        if !(2..=MAX_SEQ_LEN).contains(&t) {
+            return Err(InferError::BadKey {
+                path: path.to_path_buf(),
+                key: "preprocess",
+                message: format!("seq_len {t} is outside 2..={MAX_SEQ_LEN}"),
+            });
+        }
         if p.preprocess.features.c_in() != p.model.cfg.c_in {
             return Err(InferError::Format {
                 path: path.to_path_buf(),
@@ -502,6 +514,15 @@ mod tests {
                     ..
                 }
             ),
+            "{e}"
+        );
+        let mut m = meta.clone();
+        m.insert("preprocess".into(), "{\"seq_len\": 100000000000}".into());
+        let e = Predictor::from_bytes(&model_to_bytes(&p.model, &m), Path::new("t.st"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("t.st") && e.contains("seq_len 100000000000"),
             "{e}"
         );
         let mut m = meta;

@@ -149,7 +149,7 @@ pub fn relu_inplace<T: Real>(y: &mut [T]) {
     }
 }
 
-/// Adds dx += dy * [y > 0]. `y` may be the output or the input of the ReLU
+/// Adds `dx += dy * [y > 0]`. `y` may be the output or the input of the ReLU
 /// (they are positive at the same places).
 pub fn relu_backward<T: Real>(y: &[T], dy: &[T], dx: &mut [T]) {
     assert!(
@@ -161,7 +161,7 @@ pub fn relu_backward<T: Real>(y: &[T], dy: &[T], dx: &mut [T]) {
     }
 }
 
-/// In place dy *= [y > 0] (the ReLU backward when dx aliases dy); a select,
+/// In place `dy *= [y > 0]` (the ReLU backward when dx aliases dy); a select,
 /// so that it vectorises.
 pub fn relu_backward_inplace<T: Real>(y: &[T], dy: &mut [T]) {
     assert_eq!(y.len(), dy.len(), "relu_backward_inplace: length mismatch");

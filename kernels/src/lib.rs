@@ -4,7 +4,7 @@
 //! Legend: B batch, T time steps, C channels, H hidden units, K kernel width.
 //! All matrices are row-major slices with an explicit row stride.
 //!
-//! - [`gemm`]: the one place that calls faer; f32 products of few rows (and,
+//! - [`gemm`](mod@gemm): the one place that calls faer; f32 products of few rows (and,
 //!   on AVX-512, those with an L2-sized right operand) go to [`small_gemm`],
 //!   a register-tiled AVX-512/AVX2 kernel.
 //! - [`activation`]: sigmoid, tanh, ReLU forward and backward.

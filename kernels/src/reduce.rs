@@ -2,7 +2,7 @@
 
 use crate::Real;
 
-/// out[c] = sum_n x[n, c] for `x` of shape (N, C). Overwrites `out` (C).
+/// `out[c] = sum_n x[n, c]` for `x` of shape (N, C). Overwrites `out` (C).
 pub fn col_sum<T: Real>(x: &[T], c: usize, out: &mut [T]) {
     assert!(
         c > 0 && x.len().is_multiple_of(c) && out.len() == c,
@@ -16,7 +16,7 @@ pub fn col_sum<T: Real>(x: &[T], c: usize, out: &mut [T]) {
     }
 }
 
-/// out[c] = sum_n (x[n, c] - mean[c])^2. Overwrites `out` (C).
+/// `out[c] = sum_n (x[n, c] - mean[c])^2`. Overwrites `out` (C).
 pub fn col_centered_sum_sq<T: Real>(x: &[T], mean: &[T], out: &mut [T]) {
     let c = mean.len();
     assert!(
@@ -32,7 +32,7 @@ pub fn col_centered_sum_sq<T: Real>(x: &[T], mean: &[T], out: &mut [T]) {
     }
 }
 
-/// out[c] = sum_n x[n, c] * y[n, c]. Overwrites `out` (C).
+/// `out[c] = sum_n x[n, c] * y[n, c]`. Overwrites `out` (C).
 pub fn col_dot<T: Real>(x: &[T], y: &[T], out: &mut [T]) {
     let c = out.len();
     assert!(

@@ -2,7 +2,7 @@
 //!
 //! Layout (format "fivebar-dataset", version 1): one F64 tensor per signal, named
 //! as in [`SIGNALS`] (`time`, `tau1`, ..., `y`), holding all trials concatenated,
-//! plus `offsets` (I64, n_trials + 1): trial i is rows offsets[i]..offsets[i+1].
+//! plus `offsets` (I64, n_trials + 1): trial i is rows `offsets[i]..offsets[i+1]`.
 //! The header metadata (string map) holds `format`, `version`, `kind`
 //! (train/test/imported), `seed`, `profile` (the simulator profile TOML, if any),
 //! `signals` (JSON list of the tensor names in order) and `trials` (JSON list of

@@ -1,0 +1,225 @@
+//! The C interface end to end (issue 14): `examples/c/predict.c`, built with
+//! the system C compiler against `libfivebar_capi.a`, prints what `fivebar
+//! predict` writes for the committed reference model, to the printed digits;
+//! under valgrind it reads and writes nothing invalid and leaks nothing.
+//!
+//! The expected numbers are computed now, by `fivebar predict` on a CSV log of
+//! freshly simulated trials, so the test holds whatever model is committed.
+//! The static library is built by a nested `cargo build -p fivebar-capi`
+//! (alone, so without default features: the library C users get). Without
+//! `cc` or `valgrind` a test says on stderr that it skipped; with
+//! `FIVEBAR_REQUIRE_C_TOOLS=1` (CI) a missing tool is a failure instead.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+use fivebar::data::csv::trials_to_csv;
+use fivebar::data::store::DatasetKind;
+use fivebar::robot::experiment::simulate_positions;
+use fivebar::robot::profile::Profile;
+
+const MODEL: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/fixtures/reference-full/model_12.safetensors"
+);
+
+/// The C example, the logs it is run on, and `fivebar predict`'s output.
+struct Setup {
+    exe: PathBuf,
+    /// Three trials (one CSV with a `trial` column) and the first alone.
+    log3: PathBuf,
+    log1: PathBuf,
+    /// `fivebar predict --input log3` as `trial,sample,time_s,x_mm,y_mm` lines.
+    expected3: Vec<String>,
+}
+
+fn have(tool: &str) -> bool {
+    let found = Command::new(tool).arg("--version").output().is_ok();
+    if !found {
+        assert!(
+            std::env::var_os("FIVEBAR_REQUIRE_C_TOOLS").is_none(),
+            "`{tool}` is not installed but FIVEBAR_REQUIRE_C_TOOLS is set"
+        );
+        // Past the test harness's capture (which hides eprintln! of a passing test).
+        let _ = writeln!(
+            std::io::stderr(),
+            "SKIPPED: `{tool}` is not installed; the C interface tests did not run"
+        );
+    }
+    found
+}
+
+fn run(cmd: &mut Command) -> Output {
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed ({}):\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// The target directory of this build's profile (`target/release` or
+/// `target/debug`): this test runs from its `deps/`.
+fn profile_dir() -> (PathBuf, bool) {
+    let exe = std::env::current_exe().expect("the test's own path");
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("tests run from <target>/<profile>/deps")
+        .to_path_buf();
+    let release = dir.file_name().is_some_and(|n| n == "release");
+    (dir, release)
+}
+
+fn setup() -> Option<&'static Setup> {
+    static SETUP: OnceLock<Option<Setup>> = OnceLock::new();
+    SETUP
+        .get_or_init(|| {
+            if !have("cc") {
+                return None;
+            }
+            let (dir, release) = profile_dir();
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+            let mut build = Command::new(cargo);
+            build.args(["build", "--quiet", "-p", "fivebar-capi", "--manifest-path"]);
+            build.arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml"));
+            if release {
+                build.arg("--release");
+            }
+            run(&mut build);
+            let lib = dir.join("libfivebar_capi.a");
+            assert!(lib.exists(), "{} was not built", lib.display());
+            let tmp = Path::new(env!("CARGO_TARGET_TMPDIR")).join("c_api");
+            std::fs::create_dir_all(&tmp).unwrap();
+            let exe = tmp.join("predict_c");
+            let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+            run(Command::new("cc")
+                .args([
+                    "-std=c99",
+                    "-O2",
+                    "-g",
+                    "-Wall",
+                    "-Wextra",
+                    "-pedantic",
+                    "-Werror",
+                ])
+                .arg("-I")
+                .arg(root.join("src/capi/include"))
+                .arg(root.join("examples/c/predict.c"))
+                .arg(&lib)
+                .args(["-lpthread", "-ldl", "-lm", "-Wl,--gc-sections", "-o"])
+                .arg(&exe));
+
+            // Test-grid points, one per corner region, seed fixed: trials that
+            // move and one that may not (the paper profile's stiction).
+            let ds = simulate_positions(
+                &Profile::paper(),
+                &[(-150.0, -330.0), (10.0, -250.0), (130.0, -370.0)],
+                DatasetKind::Test,
+                1,
+                14,
+                None,
+            )
+            .expect("simulating the log");
+            let (log3, log1) = (tmp.join("log3.csv"), tmp.join("log1.csv"));
+            std::fs::write(&log3, trials_to_csv(&ds.trials)).unwrap();
+            std::fs::write(&log1, trials_to_csv(&ds.trials[..1])).unwrap();
+            let cli_out = tmp.join("cli.csv");
+            run(Command::new(env!("CARGO_BIN_EXE_fivebar"))
+                .args(["predict", "--model", MODEL, "--input"])
+                .arg(&log3)
+                .arg("--out")
+                .arg(&cli_out));
+            // fivebar predict: sequence,position_index,trial_index,sample,
+            // time_s,x_pred_mm,y_pred_mm,x_ref_mm,y_ref_mm.
+            let text = std::fs::read_to_string(&cli_out).unwrap();
+            let expected3 = text
+                .lines()
+                .skip(1)
+                .map(|l| {
+                    let c: Vec<&str> = l.split(',').collect();
+                    [c[0], c[3], c[4], c[5], c[6]].join(",")
+                })
+                .collect();
+            Some(Setup {
+                exe,
+                log3,
+                log1,
+                expected3,
+            })
+        })
+        .as_ref()
+}
+
+fn predict_c(s: &Setup, log: &Path) -> Vec<String> {
+    let out = run(Command::new(&s.exe).arg(MODEL).arg(log));
+    let text = String::from_utf8(out.stdout).expect("UTF-8 output");
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("trial,sample,time_s,x_mm,y_mm"));
+    lines.map(str::to_string).collect()
+}
+
+fn numbers(line: &str) -> Vec<f64> {
+    line.split(',').map(|c| c.parse().unwrap()).collect()
+}
+
+#[test]
+fn c_example_reproduces_fivebar_predict_to_the_printed_digits() {
+    let Some(s) = setup() else { return };
+    let got = predict_c(s, &s.log3);
+    assert_eq!(s.expected3.len(), 3 * 256);
+    assert_eq!(got.len(), s.expected3.len());
+    for (k, (g, e)) in got.iter().zip(&s.expected3).enumerate() {
+        assert_eq!(g, e, "line {k}: C example vs fivebar predict");
+    }
+    // Not a degenerate answer: the predicted X varies over the set.
+    let xs: Vec<f64> = got.iter().map(|l| numbers(l)[3]).collect();
+    let spread =
+        xs.iter().cloned().fold(f64::MIN, f64::max) - xs.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(spread > 10.0, "predicted X spans only {spread} mm");
+}
+
+#[test]
+fn c_example_is_clean_under_valgrind() {
+    let Some(s) = setup() else { return };
+    if !have("valgrind") {
+        return;
+    }
+    let out = Command::new("valgrind")
+        .args([
+            "--error-exitcode=99",
+            "--leak-check=full",
+            "--errors-for-leak-kinds=definite,indirect",
+            "--show-leak-kinds=definite,indirect",
+        ])
+        .arg(&s.exe)
+        .arg(MODEL)
+        .arg(&s.log1)
+        .output()
+        .expect("valgrind runs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "valgrind found problems:\n{err}");
+    assert!(err.contains("ERROR SUMMARY: 0 errors"), "{err}");
+    // Valgrind's CPU has no AVX-512, so the kernels may take their AVX2 path;
+    // it chains the same multiply-adds (the printed digits were identical
+    // when this was written), so a printed digit is a generous bound.
+    let text = String::from_utf8(out.stdout).unwrap();
+    let got: Vec<&str> = text.lines().skip(1).collect();
+    assert_eq!(got.len(), 256);
+    for (g, e) in got.iter().zip(&s.expected3) {
+        let (g, e) = (numbers(g), numbers(e));
+        assert_eq!(g[..3], e[..3]);
+        for c in 3..5 {
+            assert!(
+                (g[c] - e[c]).abs() <= 1.5e-4,
+                "one printed digit: {g:?} vs {e:?}"
+            );
+        }
+    }
+}
