@@ -21,6 +21,7 @@ use crate::data::normalise::{NormaliseError, Normaliser};
 use crate::data::trial::RawTrial;
 use crate::nn::weights::{load_model, model_from_bytes, WeightsError};
 use crate::nn::{Mode, Model, Workspace};
+use crate::provenance::ProfileStamp;
 
 /// `format` metadata value of a trained-model file.
 pub const MODEL_FORMAT: &str = "fivebar-model";
@@ -118,6 +119,9 @@ pub struct Predictor {
     pub model: Model<f32>,
     pub normaliser: Normaliser,
     pub preprocess: Preprocess,
+    /// The simulator profile of the training data (`None`: imported logs, or a
+    /// file written before profiles were recorded).
+    pub profile: Option<ProfileStamp>,
 }
 
 fn get<'a>(
@@ -189,6 +193,10 @@ impl Predictor {
         let p = Predictor {
             normaliser: parse_meta(meta, "normaliser", path)?,
             preprocess: parse_meta(meta, "preprocess", path)?,
+            profile: match meta.get("profile_stamp") {
+                Some(_) => Some(parse_meta(meta, "profile_stamp", path)?),
+                None => None,
+            },
             model,
         };
         let t = p.preprocess.seq_len;
@@ -431,6 +439,7 @@ mod tests {
                 seq_len,
                 ..Preprocess::default()
             },
+            profile: None,
         }
     }
 

@@ -21,6 +21,7 @@ use crate::data::dataset::{Preprocess, Sequences};
 use crate::data::normalise::Normaliser;
 use crate::nn::weights::{load_model, save_model, WeightsError};
 use crate::nn::{Model, ModelConfig, Store};
+use crate::provenance::ProfileStamp;
 use crate::train::config::TrainConfig;
 
 pub use crate::infer::{FORMAT_VERSION, MODEL_FORMAT};
@@ -61,6 +62,9 @@ pub struct TrainedModel {
     pub config: TrainConfig,
     /// Mean training loss per epoch.
     pub losses: Vec<f64>,
+    /// The simulator profile of the training data (`None`: imported logs, or a
+    /// file written before profiles were recorded).
+    pub profile: Option<ProfileStamp>,
 }
 
 fn json<T: serde::Serialize>(v: &T) -> String {
@@ -107,6 +111,9 @@ impl TrainedModel {
         m.insert("normaliser".into(), json(&self.normaliser));
         m.insert("train_config".into(), json(&self.config));
         m.insert("loss_history".into(), json(&self.losses));
+        if let Some(p) = &self.profile {
+            m.insert("profile_stamp".into(), json(p));
+        }
         m.insert(
             "num_batches_tracked".into(),
             self.model.num_batches_tracked.to_string(),
@@ -129,6 +136,7 @@ impl TrainedModel {
             preprocess: p.preprocess,
             config: parse(meta, "train_config", path)?,
             losses: parse(meta, "loss_history", path)?,
+            profile: p.profile,
         };
         Ok(t)
     }
@@ -338,6 +346,11 @@ mod tests {
             },
             config: TrainConfig::default(),
             losses: vec![1.0, 0.5],
+            profile: Some(ProfileStamp {
+                name: "toy".into(),
+                revision: 1,
+                hash: "00000000deadbeef".into(),
+            }),
         }
     }
 
