@@ -57,7 +57,7 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
     let mut model = load_model_or_checkpoint(&args.model)?;
     let ds = super::train::read_dataset(&args.data, "test.safetensors")?;
     super::reproduce::warn_on_profile_mismatch(
-        &model,
+        model.profile.as_ref(),
         &args.model,
         ds.profile_stamp.as_ref(),
         &super::train::data_file(&args.data, "test.safetensors"),
