@@ -115,7 +115,7 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
         }
         warned.push(ds.profile_stamp.as_ref());
         super::reproduce::warn_on_profile_mismatch(
-            &model,
+            model.profile.as_ref(),
             &args.model,
             ds.profile_stamp.as_ref(),
             f,

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use crate::data::dataset::Sequences;
-use crate::train::checkpoint::TrainedModel;
+use crate::infer::Predictor;
 
 /// Arguments of `fivebar predict`.
 #[derive(clap::Args, Debug)]
@@ -27,10 +27,10 @@ pub struct PredictArgs {
 
 /// Runs `fivebar predict`.
 pub fn run(args: PredictArgs) -> anyhow::Result<()> {
-    let mut model = TrainedModel::load(&args.model).context("loading the model")?;
+    let mut model = Predictor::load(&args.model).context("loading the model")?;
     let trials = super::reproduce::read_trials(&args.input)?;
     super::reproduce::warn_on_profile_mismatch(
-        &model,
+        model.profile.as_ref(),
         &args.model,
         super::reproduce::input_profile(&args.input).as_ref(),
         &args.input,

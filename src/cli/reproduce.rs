@@ -7,7 +7,6 @@ use anyhow::Context;
 use crate::data::trial::RawTrial;
 use crate::eval::pipeline::{self, Protocol};
 use crate::provenance::ProfileStamp;
-use crate::train::checkpoint::TrainedModel;
 
 /// Arguments of `fivebar reproduce`.
 #[derive(clap::Args, Debug)]
@@ -59,16 +58,16 @@ pub fn read_trials(path: &Path) -> anyhow::Result<Vec<RawTrial>> {
     Ok(ds.trials)
 }
 
-/// Prints a warning when `model` was trained on data of another simulator
-/// profile than the data at `data_path` (`data`: their profile, if known).
+/// Prints a warning when a model trained on data of profile `model` meets
+/// the data at `data_path` of another profile (`data`: theirs, if known).
 pub fn warn_on_profile_mismatch(
-    model: &TrainedModel,
+    model: Option<&ProfileStamp>,
     model_path: &Path,
     data: Option<&ProfileStamp>,
     data_path: &Path,
 ) {
     if let Some(w) = crate::provenance::mismatch_warning(
-        model.profile.as_ref(),
+        model,
         data,
         &model_path.display().to_string(),
         &data_path.display().to_string(),
