@@ -112,7 +112,9 @@ pub enum PipelineError {
     #[error("training {row}")]
     Train {
         row: String,
-        source: trainer::TrainError,
+        // Boxed: a training error is large and rare, and every pipeline
+        // result carries the size of the largest variant.
+        source: Box<trainer::TrainError>,
     },
     #[error("evaluating")]
     Checkpoint(#[from] crate::train::checkpoint::CheckpointError),
@@ -369,7 +371,7 @@ pub fn train_or_reuse<S: TrialSource + ?Sized>(
     };
     let run = trainer::train(train, cfg, &opts).map_err(|source| PipelineError::Train {
         row: label.to_string(),
-        source,
+        source: Box::new(source),
     })?;
     let epochs_timed = cfg.epochs - resume_from.unwrap_or(0);
     let mut seconds_per_epoch = read_train_time(dir);
@@ -732,7 +734,7 @@ pub fn estimate_seconds(p: &Protocol) -> Result<f64, PipelineError> {
         let cfg = r.config(&p.train, 0);
         let step = trainer::time_per_step(&cfg, 3).map_err(|source| PipelineError::Train {
             row: format!("{} (timing a few steps)", r.label()),
-            source,
+            source: Box::new(source),
         })?;
         let steps = (p.train_positions.len() * p.trials_per_position) / cfg.batch_size.max(1)
             * cfg.epochs
