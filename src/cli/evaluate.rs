@@ -21,7 +21,7 @@ pub struct EvaluateArgs {
     /// Trained model (model.safetensors from `fivebar train`) or a run's checkpoint.safetensors.
     #[arg(long)]
     pub model: PathBuf,
-    /// Test draws: data-set files (.safetensors) or folders of test.safetensors + test_<k>.safetensors.
+    /// Test draws: data-set files (.safetensors) or folders of `test.safetensors` + `test_<k>.safetensors`.
     #[arg(long, required = true, num_args = 1..)]
     pub data: Vec<PathBuf>,
     /// Output folder.

@@ -22,7 +22,7 @@ pub struct SimulateArgs {
     /// Simulator profile (TOML); default: the built-in paper profile.
     #[arg(long)]
     pub profile: Option<PathBuf>,
-    /// Output directory for train.safetensors, test.safetensors and test_<k>.safetensors.
+    /// Output directory for `train.safetensors`, `test.safetensors` and `test_<k>.safetensors`.
     #[arg(long)]
     pub out: PathBuf,
     /// Data seed (the seed rule above).
