@@ -21,7 +21,15 @@
 //! the square root of the MSE's), and it needs no jackknife of the seed means.
 //! B = 10,000: the Monte-Carlo error of a 2.5 % quantile is about
 //! sqrt(0.025 * 0.975 / B) / phi(1.96) = 0.027 bootstrap standard deviations,
-//! so an end point is stable to about 3 % of the interval's half width.
+//! 1.4 % of the interval's half width, about the 0.01 mm the report prints.
+//! Measured on `fixtures/reference-full/model_12.safetensors` scored on five
+//! test draws of its profile (revision 1, `friction-dominated.toml`; 630
+//! sequences), with a numpy replica of this resampling: the end points vary
+//! by 0.012 mm between generator seeds at a half width of 0.86 mm (B = 2,000:
+//! 0.024-0.032 mm). On the same model the interval matches the draw-to-draw
+//! noise it stands for: the five single-draw pooled RMSE spread with an sd of
+//! 1.25 / 1.39 mm (X / Y) against a bootstrap sd of 0.92 / 1.51 mm per draw,
+//! and every draw's interval holds the five-draw value.
 //!
 //! The generator is seeded ([`Bootstrap::seed`]), so every interval is the same
 //! on every run, and the resamples depend only on N: statistics over the same

@@ -476,7 +476,13 @@ pub const FULL_SEEDS_12: usize = 3;
 /// and one for the others: the paper's model with 12, 4 and 2 inputs (the
 /// 12-input model first: it is the main one). Every protocol takes its rows
 /// from here; a new configuration (e.g. the kinematic head for 4 and 12
-/// inputs) is one `RowSpec::variant(...)` line each.
+/// inputs) is one `RowSpec::variant(...)` line each, with its change to the
+/// config as a closure, e.g.
+///
+/// ```text
+/// RowSpec::variant("kinematic-12", "kinematic head", FeatureSet::Twelve, seeds_12,
+///                  &[ReportTable::Table2], |c| c.model.head = Head::Kinematic),
+/// ```
 pub fn table2_rows(seeds_12: usize) -> Vec<RowSpec> {
     vec![
         RowSpec::paper_model(FeatureSet::Twelve, seeds_12),
