@@ -597,7 +597,7 @@ fn cases(f: &Files) -> Vec<Case> {
             ),
             &test,
         ),
-        &["paper.safetensors", "not part of a PaperNet state_dict"],
+        &["paper.safetensors", "not part of the model's state_dict"],
     );
     let mut tm = TrainedModel::load(Path::new(&f.p("run/model.safetensors"))).unwrap();
     tm.preprocess.features = FeatureSet::Four;

@@ -81,12 +81,11 @@ fn preprocess() -> Preprocess {
 fn trained() -> TrainedModel {
     let cfg = ModelConfig {
         c_in: 2,
-        conv_layers: 2,
-        filters: 3,
-        kernel: 3,
-        hidden: 4,
-        fc: 5,
+        conv: fivebar::nn::ConvBlock::repeat(2, 3, 3),
+        recurrent: Some(fivebar::nn::Recurrent::bilstm(4)),
+        fc: vec![5],
         out: 2,
+        ..ModelConfig::default()
     };
     let seqs = Sequences::from_trials(&[trial(0, 12), trial(1, 12)], &preprocess()).unwrap();
     let normaliser: Normaliser = seqs.fit_normaliser().unwrap();

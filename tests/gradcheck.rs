@@ -3,7 +3,7 @@
 //! Run with `--release`: the model property does thousands of forward passes.
 
 use fivebar::nn::gradcheck::{self, CheckResult, Tolerance};
-use fivebar::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
+use fivebar::nn::{mse_backward, mse_forward, ConvBlock, Mode, Model, ModelConfig, Recurrent};
 use proptest::prelude::*;
 
 /// Asserts every row passed and that kink skips stayed rare (so a check cannot
@@ -78,7 +78,14 @@ proptest! {
         out in 1usize..=3,
         eval in 0u8..3,
     ) {
-        let cfg = ModelConfig { c_in, conv_layers, filters, kernel: k, hidden, fc, out };
+        let cfg = ModelConfig {
+            c_in,
+            conv: ConvBlock::repeat(conv_layers, filters, k),
+            recurrent: Some(Recurrent::bilstm(hidden)),
+            fc: vec![fc],
+            out,
+            ..ModelConfig::default()
+        };
         let mode = if eval == 0 { Mode::Eval } else { Mode::Train };
         let rows = gradcheck::check_model(seed, cfg, b, t, mode, 12, Tolerance::default()).unwrap();
         assert_all(&rows);
@@ -141,9 +148,9 @@ fn train_step_bits(threads: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
     pool.install(|| {
         let cfg = ModelConfig {
             c_in: 5,
-            filters: 7,
-            hidden: 6,
-            fc: 5,
+            conv: ConvBlock::repeat(2, 7, 5),
+            recurrent: Some(Recurrent::bilstm(6)),
+            fc: vec![5],
             ..ModelConfig::default()
         };
         let mut m = Model::<f32>::new(cfg, 11);

@@ -1,10 +1,12 @@
 //! PyTorch parity: the engine against tensors PyTorch computed for the reference
-//! module `PaperNet` (`fixtures/pytorch/model.py`, made by
+//! module `Net` (`fixtures/pytorch/model.py`, made by
 //! `fixtures/pytorch/make_fixtures.py`; see `fixtures/pytorch/README.md`).
 //!
-//! For each fixture (the paper's sizes at B=6, T=256 and two odd shapes) the
-//! PyTorch `state_dict` is loaded through [`fivebar::nn::weights::load_model`],
-//! then, in training mode (batch statistics) and inference mode (running
+//! For each fixture (every model kind: the paper's CNN-BiLSTM, `nn.LSTM(num_layers
+//! = 2)`, the MLP over a window, no conv blocks, no recurrence; the paper's sizes
+//! at B=6, T=256 and odd shapes) the PyTorch `state_dict` is loaded through
+//! [`fivebar::nn::weights::load_model`] (with its description, as a model file
+//! has it, and without, as PyTorch saves it), then, in training mode (batch statistics) and inference mode (running
 //! statistics): output, MSE loss, every parameter gradient, the input gradient and
 //! the running statistics after the forward; and 5 Adam steps (lr 1e-3) with
 //! per-tensor L2 clipping at 1: the loss after each step, every tensor's gradient
@@ -20,8 +22,8 @@
 
 use fivebar::nn::layout::{Store, TensorInfo};
 use fivebar::nn::loss::{mse_backward, mse_forward};
-use fivebar::nn::model::{Mode, Model};
-use fivebar::nn::weights::load_model;
+use fivebar::nn::model::{Mode, Model, ModelConfig};
+use fivebar::nn::weights::{load_model, CONFIG_KEY};
 use fivebar::train::adam::Adam;
 use fivebar::train::clip::{clip, ClipMethod};
 use safetensors::tensor::TensorView;
@@ -165,8 +167,24 @@ impl Fixture {
         self.names().into_iter().filter(|n| !result(n)).collect()
     }
 
-    /// Writes the tensors `names` (as stored) to a safetensors file at `path`.
-    fn write_subset(&self, names: &[String], path: &Path) {
+    /// The description PyTorch's module was built from.
+    fn description(&self) -> ModelConfig {
+        let text = self
+            .meta
+            .get(CONFIG_KEY)
+            .unwrap_or_else(|| panic!("{}: metadata {CONFIG_KEY} is missing", self.case));
+        serde_json::from_str(text)
+            .unwrap_or_else(|e| panic!("{}: metadata {CONFIG_KEY}: {e}", self.case))
+    }
+
+    /// Writes the tensors `names` (as stored) to a safetensors file at `path`,
+    /// with the metadata `meta`.
+    fn write_subset_with(
+        &self,
+        names: &[String],
+        meta: Option<HashMap<String, String>>,
+        path: &Path,
+    ) {
         let st = self.st();
         let views: Vec<(String, TensorView<'_>)> = names
             .iter()
@@ -179,17 +197,59 @@ impl Fixture {
             })
             .collect();
         let bytes =
-            safetensors::serialize(views, &None).unwrap_or_else(|e| panic!("serialising: {e:?}"));
+            safetensors::serialize(views, &meta).unwrap_or_else(|e| panic!("serialising: {e:?}"));
         std::fs::write(path, bytes).unwrap_or_else(|e| panic!("writing {}: {e}", path.display()));
     }
 
-    /// The PyTorch state_dict loaded through the engine's weight loader.
+    /// Writes the tensors `names` without metadata.
+    fn write_subset(&self, names: &[String], path: &Path) {
+        self.write_subset_with(names, None, path);
+    }
+
+    /// The state_dict with its description, as `model.save` in `model.py`
+    /// (and a fivebar model file) has it.
+    fn write_weights(&self, path: &Path) {
+        let meta = [(CONFIG_KEY.to_string(), self.meta[CONFIG_KEY].clone())];
+        self.write_subset_with(&self.state_dict_names(), Some(meta.into()), path);
+    }
+
+    /// The PyTorch state_dict loaded through the engine's weight loader, with
+    /// its description; loaded without it too (a plain PyTorch `state_dict`),
+    /// every kind but the windowed MLP gives the same model.
     fn model(&self, dir: &Path) -> Model<f32> {
         let path = dir.join(format!("{}.weights.safetensors", self.case));
-        self.write_subset(&self.state_dict_names(), &path);
+        self.write_weights(&path);
         let (model, _meta) =
             load_model(&path).unwrap_or_else(|e| panic!("{}: load_model: {e}", self.case));
+        assert_eq!(
+            model.cfg,
+            self.description(),
+            "{}: the loaded description",
+            self.case
+        );
+        let bare = dir.join(format!("{}.bare.safetensors", self.case));
+        self.write_subset(&self.state_dict_names(), &bare);
+        let (inferred, _) =
+            load_model(&bare).unwrap_or_else(|e| panic!("{}: load_model (bare): {e}", self.case));
+        if model.cfg.window == 1 {
+            assert_eq!(
+                inferred.cfg, model.cfg,
+                "{}: description from the shapes",
+                self.case
+            );
+            assert_eq!(inferred.params, model.params, "{}", self.case);
+        } else {
+            assert_eq!(inferred.cfg.c_in, model.cfg.c_in * model.cfg.window);
+        }
         model
+    }
+
+    /// `bn1.num_batches_tracked` of the starting state_dict, if the model has BatchNorm.
+    fn tracked(&self, prefix: &str) -> Option<u64> {
+        let name = format!("{prefix}bn1.num_batches_tracked");
+        self.names()
+            .contains(&name)
+            .then(|| self.scalar(&name) as u64)
     }
 }
 
@@ -384,12 +444,13 @@ fn check_mode(case: &str, mode: Mode, prefix: &str) {
         seen, expected,
         "{case}: the engine has {seen} trainable tensors, PyTorch {expected}"
     );
-    let start = fx.scalar("bn1.num_batches_tracked") as u64;
-    let after = start + u64::from(mode == Mode::Train);
-    assert_eq!(
-        model.num_batches_tracked, after,
-        "{case}: num_batches_tracked after one {prefix} forward"
-    );
+    if let Some(start) = fx.tracked("") {
+        let after = start + u64::from(mode == Mode::Train);
+        assert_eq!(
+            model.num_batches_tracked, after,
+            "{case}: num_batches_tracked after one {prefix} forward"
+        );
+    }
     rep.finish(&format!("{case} {prefix}"));
 }
 
@@ -454,11 +515,12 @@ fn check_adam(case: &str) {
         let abs = (ADAM_FINAL_SLACK * fx.f32_vs_f64(&name)).max(floor(scale(&reference)));
         rep.check(&name, model.values(&info), &reference, REL, abs);
     }
-    let tracked = fx.scalar("adam.final.bn1.num_batches_tracked") as u64;
-    assert_eq!(
-        model.num_batches_tracked, tracked,
-        "{case}: num_batches_tracked after the Adam run"
-    );
+    if let Some(tracked) = fx.tracked("adam.final.") {
+        assert_eq!(
+            model.num_batches_tracked, tracked,
+            "{case}: num_batches_tracked after the Adam run"
+        );
+    }
     rep.finish(&format!("{case} adam"));
 }
 
@@ -481,39 +543,46 @@ macro_rules! parity_cases {
     )*};
 }
 
-parity_cases!(paper, odd_small, odd_wide_kernel);
+parity_cases!(
+    paper,
+    odd_small,
+    odd_wide_kernel,
+    lstm2_paper,
+    lstm2_odd,
+    mlp_paper,
+    mlp_odd,
+    bilstm_odd,
+    cnn_odd
+);
+
+/// Every fixture case this build checks (the GRU and RNN fixtures wait for
+/// their layers).
+const CASES: [&str; 9] = [
+    "paper",
+    "odd_small",
+    "odd_wide_kernel",
+    "lstm2_paper",
+    "lstm2_odd",
+    "mlp_paper",
+    "mlp_odd",
+    "bilstm_odd",
+    "cnn_odd",
+];
 
 /// The fixtures are what the README says: every trainable parameter has a
 /// gradient in both modes, and the files stay small.
 #[test]
 fn fixtures_are_complete_and_small() {
     let mut total = 0;
-    for case in ["paper", "odd_small", "odd_wide_kernel"] {
+    for case in CASES {
         let len = std::fs::metadata(fixture_path(case))
             .expect("fixture exists")
             .len();
-        assert!(len < 3_000_000, "{case}: {len} bytes");
+        assert!(len < 3_500_000, "{case}: {len} bytes");
         total += len;
         let fx = Fixture::open(case);
         let dir = tempfile::tempdir().expect("temporary directory");
         let model = fx.model(dir.path());
-        let cfg: HashMap<String, usize> =
-            serde_json::from_str(&fx.meta["config"]).expect("config metadata");
-        let c = &model.cfg;
-        let ours = [
-            ("c_in", c.c_in),
-            ("filters", c.filters),
-            ("kernel", c.kernel),
-            ("hidden", c.hidden),
-            ("fc", c.fc),
-            ("out", c.out),
-        ];
-        for (k, v) in ours {
-            assert_eq!(
-                cfg[k], v,
-                "{case}: {k} read from the shapes vs the PaperNet(...) arguments"
-            );
-        }
         for info in model.tensors() {
             assert_eq!(fx.shape(&info.name), info.shape, "{case}: {}", info.name);
             for prefix in ["train.grad.", "eval.grad.", "adam.final."] {
@@ -529,7 +598,7 @@ fn fixtures_are_complete_and_small() {
         }
         assert_eq!(fx.shape("adam.losses"), vec![ADAM_STEPS]);
     }
-    assert!(total < 10_000_000, "fixtures total {total} bytes");
+    assert!(total < 12_000_000, "fixtures total {total} bytes");
 }
 
 /// The comparison can fail: PyTorch's own input gradient is accepted, but not
@@ -560,15 +629,21 @@ fn comparison_rejects_wrong_gradients() {
     );
 }
 
-/// `fivebar parity` on the odd fixture in both modes: what it writes matches
-/// PyTorch's tensors.
+/// `fivebar parity` on an odd fixture of every model kind in both modes: what
+/// it writes matches PyTorch's tensors.
 #[test]
 fn parity_command_matches_pytorch() {
-    let fx = Fixture::open("odd_small");
+    for case in ["odd_small", "lstm2_odd", "mlp_odd", "bilstm_odd", "cnn_odd"] {
+        parity_command_case(case);
+    }
+}
+
+fn parity_command_case(case: &str) {
+    let fx = Fixture::open(case);
     let dir = tempfile::tempdir().expect("temporary directory");
     let weights = dir.path().join("w.safetensors");
     let input = dir.path().join("x.safetensors");
-    fx.write_subset(&fx.state_dict_names(), &weights);
+    fx.write_weights(&weights);
     fx.write_subset(&["x".to_string(), "y".to_string()], &input);
     for (flag, prefix) in [(Some("--train"), "train"), (None, "eval")] {
         let out = dir.path().join(format!("r.{prefix}.safetensors"));
@@ -617,7 +692,7 @@ fn parity_command_matches_pytorch() {
             res.shape("loss").iter().product::<usize>() == 1,
             "loss is a scalar"
         );
-        rep.finish(&format!("fivebar parity {prefix}"));
+        rep.finish(&format!("fivebar parity {case} {prefix}"));
     }
 }
 

@@ -28,11 +28,10 @@ fn tiny_protocol() -> Protocol {
     };
     t.data.seq_len = 64;
     t.model = Arch {
-        conv_layers: 1,
-        filters: 6,
-        kernel: 3,
+        conv: fivebar::nn::ConvBlock::repeat(1, 6, 3),
         hidden: 8,
-        fc: 8,
+        fc: vec![8],
+        ..Arch::default()
     };
     t.optim.learning_rate = 1e-2;
     p.train = t;

@@ -40,13 +40,10 @@ pub fn run(args: GradcheckArgs) -> anyhow::Result<()> {
     };
     let (s, mc) = (args.seed, args.max_coords);
     let small = ModelConfig {
-        c_in: 12,
-        conv_layers: 2,
-        filters: 8,
-        kernel: 5,
-        hidden: 7,
-        fc: 9,
-        out: 2,
+        conv: crate::nn::ConvBlock::repeat(2, 8, 5),
+        recurrent: Some(crate::nn::Recurrent::bilstm(7)),
+        fc: vec![9],
+        ..ModelConfig::default()
     };
     let rows = vec![
         CheckResult::summary(

@@ -49,7 +49,7 @@ pub enum Command {
     Kinematics(kinematics::KinematicsArgs),
     /// The paper's Figure 4: force-manipulability ellipses and maps of w.
     Manipulability(kinematics::ManipulabilityArgs),
-    /// One forward and backward pass of a PaperNet weight file on a batch, written
+    /// One forward and backward pass of a weight file (any model kind) on a batch, written
     /// for comparison with PyTorch.
     Parity(parity::ParityArgs),
     /// Finite-difference checks of every layer's backward and of the whole model.

@@ -1,6 +1,7 @@
-//! `fivebar parity`: one forward and backward pass of any PaperNet weight file on
-//! a user's batch, written as safetensors so it can be compared tensor by tensor
-//! with what PyTorch computes for the same module (`fixtures/pytorch/model.py`).
+//! `fivebar parity`: one forward and backward pass of any weight file (a `Net`
+//! state_dict of any model kind, or a fivebar model file) on a user's batch,
+//! written as safetensors so it can be compared tensor by tensor with what
+//! PyTorch computes for the same module (`fixtures/pytorch/model.py`).
 
 use crate::nn::layout::Store;
 use crate::nn::loss::{mse_backward, mse_forward};
@@ -16,12 +17,16 @@ use std::path::{Path, PathBuf};
 #[derive(clap::Args, Debug)]
 #[command(
     after_help = "Example:\n  fivebar parity --weights paper.safetensors --input batch.safetensors --out ours.safetensors --train\n\n\
+Any model kind (CNN-BiLSTM, stacked or one-way LSTM, no conv blocks, no recurrence, the MLP)\n\
+loads; an MLP over a window needs its description as metadata `model_config`\n\
+(`save(net, path)` in fixtures/pytorch/model.py writes it).\n\n\
 The output holds `out` (B, T, out), `loss` (scalar, mean squared error), `grad.x` (B, T, c_in)\n\
 and `grad.<name>` for every trainable tensor of the state_dict, all F32. In PyTorch:\n  \
 model.train() (or model.eval()); out = model(x.requires_grad_()); loss = nn.MSELoss()(out, y);\n  loss.backward()"
 )]
 pub struct ParityArgs {
-    /// PaperNet state_dict (safetensors, any sizes: they are read from the shapes).
+    /// Weights: a `Net` state_dict (safetensors) of any kind and sizes, described by
+    /// its `model_config` metadata or, without it, read from the shapes.
     #[arg(long)]
     pub weights: PathBuf,
     /// safetensors file with `x` (B, T, c_in) and `y` (B, T, out), F32 or F64.
@@ -73,7 +78,7 @@ fn tensor_f32(
 
 /// Runs the command.
 pub fn run(args: ParityArgs) -> anyhow::Result<()> {
-    let (mut model, _meta) = load_model(&args.weights).context("loading the weights")?;
+    let (mut model, meta) = load_model(&args.weights).context("loading the weights")?;
     let bytes = crate::fsio::read(&args.input)?;
     let st = SafeTensors::deserialize(&bytes)
         .map_err(|e| anyhow::anyhow!("{}: not a safetensors file: {e:?}", args.input.display()))?;
@@ -81,8 +86,19 @@ pub fn run(args: ParityArgs) -> anyhow::Result<()> {
     let (ys, y) = tensor_f32(&st, &args.input, "y", 3)?;
     let cfg = model.cfg.clone();
     if xs[2] != cfg.c_in {
+        let hint = if !meta.contains_key(crate::nn::weights::CONFIG_KEY)
+            && cfg.conv.is_empty()
+            && cfg.recurrent.is_none()
+            && xs[2] > 0
+            && cfg.c_in.is_multiple_of(xs[2])
+        {
+            " (an MLP over a window? its window cannot be read from the shapes: store the \
+             description as metadata `model_config`, see fixtures/pytorch/README.md)"
+        } else {
+            ""
+        };
         bail!(
-            "{}: tensor `x` has {} channels (shape {xs:?}), the weights {} expect c_in = {}",
+            "{}: tensor `x` has {} channels (shape {xs:?}), the weights {} expect c_in = {}{hint}",
             args.input.display(),
             xs[2],
             args.weights.display(),
@@ -102,7 +118,7 @@ pub fn run(args: ParityArgs) -> anyhow::Result<()> {
             args.input.display()
         );
     }
-    if args.train && xs[0] * xs[1] < 2 {
+    if args.train && !cfg.conv.is_empty() && xs[0] * xs[1] < 2 {
         bail!(
             "{}: training-mode BatchNorm needs B*T >= 2 values per channel, `x` has shape {xs:?}",
             args.input.display()

@@ -1,20 +1,21 @@
-//! FLOP counts of the paper's model, for benches to report GFLOP/s.
+//! FLOP counts of a described model, for benches to report GFLOP/s.
 //!
 //! Convention: one multiply-add = 2 FLOPs. Only the GEMMs are counted; they are
 //! the model's arithmetic. Per forward pass over a `(B, T)` batch:
 //! - each Conv1D block, as the im2col GEMM `(T, K C_in) x (K C_in, C_out)` per
 //!   batch element: `2 B T K C_in C_out` (zero padding rows included, as the
 //!   GEMM computes them);
-//! - the BiLSTM, per direction: input projection `(B T, C) x (C, 4H)` =
-//!   `2 B T C 4H`, recurrence `(B, H) x (H, 4H)` per step = `2 B T H 4H`;
-//! - fc1 `(B T, 2H) x (2H, fc)` and fc2 `(B T, fc) x (fc, out)`.
+//! - each recurrent layer, per direction: input projection `(B T, C) x (C, G H)`
+//!   = `2 B T C G H`, recurrence `(B, H) x (H, G H)` per step = `2 B T H G H`
+//!   (`G` = 4 gate blocks for the LSTM, 3 for the GRU, 1 for the RNN);
+//! - each FC layer `(B T, in) x (in, out)`.
 //!
 //! Backward counts 2x the forward GEMM FLOPs: one GEMM for the weight gradient
 //! and one for the input gradient per forward GEMM (the first conv's input
 //! gradient is computed too, see `Workspace::dx`).
 //!
 //! Excluded (point-wise, O(B T C) each, a few percent of the total): biases,
-//! BatchNorm, ReLU, the LSTM cell's gates (sigmoid/tanh), MSE, clipping and
+//! BatchNorm, ReLU, the window copy, the cells' gates (sigmoid/tanh), MSE, clipping and
 //! Adam (O(params) per step).
 
 use super::model::ModelConfig;
@@ -22,17 +23,28 @@ use super::model::ModelConfig;
 /// Multiply-adds of the forward pass, before the factor 2.
 fn forward_macs(cfg: &ModelConfig, b: usize, t: usize) -> u64 {
     let rows = (b * t) as u64;
-    let (k, f, h) = (cfg.kernel as u64, cfg.filters as u64, cfg.hidden as u64);
     let mut macs = 0u64;
-    let mut c = cfg.c_in as u64;
-    for _ in 0..cfg.conv_layers {
+    let mut c = (cfg.c_in * cfg.window) as u64;
+    for block in &cfg.conv {
+        let (k, f) = (block.kernel as u64, block.filters as u64);
         macs += rows * k * c * f;
         c = f;
     }
-    // Two directions, each input projection + recurrence.
-    macs += 2 * (rows * c * 4 * h + rows * h * 4 * h);
-    macs += rows * 2 * h * cfg.fc as u64;
-    macs += rows * cfg.fc as u64 * cfg.out as u64;
+    if let Some(r) = &cfg.recurrent {
+        // Per layer and direction: input projection + recurrence, G gate blocks.
+        let (h, g, d) = (
+            r.hidden as u64,
+            r.kind.gates() as u64,
+            r.directions() as u64,
+        );
+        for _ in 0..r.layers {
+            macs += d * (rows * c * g * h + rows * h * g * h);
+            c = d * h;
+        }
+    }
+    for (d_in, d_out) in cfg.fc_dims() {
+        macs += rows * d_in as u64 * d_out as u64;
+    }
     macs
 }
 
@@ -55,12 +67,11 @@ mod tests {
     fn tiny_config_by_hand() {
         let cfg = ModelConfig {
             c_in: 1,
-            conv_layers: 1,
-            filters: 2,
-            kernel: 3,
-            hidden: 1,
-            fc: 1,
+            conv: crate::nn::ConvBlock::repeat(1, 2, 3),
+            recurrent: Some(crate::nn::Recurrent::bilstm(1)),
+            fc: vec![1],
             out: 1,
+            ..ModelConfig::default()
         };
         // conv 3*1*2 = 6 MAC; LSTM 2 dirs x (2*4 + 1*4) = 24; fc1 2*1 = 2; fc2 1.
         // 33 MAC = 66 FLOPs per step, B=1 T=1.

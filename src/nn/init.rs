@@ -4,7 +4,7 @@
 //! - Conv1d / Linear weight: `kaiming_uniform_(a = sqrt(5))`, i.e. gain
 //!   `sqrt(2 / (1 + 5))` times `sqrt(3 / fan_in)` = `U(-1/sqrt(fan_in), 1/sqrt(fan_in))`
 //!   with `fan_in = C_in * K` (conv) or `in` (linear); the bias uses the same bound.
-//! - LSTM: every tensor `U(-1/sqrt(H), 1/sqrt(H))`.
+//! - LSTM, GRU, RNN: every tensor `U(-1/sqrt(H), 1/sqrt(H))`.
 //! - BatchNorm: weight 1, bias 0, running mean 0, running var 1.
 //!
 //! Tensors are drawn in `state_dict` order from one stream, each value as
@@ -20,15 +20,19 @@ use rand_chacha::ChaCha8Rng;
 /// (constants, set by [`Model::zeroed`]).
 pub fn bound(name: &str, cfg: &super::model::ModelConfig) -> Option<f64> {
     let module = name.split('.').next().unwrap_or("");
-    let fan_in = if module.starts_with("conv") {
-        let first = module == "conv1";
-        (if first { cfg.c_in } else { cfg.filters }) * cfg.kernel
-    } else if module == "fc1" {
-        2 * cfg.hidden
-    } else if module == "fc2" {
-        cfg.fc
-    } else if module == "lstm" {
-        cfg.hidden
+    let index = |prefix: &str| -> Option<usize> {
+        module
+            .strip_prefix(prefix)?
+            .parse::<usize>()
+            .ok()?
+            .checked_sub(1)
+    };
+    let fan_in = if let Some(i) = index("conv") {
+        cfg.conv_in(i) * cfg.conv.get(i)?.kernel
+    } else if let Some(i) = index("fc") {
+        cfg.fc_dims().get(i)?.0
+    } else if let Some(r) = cfg.recurrent.filter(|r| r.kind.module() == module) {
+        r.hidden
     } else {
         return None;
     };

@@ -1,5 +1,6 @@
-//! The hand-written CNN-BiLSTM engine: explicit forward and backward passes over
-//! flat buffers, no autograd.
+//! The hand-written engine (the paper's CNN-BiLSTM and the other networks a
+//! [`ModelConfig`] describes): explicit forward and backward passes over flat
+//! buffers, no autograd.
 //!
 //! Every layer is a small descriptor (sizes and offsets into the flat parameter
 //! buffer, no data) with `forward` (assigns its output, fills its cache) and
@@ -18,7 +19,10 @@ pub mod lstm;
 pub mod model;
 pub mod relu;
 pub mod weights;
+pub mod window;
 
 pub use layout::{Store, TensorInfo};
 pub use loss::{mse_backward, mse_forward};
-pub use model::{Mode, Model, ModelConfig, Workspace};
+pub use model::{
+    ConvBlock, HeadKind, Mode, Model, ModelConfig, Recurrent, RecurrentKind, Workspace,
+};

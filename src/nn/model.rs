@@ -1,6 +1,25 @@
-//! The paper's CNN-BiLSTM (`PaperNet` in `fixtures/pytorch/model.py`):
-//! `[Conv1D -> BatchNorm -> ReLU] x conv_layers -> BiLSTM -> FC -> ReLU -> FC`,
-//! channels-last `(B, T, C)` throughout, sequence output `(B, T, out)`.
+//! The model as a description: a [`ModelConfig`] says which layers a network
+//! has, and [`Model`] builds them over one flat parameter buffer. In order:
+//!
+//! ```text
+//! x (B, T, c_in)
+//!  -> [window W]                      centred window per step, (B, T, c_in*W)   (W > 1)
+//!  -> [Conv1D -> BatchNorm -> ReLU]*  one per conv block, (B, T, filters)
+//!  -> [recurrent layer]*              LSTM / GRU / RNN, layers stacked, (B, T, D*H)
+//!  -> [FC -> ReLU]* -> FC             one FC per width, then one to `out`
+//!  -> head                            direct (identity) or kinematic, (B, T, out)
+//! ```
+//!
+//! Every stage but the last FC is optional, so the paper's CNN-BiLSTM
+//! ([`ModelConfig::default`], `PaperNet` in `fixtures/pytorch/model.py`), a
+//! BiLSTM without conv blocks, a CNN without recurrence and the per-step MLP
+//! over a window are all descriptions of this one network. Channels-last
+//! `(B, T, C)` throughout, sequence output `(B, T, out)`.
+//!
+//! Tensor names are PyTorch's `state_dict` of the same module
+//! (`fixtures/pytorch/model.py`, `Net`): `conv{i}` / `bn{i}` for block `i`
+//! (from 1), `lstm.` / `gru.` / `rnn.` + `weight_ih_l{k}[_reverse]` for layer `k`
+//! (from 0), `fc{i}` for the FC layers (from 1, the last maps to the outputs).
 //!
 //! Buffers: `params`, `grads` (and the optimiser's moments) share one flat
 //! layout, PyTorch's `state_dict` order and tensor layouts ([`Model::tensors`]);
@@ -8,12 +27,17 @@
 //! scratch live in a [`Workspace`] allocated once per `(B, T)`, so
 //! forward + backward allocate nothing.
 //!
+//! The head receives the last FC's per-step output and a per-sequence *side
+//! input* `(B, T, side_channels)` that is not a network feature (the kinematic
+//! head takes the trial's relative encoder angles; the direct head none), see
+//! [`Model::forward_with_side`].
+//!
 //! Parallelism: Conv1D and Linear run per batch element through
 //! [`crate::par::join`]; each element adds its parameter gradients into its own
 //! slot of `Workspace::part`, and the slots are summed into `grads` in batch
 //! order afterwards, so 1 and 2 threads give the same bits. BatchNorm couples the
-//! batch and is sequential (it is cheap); the LSTM runs its two directions side by
-//! side (see [`crate::nn::lstm`]).
+//! batch and is sequential (it is cheap); a recurrent layer runs its two
+//! directions side by side (see [`crate::nn::lstm`]).
 
 use super::batchnorm::BatchNorm1d;
 use super::conv1d::Conv1d;
@@ -21,76 +45,416 @@ use super::layout::{LayoutBuilder, Store, TensorInfo};
 use super::linear::Linear;
 use super::lstm::{Lstm, LstmCache};
 use super::relu;
+use super::window::Window;
 use crate::Real;
 use core::ops::Range;
 use serde::{Deserialize, Serialize};
 
-/// Sizes of the model. `Default` is the paper's: 69,466 parameters.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+/// One `Conv1D -> BatchNorm -> ReLU` block.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConvBlock {
+    /// Conv1D output channels.
+    pub filters: usize,
+    /// Kernel width K (odd, "same" padding K/2).
+    pub kernel: usize,
+}
+
+impl ConvBlock {
+    /// `n` identical blocks.
+    pub fn repeat(n: usize, filters: usize, kernel: usize) -> Vec<ConvBlock> {
+        vec![ConvBlock { filters, kernel }; n]
+    }
+}
+
+/// Which recurrent layer, with PyTorch's semantics (`nn.LSTM`, `nn.GRU`,
+/// `nn.RNN(nonlinearity="tanh")`, `batch_first=True`, zero initial state).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RecurrentKind {
+    /// Gates i, f, g, o.
+    Lstm,
+    /// Gates r, z, n.
+    Gru,
+    /// Elman RNN, tanh.
+    Rnn,
+}
+
+impl RecurrentKind {
+    /// Every kind, in the order the docs list them.
+    pub const ALL: [RecurrentKind; 3] =
+        [RecurrentKind::Lstm, RecurrentKind::Gru, RecurrentKind::Rnn];
+
+    /// The PyTorch module name, which prefixes the tensor names (`lstm.`).
+    pub fn module(self) -> &'static str {
+        match self {
+            RecurrentKind::Lstm => "lstm",
+            RecurrentKind::Gru => "gru",
+            RecurrentKind::Rnn => "rnn",
+        }
+    }
+
+    /// Gate blocks per direction: the first dimension of `weight_ih` is
+    /// `gates * H` (4 for the LSTM, 3 for the GRU, 1 for the RNN).
+    pub fn gates(self) -> usize {
+        match self {
+            RecurrentKind::Lstm => 4,
+            RecurrentKind::Gru => 3,
+            RecurrentKind::Rnn => 1,
+        }
+    }
+
+    /// Whether this build has the layer (see [`RecLayer`]).
+    pub fn available(self) -> bool {
+        matches!(self, RecurrentKind::Lstm)
+    }
+}
+
+impl core::fmt::Display for RecurrentKind {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.module())
+    }
+}
+
+/// A stack of recurrent layers (PyTorch `num_layers`): layer 0 reads the conv
+/// blocks' output, layer `k > 0` the `D*H` outputs of layer `k - 1` (both
+/// directions side by side, as PyTorch stacks them; no dropout between layers).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Recurrent {
+    /// The layer kind.
+    pub kind: RecurrentKind,
+    /// Two directions (output `2H` per step) instead of one.
+    pub bidirectional: bool,
+    /// Stacked layers (PyTorch `num_layers`).
+    pub layers: usize,
+    /// Hidden units H per direction.
+    pub hidden: usize,
+}
+
+impl Recurrent {
+    /// The paper's: one bidirectional LSTM layer of `hidden` units per direction.
+    pub fn bilstm(hidden: usize) -> Self {
+        Recurrent {
+            kind: RecurrentKind::Lstm,
+            bidirectional: true,
+            layers: 1,
+            hidden,
+        }
+    }
+
+    /// Directions D (1 or 2).
+    pub fn directions(&self) -> usize {
+        if self.bidirectional {
+            2
+        } else {
+            1
+        }
+    }
+
+    /// Output width per step, `D*H`.
+    pub fn out_dim(&self) -> usize {
+        self.directions() * self.hidden
+    }
+}
+
+/// What maps the last FC layer's per-step output to the model's output.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HeadKind {
+    /// The FC output is the prediction (the paper).
+    #[default]
+    Direct,
+    /// The FC output, pooled into a start estimate per sequence and carried
+    /// along by the trial's relative encoder angles through the kinematics
+    /// (`src/nn/kinematic.rs`). Not built into this version yet.
+    Kinematic,
+}
+
+impl HeadKind {
+    /// Channels per step of the side input the head reads (see
+    /// [`Model::forward_with_side`]): none for the direct head, the two
+    /// relative encoder angles `dq (B, T, 2)` in rad for the kinematic one.
+    pub fn side_channels(self) -> usize {
+        match self {
+            HeadKind::Direct => 0,
+            HeadKind::Kinematic => 2,
+        }
+    }
+
+    /// Whether this build has the head.
+    pub fn available(self) -> bool {
+        matches!(self, HeadKind::Direct)
+    }
+
+    /// The config name (`direct`, `kinematic`).
+    pub fn name(self) -> &'static str {
+        match self {
+            HeadKind::Direct => "direct",
+            HeadKind::Kinematic => "kinematic",
+        }
+    }
+}
+
+/// The description of a network (see the module docs). `Default` is the
+/// paper's CNN-BiLSTM: 69,466 parameters.
+///
+/// Serialised as JSON into every model file (`model_config` metadata). Files
+/// written before the description existed hold the paper-shaped form
+/// `{"c_in", "conv_layers", "filters", "kernel", "hidden", "fc", "out"}`, which
+/// still reads (as that CNN-BiLSTM).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 pub struct ModelConfig {
     /// Input channels (the paper's 12 features).
     pub c_in: usize,
-    /// Number of Conv1D -> BatchNorm -> ReLU blocks.
-    pub conv_layers: usize,
-    /// Conv1D output channels.
-    pub filters: usize,
-    /// Conv1D kernel width K (odd, "same" padding K/2).
-    pub kernel: usize,
-    /// LSTM hidden units per direction.
-    pub hidden: usize,
-    /// Width of the first fully connected layer.
-    pub fc: usize,
+    /// Centred input window per step (odd; 1 = no window layer).
+    pub window: usize,
+    /// Conv1D -> BatchNorm -> ReLU blocks, in order (may be empty).
+    pub conv: Vec<ConvBlock>,
+    /// The recurrent stack, or `None` for none (conv blocks straight to the FC).
+    pub recurrent: Option<Recurrent>,
+    /// Widths of the hidden FC layers (each followed by ReLU); one more FC maps
+    /// to `out`. The paper's is `[64]` **(ours)**.
+    pub fc: Vec<usize>,
     /// Outputs per time step (x, y).
     pub out: usize,
+    /// The head.
+    pub head: HeadKind,
 }
 
 impl Default for ModelConfig {
     fn default() -> Self {
         Self {
             c_in: 12,
-            conv_layers: 2,
-            filters: 36,
-            kernel: 5,
-            hidden: 64,
-            fc: 64,
+            window: 1,
+            conv: ConvBlock::repeat(2, 36, 5),
+            recurrent: Some(Recurrent::bilstm(64)),
+            fc: vec![64],
             out: 2,
+            head: HeadKind::Direct,
         }
     }
 }
 
-/// A configuration the model cannot be built from.
+/// The JSON form of a description.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ConfigRepr {
+    c_in: usize,
+    #[serde(default = "one")]
+    window: usize,
+    conv: Vec<ConvBlock>,
+    recurrent: Option<Recurrent>,
+    fc: Vec<usize>,
+    out: usize,
+    #[serde(default)]
+    head: HeadKind,
+}
+
+fn one() -> usize {
+    1
+}
+
+/// The form model files had before descriptions: always a CNN-BiLSTM.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LegacyConfig {
+    c_in: usize,
+    conv_layers: usize,
+    filters: usize,
+    kernel: usize,
+    hidden: usize,
+    fc: usize,
+    out: usize,
+}
+
+impl<'de> Deserialize<'de> for ModelConfig {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let v = serde_json::Value::deserialize(d)?;
+        if v.get("conv_layers").is_some() {
+            let l = LegacyConfig::deserialize(v).map_err(D::Error::custom)?;
+            return Ok(ModelConfig {
+                c_in: l.c_in,
+                window: 1,
+                conv: ConvBlock::repeat(l.conv_layers, l.filters, l.kernel),
+                recurrent: Some(Recurrent::bilstm(l.hidden)),
+                fc: vec![l.fc],
+                out: l.out,
+                head: HeadKind::Direct,
+            });
+        }
+        let r = ConfigRepr::deserialize(v).map_err(D::Error::custom)?;
+        Ok(ModelConfig {
+            c_in: r.c_in,
+            window: r.window,
+            conv: r.conv,
+            recurrent: r.recurrent,
+            fc: r.fc,
+            out: r.out,
+            head: r.head,
+        })
+    }
+}
+
+/// A description the model cannot be built from.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ConfigError {
     /// A size that must be positive is zero.
     #[error("model config: {field} must be at least 1 (got 0)")]
-    Zero { field: &'static str },
+    Zero { field: String },
     /// "same" padding needs an odd kernel.
-    #[error("model config: kernel must be odd for \"same\" padding (got {kernel})")]
-    EvenKernel { kernel: usize },
+    #[error("model config: kernel of conv block {block} must be odd for \"same\" padding (got {kernel})")]
+    EvenKernel { block: usize, kernel: usize },
+    /// A centred window needs an odd width.
+    #[error("model config: window must be odd, centred on its step (got {window})")]
+    EvenWindow { window: usize },
+    /// The description names a layer this build does not have.
+    #[error("model config: {what} is not built into this version of fivebar")]
+    Unavailable { what: String },
+    /// The sizes overflow the address space.
+    #[error("model config: the sizes describe more parameters than memory can address")]
+    TooLarge,
 }
 
 impl ModelConfig {
-    /// Checks that every size is usable.
+    /// Checks that every size is usable and every layer exists in this build.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        let zero = |field: String| Err(ConfigError::Zero { field });
         for (field, v) in [
             ("c_in", self.c_in),
-            ("conv_layers", self.conv_layers),
-            ("filters", self.filters),
-            ("kernel", self.kernel),
-            ("hidden", self.hidden),
-            ("fc", self.fc),
+            ("window", self.window),
             ("out", self.out),
         ] {
             if v == 0 {
-                return Err(ConfigError::Zero { field });
+                return zero(field.to_string());
             }
         }
-        if self.kernel.is_multiple_of(2) {
-            return Err(ConfigError::EvenKernel {
-                kernel: self.kernel,
+        if self.window.is_multiple_of(2) {
+            return Err(ConfigError::EvenWindow {
+                window: self.window,
             });
         }
+        for (i, c) in self.conv.iter().enumerate() {
+            if c.filters == 0 {
+                return zero(format!("conv[{i}].filters"));
+            }
+            if c.kernel == 0 {
+                return zero(format!("conv[{i}].kernel"));
+            }
+            if c.kernel.is_multiple_of(2) {
+                return Err(ConfigError::EvenKernel {
+                    block: i + 1,
+                    kernel: c.kernel,
+                });
+            }
+        }
+        if let Some(r) = &self.recurrent {
+            if r.layers == 0 {
+                return zero("recurrent.layers".into());
+            }
+            if r.hidden == 0 {
+                return zero("recurrent.hidden".into());
+            }
+            if !r.kind.available() {
+                return Err(ConfigError::Unavailable {
+                    what: format!("recurrent kind {}", r.kind),
+                });
+            }
+        }
+        if let Some(i) = self.fc.iter().position(|&w| w == 0) {
+            return zero(format!("fc[{i}]"));
+        }
+        if !self.head.available() {
+            return Err(ConfigError::Unavailable {
+                what: format!("head {}", self.head.name()),
+            });
+        }
+        if self.num_values().is_none() {
+            return Err(ConfigError::TooLarge);
+        }
         Ok(())
+    }
+
+    /// Input channels of conv block `i` (the window's output for the first).
+    pub fn conv_in(&self, i: usize) -> usize {
+        match i {
+            0 => self.c_in * self.window,
+            _ => self.conv[i - 1].filters,
+        }
+    }
+
+    /// Channels per step after the conv blocks (the recurrent stack's input).
+    pub fn trunk_width(&self) -> usize {
+        self.conv
+            .last()
+            .map_or(self.c_in * self.window, |c| c.filters)
+    }
+
+    /// Channels per step entering the FC layers.
+    pub fn features_width(&self) -> usize {
+        self.recurrent
+            .as_ref()
+            .map_or(self.trunk_width(), Recurrent::out_dim)
+    }
+
+    /// `(in, out)` of every FC layer, `fc1` first; the last maps to `out`.
+    pub fn fc_dims(&self) -> Vec<(usize, usize)> {
+        let mut d_in = self.features_width();
+        let mut dims = Vec::with_capacity(self.fc.len() + 1);
+        for &w in self.fc.iter().chain(core::iter::once(&self.out)) {
+            dims.push((d_in, w));
+            d_in = w;
+        }
+        dims
+    }
+
+    /// Channels per step of the head's side input (0 unless the head needs one).
+    pub fn side_channels(&self) -> usize {
+        self.head.side_channels()
+    }
+
+    /// Trainable parameters plus running statistics the description implies,
+    /// or `None` on overflow. Closed form in the number of stacked layers, so a
+    /// crafted description cannot make this loop long.
+    pub fn num_values(&self) -> Option<usize> {
+        let mut n = 0usize;
+        for (i, c) in self.conv.iter().enumerate() {
+            let cin = self.c_in.checked_mul(self.window)?;
+            let cin = if i == 0 {
+                cin
+            } else {
+                self.conv[i - 1].filters
+            };
+            // Conv weight (F, C, K) and bias, BatchNorm weight, bias, mean, var.
+            let block = c
+                .filters
+                .checked_mul(cin)?
+                .checked_mul(c.kernel)?
+                .checked_add(c.filters.checked_mul(5)?)?;
+            n = n.checked_add(block)?;
+        }
+        let mut width = match self.conv.last() {
+            Some(c) => c.filters,
+            None => self.c_in.checked_mul(self.window)?,
+        };
+        if let Some(r) = &self.recurrent {
+            // Per direction: W_ih (G H, C), W_hh (G H, H), two biases (G H).
+            let (h, d) = (r.hidden, r.directions());
+            let gh = h.checked_mul(r.kind.gates())?;
+            let dir = |c_in: usize| gh.checked_mul(c_in.checked_add(h)?.checked_add(2)?);
+            let first = dir(width)?.checked_mul(d)?;
+            let later = dir(h.checked_mul(d)?)?.checked_mul(d)?;
+            n = n
+                .checked_add(first)?
+                .checked_add(later.checked_mul(r.layers.checked_sub(1)?)?)?;
+            width = h.checked_mul(d)?;
+        }
+        for &w in self.fc.iter().chain(core::iter::once(&self.out)) {
+            n = n.checked_add(w.checked_mul(width.checked_add(1)?)?)?;
+            width = w;
+        }
+        Some(n)
     }
 }
 
@@ -103,10 +467,153 @@ pub enum Mode {
     Eval,
 }
 
-/// The model: sizes, layer descriptors and the three flat buffers.
+/// One recurrent layer of the stack, whatever its kind. A kind plugs in with a
+/// variant here and in [`RecCache`] and one arm in each method below; the
+/// layer's own type has the shape of [`Lstm`]'s API (`new(c_in, hidden,
+/// bidirectional, offset)`, `tensors()` named `..._l0[_reverse]`, `forward`,
+/// `backward` with a cache allocated once per `(B, T)`).
+#[derive(Clone, Debug)]
+enum RecLayer {
+    Lstm(Lstm),
+}
+
+/// Forward cache and backward scratch of a [`RecLayer`].
+#[derive(Clone, Debug)]
+enum RecCache<T> {
+    Lstm(LstmCache<T>),
+}
+
+impl RecLayer {
+    fn new(
+        kind: RecurrentKind,
+        c_in: usize,
+        hidden: usize,
+        bidirectional: bool,
+        offset: usize,
+    ) -> Self {
+        match kind {
+            RecurrentKind::Lstm => RecLayer::Lstm(Lstm::new(c_in, hidden, bidirectional, offset)),
+            // `ModelConfig::validate` refuses kinds this build lacks.
+            RecurrentKind::Gru | RecurrentKind::Rnn => {
+                unreachable!("recurrent kind {kind} is validated as unavailable")
+            }
+        }
+    }
+
+    /// `(name suffix as for layer 0, shape, range)` of every tensor.
+    fn tensors(&self) -> Vec<(String, Vec<usize>, Range<usize>)> {
+        match self {
+            RecLayer::Lstm(l) => l.tensors(),
+        }
+    }
+
+    fn out_dim(&self) -> usize {
+        match self {
+            RecLayer::Lstm(l) => l.out_dim(),
+        }
+    }
+
+    fn cache<T: Real>(&self, b: usize, t: usize) -> RecCache<T> {
+        match self {
+            RecLayer::Lstm(l) => RecCache::Lstm(LstmCache::new(l, b, t)),
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn forward<T: Real>(
+        &self,
+        p: &[T],
+        x: &[T],
+        y: &mut [T],
+        cache: &mut RecCache<T>,
+        b: usize,
+        t: usize,
+    ) {
+        match (self, cache) {
+            (RecLayer::Lstm(l), RecCache::Lstm(c)) => l.forward(p, x, y, c, b, t),
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn backward<T: Real>(
+        &self,
+        p: &[T],
+        x: &[T],
+        dy: &[T],
+        cache: &mut RecCache<T>,
+        g: &mut [T],
+        dx: Option<&mut [T]>,
+        b: usize,
+        t: usize,
+    ) {
+        match (self, cache) {
+            (RecLayer::Lstm(l), RecCache::Lstm(c)) => l.backward(p, x, dy, c, g, dx, b, t),
+        }
+    }
+}
+
+/// The output head (see [`HeadKind`]). A head plugs in with a variant here
+/// and in [`HeadCache`]: `forward` maps the last FC's output `y (B, T, out)`
+/// and the side input `(B, T, side_channels)` to the prediction `(B, T, out)`
+/// (assigning it), `backward` adds the gradient at `y` given the gradient at
+/// the prediction. It may keep what backward needs in its cache.
+#[derive(Clone, Debug)]
+enum Head {
+    Direct,
+}
+
+/// What a head keeps between forward and backward, for one `(B, T)`.
+#[derive(Clone, Debug)]
+enum HeadCache<T> {
+    /// The direct head keeps nothing.
+    Direct(core::marker::PhantomData<T>),
+}
+
+impl Head {
+    fn cache<T: Real>(&self, _b: usize, _t: usize) -> HeadCache<T> {
+        match self {
+            Head::Direct => HeadCache::Direct(core::marker::PhantomData),
+        }
+    }
+
+    /// Assigns `out (B, T, out)` from `y (B, T, out)` and `side (B, T, side_channels)`.
+    fn forward<T: Real>(
+        &self,
+        y: &[T],
+        _side: &[T],
+        out: &mut [T],
+        cache: &mut HeadCache<T>,
+        _b: usize,
+        _t: usize,
+    ) {
+        match (self, cache) {
+            (Head::Direct, HeadCache::Direct(_)) => out.copy_from_slice(y),
+        }
+    }
+
+    /// Adds `dL/dy` into `dy (B, T, out)` given `dout = dL/dout (B, T, out)`.
+    fn backward<T: Real>(
+        &self,
+        dout: &[T],
+        cache: &mut HeadCache<T>,
+        dy: &mut [T],
+        _b: usize,
+        _t: usize,
+    ) {
+        match (self, cache) {
+            (Head::Direct, HeadCache::Direct(_)) => {
+                for (d, &g) in dy.iter_mut().zip(dout) {
+                    *d += g;
+                }
+            }
+        }
+    }
+}
+
+/// The model: its description, layer descriptors and the three flat buffers.
 #[derive(Clone, Debug)]
 pub struct Model<T: Real> {
-    /// The sizes it was built from.
+    /// The description it was built from.
     pub cfg: ModelConfig,
     /// Trainable parameters, [`Model::tensors`] layout (`Store::Param`).
     pub params: Vec<T>,
@@ -117,11 +624,12 @@ pub struct Model<T: Real> {
     /// Training-mode forward passes so far (every BatchNorm's
     /// `num_batches_tracked`; they always advance together).
     pub num_batches_tracked: u64,
+    window: Option<Window>,
     convs: Vec<Conv1d>,
     bns: Vec<BatchNorm1d>,
-    lstm: Lstm,
-    fc1: Linear,
-    fc2: Linear,
+    rec: Vec<RecLayer>,
+    fcs: Vec<Linear>,
+    head: Head,
     layout: Vec<TensorInfo>,
 }
 
@@ -139,6 +647,21 @@ struct ConvWs<T> {
     acc: Vec<f64>, // (2F) BatchNorm f64 accumulators
 }
 
+/// Per-recurrent-layer output, its gradient and the layer's cache.
+#[derive(Clone, Debug)]
+struct RecWs<T> {
+    cache: RecCache<T>,
+    y: Vec<T>,  // (B, T, D*H)
+    dy: Vec<T>, // (B, T, D*H)
+}
+
+/// A hidden FC layer's output and its gradient.
+#[derive(Clone, Debug)]
+struct FcWs<T> {
+    h: Vec<T>,  // (B, T, width) after ReLU (in place)
+    dh: Vec<T>, // (B, T, width)
+}
+
 /// Activations, caches and gradient scratch of one `(B, T)`: allocate once with
 /// [`Model::workspace`], reuse for every step.
 #[derive(Clone, Debug)]
@@ -148,14 +671,17 @@ pub struct Workspace<T> {
     /// Time steps.
     pub t: usize,
     mode: Mode,
+    xin: Vec<T>,  // (B, T, c_in) copy of x, kept when a recurrent or FC layer reads it
+    win: Vec<T>,  // (B, T, c_in*W) window output (empty without a window)
+    dwin: Vec<T>, // (B, T, c_in*W)
     convs: Vec<ConvWs<T>>,
-    lstm: LstmCache<T>,
-    lstm_out: Vec<T>,  // (B, T, 2H)
-    dlstm_out: Vec<T>, // (B, T, 2H)
-    fc1_out: Vec<T>,   // (B, T, fc) after ReLU (in place)
-    dfc1: Vec<T>,      // (B, T, fc)
-    out: Vec<T>,       // (B, T, out)
-    dx: Vec<T>,        // (B, T, c_in)
+    rec: Vec<RecWs<T>>,
+    fc: Vec<FcWs<T>>, // the hidden FC layers (all but the last)
+    head_in: Vec<T>,  // (B, T, out) last FC output
+    dhead_in: Vec<T>, // (B, T, out)
+    head: HeadCache<T>,
+    out: Vec<T>, // (B, T, out)
+    dx: Vec<T>,  // (B, T, c_in)
     /// (B, part_len): per batch element, a gradient in the parameter layout
     /// (only the Conv1D and Linear ranges are used) followed by conv scratch.
     part: Vec<T>,
@@ -180,7 +706,7 @@ impl<T> Workspace<T> {
             .convs
             .iter()
             .map(|c| &c.h)
-            .chain(core::iter::once(&self.fc1_out));
+            .chain(self.fc.iter().map(|f| &f.h));
         for (k, buf) in bufs.enumerate() {
             for (i, &v) in buf.iter().enumerate() {
                 if v > T::ZERO {
@@ -194,6 +720,58 @@ impl<T> Workspace<T> {
     /// Output `(B, T, out)` of the last forward.
     pub fn out(&self) -> &[T] {
         &self.out
+    }
+}
+
+/// Where a layer's input comes from: the output of an earlier stage.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Stage {
+    /// The model input `x`.
+    Input,
+    /// The window layer.
+    Window,
+    /// Conv block `i` (0-based).
+    Conv(usize),
+    /// Recurrent layer `k` (0-based).
+    Rec(usize),
+}
+
+/// The output of `stage` in the forward pass.
+fn stage_out<'a, T>(
+    stage: Stage,
+    x: &'a [T],
+    win: &'a [T],
+    convs: &'a [ConvWs<T>],
+    rec: &'a [RecWs<T>],
+) -> &'a [T] {
+    match stage {
+        Stage::Input => x,
+        Stage::Window => win,
+        Stage::Conv(i) => &convs[i].h,
+        Stage::Rec(k) => &rec[k].y,
+    }
+}
+
+/// The output of `stage` and the buffer its gradient is added into.
+fn stage_io<'a, T>(
+    stage: Stage,
+    x: &'a [T],
+    dx: &'a mut [T],
+    win: (&'a [T], &'a mut [T]),
+    convs: &'a mut [ConvWs<T>],
+    rec: &'a mut [RecWs<T>],
+) -> (&'a [T], &'a mut [T]) {
+    match stage {
+        Stage::Input => (x, dx),
+        Stage::Window => win,
+        Stage::Conv(i) => {
+            let c = &mut convs[i];
+            (&c.h, &mut c.dh)
+        }
+        Stage::Rec(k) => {
+            let r = &mut rec[k];
+            (&r.y, &mut r.dy)
+        }
     }
 }
 
@@ -230,14 +808,13 @@ fn for_each_pair<A: Send, C: Send, F>(
 /// Parameter ranges whose gradients go through `Workspace::part`.
 fn part_ranges<'a>(
     convs: &'a [Conv1d],
-    fc1: &'a Linear,
-    fc2: &'a Linear,
+    fcs: &'a [Linear],
 ) -> impl Iterator<Item = Range<usize>> + 'a {
     let conv = convs
         .iter()
         .flat_map(|c| [c.w..c.w + c.weight_len(), c.b..c.b + c.c_out]);
-    let fc = [fc1, fc2]
-        .into_iter()
+    let fc = fcs
+        .iter()
         .flat_map(|f| [f.w..f.w + f.d_in * f.d_out, f.b..f.b + f.d_out]);
     conv.chain(fc)
 }
@@ -268,11 +845,14 @@ impl<T: Real> Model<T> {
     pub fn zeroed(cfg: ModelConfig) -> Result<Self, ConfigError> {
         cfg.validate()?;
         let mut l = LayoutBuilder::new();
+        let window = (cfg.window > 1).then_some(Window {
+            c: cfg.c_in,
+            w: cfg.window,
+        });
         let mut convs = Vec::new();
         let mut bns = Vec::new();
-        for i in 0..cfg.conv_layers {
-            let c_in = if i == 0 { cfg.c_in } else { cfg.filters };
-            let (f, k) = (cfg.filters, cfg.kernel);
+        for (i, block) in cfg.conv.iter().enumerate() {
+            let (c_in, f, k) = (cfg.conv_in(i), block.filters, block.kernel);
             let w = l.param(&format!("conv{}.weight", i + 1), &[f, c_in, k]);
             let b = l.param(&format!("conv{}.bias", i + 1), &[f]);
             convs.push(Conv1d {
@@ -294,32 +874,35 @@ impl<T: Real> Model<T> {
                 running_var,
             });
         }
-        let lstm = Lstm::new(cfg.filters, cfg.hidden, true, l.num_params());
-        for (name, shape, range) in lstm.tensors() {
-            let at = l.param(&format!("lstm.{name}"), &shape);
-            debug_assert_eq!(at, range.start);
+        let mut rec = Vec::new();
+        if let Some(r) = &cfg.recurrent {
+            let mut c_in = cfg.trunk_width();
+            for k in 0..r.layers {
+                let layer = RecLayer::new(r.kind, c_in, r.hidden, r.bidirectional, l.num_params());
+                for (name, shape, range) in layer.tensors() {
+                    // The layer names itself as layer 0; PyTorch numbers the stack.
+                    let name = name.replacen("_l0", &format!("_l{k}"), 1);
+                    let at = l.param(&format!("{}.{name}", r.kind.module()), &shape);
+                    debug_assert_eq!(at, range.start);
+                }
+                c_in = layer.out_dim();
+                rec.push(layer);
+            }
         }
-        let fc1 = Linear {
-            d_in: 2 * cfg.hidden,
-            d_out: cfg.fc,
-            w: 0,
-            b: 0,
-        };
-        let fc1 = Linear {
-            w: l.param("fc1.weight", &[fc1.d_out, fc1.d_in]),
-            b: l.param("fc1.bias", &[fc1.d_out]),
-            ..fc1
-        };
-        let fc2 = Linear {
-            d_in: cfg.fc,
-            d_out: cfg.out,
-            w: 0,
-            b: 0,
-        };
-        let fc2 = Linear {
-            w: l.param("fc2.weight", &[fc2.d_out, fc2.d_in]),
-            b: l.param("fc2.bias", &[fc2.d_out]),
-            ..fc2
+        let fcs: Vec<Linear> = cfg
+            .fc_dims()
+            .into_iter()
+            .enumerate()
+            .map(|(i, (d_in, d_out))| Linear {
+                d_in,
+                d_out,
+                w: l.param(&format!("fc{}.weight", i + 1), &[d_out, d_in]),
+                b: l.param(&format!("fc{}.bias", i + 1), &[d_out]),
+            })
+            .collect();
+        let head = match cfg.head {
+            HeadKind::Direct => Head::Direct,
+            HeadKind::Kinematic => unreachable!("head kinematic is validated as unavailable"),
         };
         let mut params = vec![T::ZERO; l.num_params()];
         let mut state = vec![T::ZERO; l.num_state()];
@@ -334,11 +917,12 @@ impl<T: Real> Model<T> {
             grads,
             state,
             num_batches_tracked: 0,
+            window,
             convs,
             bns,
-            lstm,
-            fc1,
-            fc2,
+            rec,
+            fcs,
+            head,
             layout: l.tensors,
         })
     }
@@ -346,6 +930,11 @@ impl<T: Real> Model<T> {
     /// Number of trainable parameters.
     pub fn num_params(&self) -> usize {
         self.params.len()
+    }
+
+    /// Channels per step of the side input [`Model::forward_with_side`] needs.
+    pub fn side_channels(&self) -> usize {
+        self.cfg.side_channels()
     }
 
     /// Every tensor in PyTorch `state_dict` order (without `num_batches_tracked`,
@@ -360,11 +949,40 @@ impl<T: Real> Model<T> {
         &self.layout
     }
 
+    /// The stage whose output enters conv block 0 (or whatever comes next).
+    fn pre_conv(&self) -> Stage {
+        if self.window.is_some() {
+            Stage::Window
+        } else {
+            Stage::Input
+        }
+    }
+
+    /// The stage whose output enters the recurrent stack.
+    fn trunk(&self) -> Stage {
+        match self.convs.len() {
+            0 => self.pre_conv(),
+            n => Stage::Conv(n - 1),
+        }
+    }
+
+    /// The stage whose output enters the FC layers.
+    fn features(&self) -> Stage {
+        match self.rec.len() {
+            0 => self.trunk(),
+            n => Stage::Rec(n - 1),
+        }
+    }
+
     /// Allocates the workspace for batches of `b` sequences of `t` steps.
     pub fn workspace(&self, b: usize, t: usize) -> Workspace<T> {
         let cfg = &self.cfg;
         let n = b * t;
         let z = |len: usize| vec![T::ZERO; len];
+        let win_len = self.window.map_or(0, |w| n * w.out_dim());
+        // A conv block keeps its own padded input and the window needs none;
+        // any other first layer needs x again in backward.
+        let keep_x = self.pre_conv() == Stage::Input && self.convs.is_empty();
         let convs = self
             .convs
             .iter()
@@ -380,18 +998,38 @@ impl<T: Real> Model<T> {
                 acc: vec![0.0; 2 * c.c_out],
             })
             .collect();
+        let rec = self
+            .rec
+            .iter()
+            .map(|r| RecWs {
+                cache: r.cache(b, t),
+                y: z(n * r.out_dim()),
+                dy: z(n * r.out_dim()),
+            })
+            .collect();
+        let hidden = &self.fcs[..self.fcs.len() - 1];
+        let fc = hidden
+            .iter()
+            .map(|f| FcWs {
+                h: z(n * f.d_out),
+                dh: z(n * f.d_out),
+            })
+            .collect();
         let scratch = self.convs.iter().map(Conv1d::weight_len).max().unwrap_or(0);
         let part_len = self.num_params() + scratch;
         Workspace {
             b,
             t,
             mode: Mode::Eval,
+            xin: z(if keep_x { n * cfg.c_in } else { 0 }),
+            win: z(win_len),
+            dwin: z(win_len),
             convs,
-            lstm: LstmCache::new(&self.lstm, b, t),
-            lstm_out: z(n * 2 * cfg.hidden),
-            dlstm_out: z(n * 2 * cfg.hidden),
-            fc1_out: z(n * cfg.fc),
-            dfc1: z(n * cfg.fc),
+            rec,
+            fc,
+            head_in: z(n * cfg.out),
+            dhead_in: z(n * cfg.out),
+            head: self.head.cache(b, t),
             out: z(n * cfg.out),
             dx: z(n * cfg.c_in),
             part: z(b * part_len),
@@ -399,10 +1037,25 @@ impl<T: Real> Model<T> {
         }
     }
 
-    /// Forward pass: `x (B, T, c_in) -> (B, T, out)`, filling the workspace with
-    /// what backward needs. `Mode::Train` uses batch statistics and updates the
-    /// running statistics. Panics if the workspace or `x` has another shape.
+    /// Forward pass of a model whose head needs no side input (the direct
+    /// head): [`Model::forward_with_side`] with an empty side input.
     pub fn forward<'w>(&mut self, ws: &'w mut Workspace<T>, x: &[T], mode: Mode) -> &'w [T] {
+        self.forward_with_side(ws, x, &[], mode)
+    }
+
+    /// Forward pass: `x (B, T, c_in)` and the head's side input `side (B, T,
+    /// side_channels)` (empty for the direct head; for the kinematic head the
+    /// relative encoder angles `dq` in rad, not normalised) `-> (B, T, out)`,
+    /// filling the workspace with what backward needs. `Mode::Train` uses batch
+    /// statistics and updates the running statistics. Panics if the workspace,
+    /// `x` or `side` has another shape.
+    pub fn forward_with_side<'w>(
+        &mut self,
+        ws: &'w mut Workspace<T>,
+        x: &[T],
+        side: &[T],
+        mode: Mode,
+    ) -> &'w [T] {
         let (b, t) = (ws.b, ws.t);
         assert_eq!(
             x.len(),
@@ -410,19 +1063,38 @@ impl<T: Real> Model<T> {
             "forward: x must be (B={b}, T={t}, c_in={})",
             self.cfg.c_in
         );
+        assert_eq!(
+            side.len(),
+            b * t * self.side_channels(),
+            "forward: the side input must be (B={b}, T={t}, {})",
+            self.side_channels()
+        );
         assert!(
             ws.part_len >= self.num_params()
                 && ws.part.len() == b * ws.part_len
-                && ws.out.len() == b * t * self.cfg.out,
+                && ws.out.len() == b * t * self.cfg.out
+                && ws.convs.len() == self.convs.len()
+                && ws.rec.len() == self.rec.len()
+                && ws.fc.len() + 1 == self.fcs.len(),
             "forward: workspace was made for another model"
         );
         ws.mode = mode;
         let p = &self.params;
+        if !ws.xin.is_empty() {
+            ws.xin.copy_from_slice(x);
+        }
+        if let Some(win) = &self.window {
+            win.forward(x, &mut ws.win, b, t);
+        }
+        let pre_conv = self.pre_conv();
         for i in 0..self.convs.len() {
             let conv = &self.convs[i];
             let (before, rest) = ws.convs.split_at_mut(i);
             let cw = &mut rest[0];
-            let input: &[T] = if i == 0 { x } else { &before[i - 1].h };
+            let input = match i {
+                0 => stage_out(pre_conv, x, &ws.win, &[], &[]),
+                _ => &before[i - 1].h,
+            };
             conv.pack_weight(p, &mut cw.wt);
             let wt = &cw.wt;
             let (li, lp, lo) = (
@@ -460,19 +1132,40 @@ impl<T: Real> Model<T> {
         if mode == Mode::Train {
             self.num_batches_tracked += 1;
         }
-        let last = &ws.convs[self.convs.len() - 1].h;
-        self.lstm
-            .forward(p, last, &mut ws.lstm_out, &mut ws.lstm, b, t);
-        let (fc1, fc2) = (&self.fc1, &self.fc2);
-        let lstm_out = &ws.lstm_out;
-        crate::par::for_each_chunk_mut(&mut ws.fc1_out, t * fc1.d_out, |e, y| {
-            fc1.forward(p, &lstm_out[e * t * fc1.d_in..], y, t)
-        });
-        relu::forward_inplace(&mut ws.fc1_out);
-        let fc1_out = &ws.fc1_out;
-        crate::par::for_each_chunk_mut(&mut ws.out, t * fc2.d_out, |e, y| {
-            fc2.forward(p, &fc1_out[e * t * fc2.d_in..], y, t)
-        });
+        let trunk = self.trunk();
+        for k in 0..self.rec.len() {
+            let (before, rest) = ws.rec.split_at_mut(k);
+            let rw = &mut rest[0];
+            let input = match k {
+                0 => stage_out(trunk, x, &ws.win, &ws.convs, &[]),
+                _ => &before[k - 1].y,
+            };
+            self.rec[k].forward(p, input, &mut rw.y, &mut rw.cache, b, t);
+        }
+        let features = self.features();
+        let nfc = self.fcs.len();
+        for i in 0..nfc {
+            let fc = &self.fcs[i];
+            let (before, rest) = ws.fc.split_at_mut(i);
+            let input = match i {
+                0 => stage_out(features, x, &ws.win, &ws.convs, &ws.rec),
+                _ => &before[i - 1].h,
+            };
+            let last = i + 1 == nfc;
+            let y: &mut [T] = if last {
+                &mut ws.head_in
+            } else {
+                &mut rest[0].h
+            };
+            crate::par::for_each_chunk_mut(y, t * fc.d_out, |e, y| {
+                fc.forward(p, &input[e * t * fc.d_in..], y, t)
+            });
+            if !last {
+                relu::forward_inplace(y);
+            }
+        }
+        self.head
+            .forward(&ws.head_in, side, &mut ws.out, &mut ws.head, b, t);
         &ws.out
     }
 
@@ -491,33 +1184,66 @@ impl<T: Real> Model<T> {
         let pl = ws.part_len;
         for e in 0..b {
             let slot = &mut ws.part[e * pl..e * pl + np];
-            for r in part_ranges(&self.convs, &self.fc1, &self.fc2) {
+            for r in part_ranges(&self.convs, &self.fcs) {
                 slot[r].fill(T::ZERO);
             }
         }
         ws.dx.fill(T::ZERO);
-        ws.dlstm_out.fill(T::ZERO);
-        ws.dfc1.fill(T::ZERO);
+        ws.dwin.fill(T::ZERO);
+        ws.dhead_in.fill(T::ZERO);
+        for r in &mut ws.rec {
+            r.dy.fill(T::ZERO);
+        }
+        for f in &mut ws.fc {
+            f.dh.fill(T::ZERO);
+        }
         for cw in &mut ws.convs {
             cw.dz.fill(T::ZERO);
             cw.dh.fill(T::ZERO);
         }
         let p = &self.params;
-        let (fc1, fc2) = (&self.fc1, &self.fc2);
-        {
-            let fc1_out = &ws.fc1_out;
+        self.head
+            .backward(dout, &mut ws.head, &mut ws.dhead_in, b, t);
+        let features = self.features();
+        let nfc = self.fcs.len();
+        for i in (0..nfc).rev() {
+            let fc = &self.fcs[i];
+            let (before, rest) = ws.fc.split_at_mut(i);
+            let dy: &[T] = if i + 1 == nfc {
+                &ws.dhead_in
+            } else {
+                // Forward: h = relu(fc(..)) in place, so the gradient at the
+                // FC output is dh masked by h > 0.
+                let FcWs { h, dh } = &mut rest[0];
+                relu::backward_inplace(h, dh);
+                dh
+            };
+            let (input, dinput) = match i {
+                0 => stage_io(
+                    features,
+                    &ws.xin,
+                    &mut ws.dx,
+                    (&ws.win, &mut ws.dwin),
+                    &mut ws.convs,
+                    &mut ws.rec,
+                ),
+                _ => {
+                    let FcWs { h, dh } = &mut before[i - 1];
+                    (&h[..], &mut dh[..])
+                }
+            };
             for_each_pair(
                 &mut ws.part,
                 pl,
-                &mut ws.dfc1,
-                t * fc2.d_in,
+                dinput,
+                t * fc.d_in,
                 b,
                 0,
                 &|e, part, dx| {
-                    let dy = &dout[e * t * fc2.d_out..(e + 1) * t * fc2.d_out];
-                    fc2.backward(
+                    let dy = &dy[e * t * fc.d_out..(e + 1) * t * fc.d_out];
+                    fc.backward(
                         p,
-                        &fc1_out[e * t * fc2.d_in..],
+                        &input[e * t * fc.d_in..],
                         dy,
                         &mut part[..np],
                         Some(dx),
@@ -526,45 +1252,29 @@ impl<T: Real> Model<T> {
                 },
             );
         }
-        relu::backward_inplace(&ws.fc1_out, &mut ws.dfc1);
-        {
-            let (lstm_out, dfc1) = (&ws.lstm_out, &ws.dfc1);
-            for_each_pair(
-                &mut ws.part,
-                pl,
-                &mut ws.dlstm_out,
-                t * fc1.d_in,
-                b,
-                0,
-                &|e, part, dx| {
-                    let dy = &dfc1[e * t * fc1.d_out..(e + 1) * t * fc1.d_out];
-                    fc1.backward(
-                        p,
-                        &lstm_out[e * t * fc1.d_in..],
-                        dy,
-                        &mut part[..np],
-                        Some(dx),
-                        t,
-                    )
-                },
-            );
-        }
-        let nc = self.convs.len();
-        {
-            let lc = &mut ws.convs[nc - 1];
-            self.lstm.backward(
-                p,
-                &lc.h,
-                &ws.dlstm_out,
-                &mut ws.lstm,
-                &mut self.grads,
-                Some(&mut lc.dh),
-                b,
-                t,
-            );
+        let trunk = self.trunk();
+        for k in (0..self.rec.len()).rev() {
+            let (before, rest) = ws.rec.split_at_mut(k);
+            let RecWs { cache, dy, .. } = &mut rest[0];
+            let (input, dinput) = match k {
+                0 => stage_io(
+                    trunk,
+                    &ws.xin,
+                    &mut ws.dx,
+                    (&ws.win, &mut ws.dwin),
+                    &mut ws.convs,
+                    &mut [],
+                ),
+                _ => {
+                    let RecWs { y, dy, .. } = &mut before[k - 1];
+                    (&y[..], &mut dy[..])
+                }
+            };
+            self.rec[k].backward(p, input, dy, cache, &mut self.grads, Some(dinput), b, t);
         }
         let train = ws.mode == Mode::Train;
-        for i in (0..nc).rev() {
+        let pre_conv = self.pre_conv();
+        for i in (0..self.convs.len()).rev() {
             let (conv, bn) = (&self.convs[i], &self.bns[i]);
             let (before, rest) = ws.convs.split_at_mut(i);
             let cw = &mut rest[0];
@@ -581,10 +1291,13 @@ impl<T: Real> Model<T> {
                 b * t,
                 train,
             );
-            let dx: &mut [T] = if i == 0 {
-                &mut ws.dx
-            } else {
-                &mut before[i - 1].dh
+            // The conv's own input is in xpad; only the gradient buffer is needed.
+            let dx: &mut [T] = match i {
+                0 => match pre_conv {
+                    Stage::Window => &mut ws.dwin,
+                    _ => &mut ws.dx,
+                },
+                _ => &mut before[i - 1].dh,
             };
             let (wt, xpad, dz) = (&cw.wt, &cw.xpad, &cw.dz);
             let (lp, lo) = (conv.padded_rows(t) * conv.c_in, t * conv.c_out);
@@ -601,9 +1314,12 @@ impl<T: Real> Model<T> {
                 )
             });
         }
+        if let Some(win) = &self.window {
+            win.backward(&ws.dwin, &mut ws.dx, b, t);
+        }
         for e in 0..b {
             let slot = &ws.part[e * pl..e * pl + np];
-            for r in part_ranges(&self.convs, &self.fc1, &self.fc2) {
+            for r in part_ranges(&self.convs, &self.fcs) {
                 for (g, &v) in self.grads[r.clone()].iter_mut().zip(&slot[r]) {
                     *g += v;
                 }
@@ -639,6 +1355,7 @@ mod tests {
         let m = Model::<f32>::zeroed(ModelConfig::default()).unwrap();
         assert_eq!(m.num_params(), 69_466);
         assert_eq!(m.state.len(), 4 * 36);
+        assert_eq!(ModelConfig::default().num_values(), Some(69_466 + 4 * 36));
         let names: Vec<&str> = m.tensor_infos().iter().map(|t| t.name.as_str()).collect();
         assert_eq!(
             names[..7],
@@ -661,22 +1378,142 @@ mod tests {
     }
 
     #[test]
+    fn stacked_layers_take_pytorch_names_and_widths() {
+        let cfg = ModelConfig {
+            recurrent: Some(Recurrent {
+                layers: 3,
+                ..Recurrent::bilstm(8)
+            }),
+            ..ModelConfig::default()
+        };
+        let m = Model::<f32>::zeroed(cfg.clone()).unwrap();
+        assert_eq!(m.tensor("lstm.weight_ih_l0").unwrap().shape, vec![32, 36]);
+        assert_eq!(m.tensor("lstm.weight_ih_l1").unwrap().shape, vec![32, 16]);
+        assert_eq!(m.tensor("lstm.bias_hh_l2_reverse").unwrap().shape, vec![32]);
+        assert!(m.tensor("lstm.weight_ih_l3").is_none());
+        assert_eq!(cfg.num_values(), Some(m.num_params() + m.state.len()));
+    }
+
+    #[test]
+    fn every_stage_is_optional_but_the_last_fc() {
+        // The MLP over a window: no conv, no recurrence, two hidden FC layers.
+        let mlp = ModelConfig {
+            window: 9,
+            conv: vec![],
+            recurrent: None,
+            fc: vec![256, 128],
+            ..ModelConfig::default()
+        };
+        let m = Model::<f32>::zeroed(mlp.clone()).unwrap();
+        let names: Vec<&str> = m.tensor_infos().iter().map(|t| t.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "fc1.weight",
+                "fc1.bias",
+                "fc2.weight",
+                "fc2.bias",
+                "fc3.weight",
+                "fc3.bias"
+            ]
+        );
+        assert_eq!(m.tensor("fc1.weight").unwrap().shape, vec![256, 108]);
+        assert_eq!(m.num_params(), 61_058);
+        assert_eq!(mlp.num_values(), Some(61_058));
+        let bare = ModelConfig {
+            conv: vec![],
+            recurrent: None,
+            fc: vec![],
+            ..ModelConfig::default()
+        };
+        assert_eq!(Model::<f32>::zeroed(bare).unwrap().num_params(), 12 * 2 + 2);
+    }
+
+    #[test]
     fn invalid_configs_are_named() {
         let cfg = ModelConfig {
-            kernel: 4,
+            conv: vec![
+                ConvBlock {
+                    filters: 3,
+                    kernel: 3,
+                },
+                ConvBlock {
+                    filters: 3,
+                    kernel: 4,
+                },
+            ],
             ..ModelConfig::default()
         };
         assert_eq!(
             Model::<f32>::zeroed(cfg).unwrap_err(),
-            ConfigError::EvenKernel { kernel: 4 }
+            ConfigError::EvenKernel {
+                block: 2,
+                kernel: 4
+            }
         );
         let cfg = ModelConfig {
-            hidden: 0,
+            recurrent: Some(Recurrent::bilstm(0)),
             ..ModelConfig::default()
         };
         assert!(Model::<f32>::zeroed(cfg)
             .unwrap_err()
             .to_string()
             .contains("hidden"));
+        let cfg = ModelConfig {
+            window: 4,
+            ..ModelConfig::default()
+        };
+        assert!(matches!(
+            cfg.validate(),
+            Err(ConfigError::EvenWindow { window: 4 })
+        ));
+        let cfg = ModelConfig {
+            fc: vec![8, 0],
+            ..ModelConfig::default()
+        };
+        assert!(cfg.validate().unwrap_err().to_string().contains("fc[1]"));
+        let huge = ModelConfig {
+            recurrent: Some(Recurrent {
+                layers: usize::MAX,
+                ..Recurrent::bilstm(64)
+            }),
+            ..ModelConfig::default()
+        };
+        assert_eq!(huge.validate(), Err(ConfigError::TooLarge));
+    }
+
+    #[test]
+    fn descriptions_round_trip_and_old_files_read_as_the_cnn_bilstm() {
+        let cfg = ModelConfig {
+            window: 3,
+            recurrent: Some(Recurrent {
+                kind: RecurrentKind::Lstm,
+                bidirectional: false,
+                layers: 2,
+                hidden: 5,
+            }),
+            fc: vec![7, 6],
+            ..ModelConfig::default()
+        };
+        let text = serde_json::to_string(&cfg).unwrap();
+        assert_eq!(serde_json::from_str::<ModelConfig>(&text).unwrap(), cfg);
+        let none = ModelConfig {
+            recurrent: None,
+            ..ModelConfig::default()
+        };
+        let text = serde_json::to_string(&none).unwrap();
+        assert!(text.contains("\"recurrent\":null"), "{text}");
+        assert_eq!(serde_json::from_str::<ModelConfig>(&text).unwrap(), none);
+        // What every model file before the description held.
+        let old =
+            r#"{"c_in":12,"conv_layers":2,"filters":36,"kernel":5,"hidden":64,"fc":64,"out":2}"#;
+        assert_eq!(
+            serde_json::from_str::<ModelConfig>(old).unwrap(),
+            ModelConfig::default()
+        );
+        let typo =
+            r#"{"c_in":12,"conv_layers":2,"filters":36,"kernel":5,"hiden":64,"fc":64,"out":2}"#;
+        let e = serde_json::from_str::<ModelConfig>(typo).unwrap_err();
+        assert!(e.to_string().contains("hiden"), "{e}");
     }
 }

@@ -1,15 +1,22 @@
 //! Weight files: safetensors whose tensor names, layouts and dtypes are exactly
-//! the `state_dict` of `PaperNet` (`fixtures/pytorch/model.py`), including the
-//! BatchNorm running statistics and `bnN.num_batches_tracked` (an I64 scalar),
-//! plus a free string metadata map.
+//! the `state_dict` of the PyTorch module `Net` (`fixtures/pytorch/model.py`;
+//! `PaperNet` is its paper-sized instance), including the BatchNorm running
+//! statistics and `bnN.num_batches_tracked` (an I64 scalar), plus a free string
+//! metadata map whose `model_config` entry is the model's description
+//! ([`ModelConfig`] as JSON; written with every model).
 //!
-//! Loading reads every size from the tensor shapes, so a `PaperNet(c_in,
-//! filters, kernel, hidden, fc, out)` of any sizes loads; then every expected
-//! tensor is checked (present, float dtype, shape) and the first wrong one is
-//! named; a tensor the model does not have is an error too (a foreign file).
+//! Loading takes the description from `model_config` when the file has one,
+//! else reads it from the tensor names and shapes ([`config_from_shapes`]: any
+//! kind with the direct head and no input window, i.e. any plain PyTorch
+//! state_dict of `Net` but the MLP's, whose window cannot be told from its first
+//! layer's width). Then every expected tensor is checked (present, float dtype,
+//! shape) and the first wrong one is named; a tensor the model does not have is
+//! an error too (a foreign file).
 
 use super::layout::Store;
-use super::model::{ConfigError, Model, ModelConfig};
+use super::model::{
+    ConfigError, ConvBlock, HeadKind, Model, ModelConfig, Recurrent, RecurrentKind,
+};
 use crate::fsio::{self, FileError};
 use crate::Real;
 use safetensors::tensor::{Dtype, SafeTensors};
@@ -45,15 +52,26 @@ pub enum WeightsError {
         expected: Vec<usize>,
     },
     /// A tensor the model does not have.
-    #[error("{path}: tensor {name} is not part of a PaperNet state_dict")]
+    #[error("{path}: tensor {name} is not part of the model's state_dict")]
     Unexpected { path: PathBuf, name: String },
-    /// The shapes give an unusable configuration.
-    #[error("{path}: the tensor shapes describe no valid model")]
-    Config { path: PathBuf, source: ConfigError },
+    /// No tensor of any model layer: not a weight file.
+    #[error("{path}: tensor conv1.weight is missing, and so is every other model tensor (lstm.*, gru.*, rnn.*, fc1.weight): not a weight file")]
+    NoModel { path: PathBuf },
+    /// The `model_config` metadata is not a description.
+    #[error("{path}: metadata `model_config`: {reason}")]
+    Description { path: PathBuf, reason: String },
+    /// The description (stored or read from the shapes) is unusable.
+    #[error("{path}: the {origin} describes no valid model")]
+    Config {
+        path: PathBuf,
+        origin: &'static str,
+        source: ConfigError,
+    },
 }
 
-/// Serialises `model` (values in its own dtype) with `metadata`; the same model
-/// and metadata always give the same bytes.
+/// Serialises `model` (values in its own dtype) with `metadata`, to which the
+/// model's description is added as `model_config` unless it has one; the same
+/// model and metadata always give the same bytes.
 pub fn model_to_bytes<T: Real>(model: &Model<T>, metadata: &BTreeMap<String, String>) -> Vec<u8> {
     let mut blobs: Vec<(String, &'static str, Vec<usize>, Vec<u8>)> = Vec::new();
     for info in model.tensor_infos() {
@@ -63,7 +81,7 @@ pub fn model_to_bytes<T: Real>(model: &Model<T>, metadata: &BTreeMap<String, Str
         }
         blobs.push((info.name.clone(), T::DTYPE, info.shape.clone(), bytes));
     }
-    for i in 1..=model.cfg.conv_layers {
+    for i in 1..=model.cfg.conv.len() {
         let n = model.num_batches_tracked as i64;
         blobs.push((
             format!("bn{i}.num_batches_tracked"),
@@ -81,8 +99,15 @@ pub fn model_to_bytes<T: Real>(model: &Model<T>, metadata: &BTreeMap<String, Str
             bytes,
         })
         .collect();
-    crate::st::serialize(&entries, metadata)
+    let mut metadata = metadata.clone();
+    metadata
+        .entry(CONFIG_KEY.to_string())
+        .or_insert_with(|| serde_json::to_string(&model.cfg).unwrap_or_default());
+    crate::st::serialize(&entries, &metadata)
 }
+
+/// The metadata key of the model's description.
+pub const CONFIG_KEY: &str = "model_config";
 
 /// Saves `model` and `metadata` to `path` (atomically).
 pub fn save_model<T: Real>(
@@ -94,7 +119,7 @@ pub fn save_model<T: Real>(
     Ok(())
 }
 
-/// Loads a `PaperNet` state_dict of any sizes as an f32 model.
+/// Loads a weight file (a `Net` state_dict of any kind and sizes) as an f32 model.
 pub fn load_model(path: &Path) -> Result<(Model<f32>, BTreeMap<String, String>), WeightsError> {
     load_model_as::<f32>(path)
 }
@@ -128,62 +153,111 @@ fn shape_of(
     Ok(view.shape().to_vec())
 }
 
-/// Reads the model sizes from the tensor shapes.
+/// Reads a description from the tensor names and shapes: conv blocks
+/// `conv1..`, a recurrent stack under `lstm.`, `gru.` or `rnn.` (layers
+/// `_l0..`, `_reverse` for two directions), FC layers `fc1..`. The head is
+/// the direct one and the window 1 (neither has tensors).
 pub fn config_from_shapes(st: &SafeTensors, path: &Path) -> Result<ModelConfig, WeightsError> {
-    let conv1 = shape_of(st, "conv1.weight", 3, path)?;
-    let mut conv_layers = 1;
-    while st
-        .tensor(&format!("conv{}.weight", conv_layers + 1))
-        .is_ok()
-    {
-        conv_layers += 1;
+    let has = |name: &str| st.tensor(name).is_ok();
+    let mut conv = Vec::new();
+    let mut c_in = None;
+    while has(&format!("conv{}.weight", conv.len() + 1)) {
+        let s = shape_of(st, &format!("conv{}.weight", conv.len() + 1), 3, path)?;
+        c_in.get_or_insert(s[1]);
+        conv.push(ConvBlock {
+            filters: s[0],
+            kernel: s[2],
+        });
     }
-    let hh = shape_of(st, "lstm.weight_hh_l0", 2, path)?;
-    let fc1 = shape_of(st, "fc1.weight", 2, path)?;
-    let fc2 = shape_of(st, "fc2.weight", 2, path)?;
+    let kind = RecurrentKind::ALL
+        .into_iter()
+        .find(|k| has(&format!("{}.weight_ih_l0", k.module())));
+    let recurrent = match kind {
+        Some(kind) => {
+            let m = kind.module();
+            let ih = shape_of(st, &format!("{m}.weight_ih_l0"), 2, path)?;
+            let hh = shape_of(st, &format!("{m}.weight_hh_l0"), 2, path)?;
+            c_in.get_or_insert(ih[1]);
+            let mut layers = 1;
+            while has(&format!("{m}.weight_ih_l{layers}")) {
+                layers += 1;
+            }
+            Some(Recurrent {
+                kind,
+                bidirectional: has(&format!("{m}.weight_ih_l0_reverse")),
+                layers,
+                hidden: hh[1],
+            })
+        }
+        None => None,
+    };
+    if !has("fc1.weight") && conv.is_empty() && recurrent.is_none() {
+        return Err(WeightsError::NoModel {
+            path: path.to_path_buf(),
+        });
+    }
+    let mut widths = Vec::new();
+    loop {
+        let s = shape_of(st, &format!("fc{}.weight", widths.len() + 1), 2, path)?;
+        c_in.get_or_insert(s[1]);
+        widths.push(s[0]);
+        if !has(&format!("fc{}.weight", widths.len() + 1)) {
+            break;
+        }
+    }
+    let out = widths.pop().unwrap_or(0);
     Ok(ModelConfig {
-        c_in: conv1[1],
-        conv_layers,
-        filters: conv1[0],
-        kernel: conv1[2],
-        hidden: hh[1],
-        fc: fc1[0],
-        out: fc2[0],
+        c_in: c_in.unwrap_or(0),
+        window: 1,
+        conv,
+        recurrent,
+        fc: widths,
+        out,
+        head: HeadKind::Direct,
     })
 }
 
-/// Values (parameters and running statistics) a model of `cfg` holds, or
-/// `None` on overflow.
-fn num_values(cfg: &ModelConfig) -> Option<usize> {
-    let (f, k, h) = (cfg.filters, cfg.kernel, cfg.hidden);
-    let mut n = f
-        .checked_mul(cfg.c_in)?
-        .checked_mul(k)?
-        .checked_add(5 * f)?;
-    let later = f.checked_mul(f)?.checked_mul(k)?.checked_add(5 * f)?;
-    n = n.checked_add(later.checked_mul(cfg.conv_layers.saturating_sub(1))?)?;
-    // Two LSTM directions: W_ih (4H, C), W_hh (4H, H), two biases (4H).
-    let dir = h
-        .checked_mul(4)?
-        .checked_mul(f.checked_add(h)?.checked_add(2)?)?;
-    n = n.checked_add(dir.checked_mul(2)?)?;
-    let fc1 = cfg.fc.checked_mul(h.checked_mul(2)?.checked_add(1)?)?;
-    let fc2 = cfg.out.checked_mul(cfg.fc.checked_add(1)?)?;
-    n.checked_add(fc1)?.checked_add(fc2)
+/// The description of the model in a weight file: its `model_config`
+/// metadata if it has one, else read from the shapes. Checked
+/// ([`ModelConfig::validate`]) and bounded by the file's size
+/// ([`check_size`]), so building it cannot ask for unbounded memory.
+pub fn description(
+    st: &SafeTensors,
+    metadata: &BTreeMap<String, String>,
+    file_len: usize,
+    path: &Path,
+) -> Result<ModelConfig, WeightsError> {
+    let (cfg, origin) = match metadata.get(CONFIG_KEY) {
+        Some(text) => (
+            serde_json::from_str::<ModelConfig>(text).map_err(|e| WeightsError::Description {
+                path: path.to_path_buf(),
+                reason: e.to_string(),
+            })?,
+            "stored description (metadata model_config)",
+        ),
+        None => (config_from_shapes(st, path)?, "tensor shapes"),
+    };
+    cfg.validate().map_err(|source| WeightsError::Config {
+        path: path.to_path_buf(),
+        origin,
+        source,
+    })?;
+    check_size(&cfg, file_len, path)?;
+    Ok(cfg)
 }
 
-/// The shapes of a few tensors decide the whole model's size; a crafted file
-/// could declare small tensors that imply a model of terabytes. Every value
-/// must be stored in the file (at least 4 bytes each), so refuse larger models
-/// before allocating them.
+/// A description says how large the model is; a crafted file could describe a
+/// model of terabytes with small tensors (or none). Every value must be stored
+/// in the file (at least 4 bytes each), so refuse larger models before
+/// allocating them.
 pub fn check_size(cfg: &ModelConfig, file_len: usize, path: &Path) -> Result<(), WeightsError> {
     let most = file_len / 4;
-    match num_values(cfg) {
+    match cfg.num_values() {
         Some(n) if n <= most => Ok(()),
         n => Err(WeightsError::Format {
             path: path.to_path_buf(),
             reason: format!(
-                "the tensor shapes imply a model of {} values, more than the file's {file_len} bytes can hold",
+                "the description implies a model of {} values, more than the file's {file_len} bytes can hold",
                 n.map_or_else(|| "too many".to_string(), |n| n.to_string())
             ),
         }),
@@ -210,10 +284,12 @@ pub fn model_from_bytes<T: Real>(
         .unwrap_or_default()
         .into_iter()
         .collect();
-    let cfg = config_from_shapes(&st, path)?;
-    check_size(&cfg, bytes.len(), path)?;
-    let mut model =
-        Model::<T>::zeroed(cfg).map_err(|source| WeightsError::Config { path: p(), source })?;
+    let cfg = description(&st, &metadata, bytes.len(), path)?;
+    let mut model = Model::<T>::zeroed(cfg).map_err(|source| WeightsError::Config {
+        path: p(),
+        origin: "description",
+        source,
+    })?;
     let mut known: Vec<String> = Vec::new();
     for info in model.tensors() {
         let view = st.tensor(&info.name).map_err(|_| WeightsError::Missing {
@@ -256,7 +332,7 @@ pub fn model_from_bytes<T: Real>(
         known.push(info.name);
     }
     let mut tracked: Option<u64> = None;
-    for i in 1..=model.cfg.conv_layers {
+    for i in 1..=model.cfg.conv.len() {
         let name = format!("bn{i}.num_batches_tracked");
         let view = st.tensor(&name).map_err(|_| WeightsError::Missing {
             path: p(),
@@ -301,16 +377,22 @@ mod tests {
     use super::*;
     use safetensors::tensor::TensorView;
 
-    fn small() -> Model<f32> {
-        let cfg = ModelConfig {
+    fn small_cfg() -> ModelConfig {
+        ModelConfig {
             c_in: 3,
-            conv_layers: 2,
-            filters: 4,
-            kernel: 3,
-            hidden: 5,
-            fc: 6,
+            conv: ConvBlock::repeat(2, 4, 3),
+            recurrent: Some(Recurrent::bilstm(5)),
+            fc: vec![6],
             out: 2,
-        };
+            ..ModelConfig::default()
+        }
+    }
+
+    fn small() -> Model<f32> {
+        with_values(small_cfg())
+    }
+
+    fn with_values(cfg: ModelConfig) -> Model<f32> {
         let mut m = Model::<f32>::zeroed(cfg).unwrap();
         for (i, v) in m.params.iter_mut().enumerate() {
             *v = (i as f32 * 0.37).sin();
@@ -332,7 +414,142 @@ mod tests {
         assert_eq!(back.params, m.params);
         assert_eq!(back.state, m.state);
         assert_eq!(back.num_batches_tracked, 17);
-        assert_eq!(meta2, meta);
+        assert_eq!(meta2["epoch"], "3");
+        assert_eq!(
+            serde_json::from_str::<ModelConfig>(&meta2[CONFIG_KEY]).unwrap(),
+            m.cfg
+        );
+    }
+
+    /// The tensors of `m` as a plain PyTorch-style file: no metadata at all.
+    fn bare_bytes(m: &Model<f32>) -> Vec<u8> {
+        let blobs: Vec<(String, Vec<usize>, Vec<u8>)> = m
+            .tensor_infos()
+            .iter()
+            .map(|i| {
+                let bytes = m.values(i).iter().flat_map(|v| v.to_le_bytes()).collect();
+                (i.name.clone(), i.shape.clone(), bytes)
+            })
+            .chain((1..=m.cfg.conv.len()).map(|i| {
+                (
+                    format!("bn{i}.num_batches_tracked"),
+                    vec![],
+                    5i64.to_le_bytes().to_vec(),
+                )
+            }))
+            .collect();
+        let views: Vec<_> = blobs
+            .iter()
+            .map(|(n, s, b)| {
+                let dtype = if s.is_empty() { Dtype::I64 } else { Dtype::F32 };
+                (n.as_str(), TensorView::new(dtype, s.clone(), b).unwrap())
+            })
+            .collect();
+        safetensors::tensor::serialize(views, &None).unwrap()
+    }
+
+    #[test]
+    fn every_kind_without_a_window_is_read_from_its_shapes() {
+        let kinds = [
+            small_cfg(),
+            ModelConfig {
+                conv: vec![],
+                ..small_cfg()
+            },
+            ModelConfig {
+                conv: vec![
+                    ConvBlock {
+                        filters: 4,
+                        kernel: 3,
+                    },
+                    ConvBlock {
+                        filters: 6,
+                        kernel: 5,
+                    },
+                ],
+                recurrent: None,
+                fc: vec![5, 4],
+                ..small_cfg()
+            },
+            ModelConfig {
+                recurrent: Some(Recurrent {
+                    kind: RecurrentKind::Lstm,
+                    bidirectional: false,
+                    layers: 2,
+                    hidden: 3,
+                }),
+                fc: vec![],
+                ..small_cfg()
+            },
+        ];
+        for cfg in kinds {
+            let m = with_values(cfg.clone());
+            let (back, meta) = model_from_bytes::<f32>(&bare_bytes(&m), Path::new("b.st")).unwrap();
+            assert!(meta.is_empty());
+            assert_eq!(back.cfg, cfg);
+            assert_eq!(back.params, m.params);
+        }
+    }
+
+    #[test]
+    fn the_stored_description_decides_and_is_checked_against_the_tensors() {
+        let mlp = ModelConfig {
+            window: 3,
+            conv: vec![],
+            recurrent: None,
+            fc: vec![4],
+            ..small_cfg()
+        };
+        let m = with_values(mlp.clone());
+        let bytes = model_to_bytes(&m, &BTreeMap::new());
+        let (back, _) = model_from_bytes::<f32>(&bytes, Path::new("m.st")).unwrap();
+        assert_eq!(back.cfg, mlp);
+        // Without the description the window cannot be told from fc1's width.
+        let (guess, _) = model_from_bytes::<f32>(&bare_bytes(&m), Path::new("m.st")).unwrap();
+        assert_eq!((guess.cfg.c_in, guess.cfg.window), (9, 1));
+        // A description that the tensors do not follow names the first misfit.
+        let wrong = ModelConfig {
+            window: 5,
+            ..mlp.clone()
+        };
+        let meta: BTreeMap<String, String> = [(
+            CONFIG_KEY.to_string(),
+            serde_json::to_string(&wrong).unwrap(),
+        )]
+        .into();
+        let e = model_from_bytes::<f32>(&model_to_bytes(&m, &meta), Path::new("w.st")).unwrap_err();
+        assert!(matches!(e, WeightsError::Shape { .. }), "{e}");
+        assert!(e.to_string().contains("fc1.weight"), "{e}");
+        let meta: BTreeMap<String, String> =
+            [(CONFIG_KEY.to_string(), "{\"c_in\": 3}".to_string())].into();
+        let e = model_from_bytes::<f32>(&model_to_bytes(&m, &meta), Path::new("d.st")).unwrap_err();
+        assert!(
+            matches!(e, WeightsError::Description { .. }) && e.to_string().contains("d.st"),
+            "{e}"
+        );
+        // A description of a model larger than the file is refused before building it.
+        let huge = ModelConfig {
+            fc: vec![1 << 20, 1 << 20],
+            ..mlp
+        };
+        let meta: BTreeMap<String, String> = [(
+            CONFIG_KEY.to_string(),
+            serde_json::to_string(&huge).unwrap(),
+        )]
+        .into();
+        let e = model_from_bytes::<f32>(&model_to_bytes(&m, &meta), Path::new("h.st")).unwrap_err();
+        assert!(e.to_string().contains("more than the file"), "{e}");
+    }
+
+    #[test]
+    fn a_model_file_from_before_descriptions_still_loads() {
+        let m = small();
+        let old = r#"{"c_in":3,"conv_layers":2,"filters":4,"kernel":3,"hidden":5,"fc":6,"out":2}"#;
+        let meta: BTreeMap<String, String> = [(CONFIG_KEY.to_string(), old.to_string())].into();
+        let (back, _) =
+            model_from_bytes::<f32>(&model_to_bytes(&m, &meta), Path::new("o.st")).unwrap();
+        assert_eq!(back.cfg, m.cfg);
+        assert_eq!(back.params, m.params);
     }
 
     #[test]
@@ -343,7 +560,7 @@ mod tests {
         save_model(&m, &BTreeMap::new(), &path).unwrap();
         let (back, meta) = load_model(&path).unwrap();
         assert_eq!(back.params, m.params);
-        assert!(meta.is_empty());
+        assert_eq!(meta.keys().collect::<Vec<_>>(), [CONFIG_KEY]);
         let e = load_model(&dir.path().join("nope.safetensors")).unwrap_err();
         assert!(e.to_string().contains("nope.safetensors"), "{e}");
     }

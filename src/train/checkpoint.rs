@@ -3,8 +3,9 @@
 //! - The **trained model** (`model.safetensors`): the network's tensors under
 //!   their PyTorch `state_dict` names (so PyTorch loads it as is) and, in the
 //!   safetensors metadata, JSON for everything a prediction needs: the
-//!   normaliser, the preprocessing (sequence length, MA window, feature set),
-//!   the training config and the loss history.
+//!   model's description (`model_config`, which loading checks every tensor
+//!   against), the normaliser, the preprocessing (sequence length, MA window,
+//!   feature set), the training config and the loss history.
 //! - The **checkpoint** (`checkpoint.safetensors`, rewritten atomically after
 //!   every epoch): the same tensors plus Adam's moments `optimizer.m` and
 //!   `optimizer.v` (parameter layout), and in the metadata Adam's step count
@@ -20,7 +21,7 @@ use safetensors::tensor::{Dtype, SafeTensors};
 use crate::data::dataset::{Preprocess, Sequences, OUTPUTS};
 use crate::data::normalise::Normaliser;
 use crate::nn::weights::{load_model, save_model, WeightsError};
-use crate::nn::{Mode, Model, ModelConfig, Store};
+use crate::nn::{Mode, Model, Store};
 use crate::provenance::ProfileStamp;
 use crate::train::config::TrainConfig;
 
@@ -319,16 +320,15 @@ impl Checkpoint {
             .unwrap_or_default()
             .into_iter()
             .collect();
-        let cfg: ModelConfig = parse(&meta, "model_config", path)?;
-        // The metadata must describe the stored tensors: a config that does not
-        // (a damaged or crafted file) could otherwise ask for any allocation.
-        let shapes = crate::nn::weights::config_from_shapes(&st, path)?;
-        crate::nn::weights::check_size(&shapes, bytes.len(), path)?;
-        if shapes != cfg {
-            return Err(fmt(format!(
-                "metadata model_config {cfg:?} does not match the tensor shapes ({shapes:?})"
-            )));
+        // The stored description decides the model and must fit the file
+        // before anything is allocated; each tensor is then checked against it.
+        if !meta.contains_key(crate::nn::weights::CONFIG_KEY) {
+            return Err(CheckpointError::MissingKey {
+                path: path.to_path_buf(),
+                key: "model_config",
+            });
         }
+        let cfg = crate::nn::weights::description(&st, &meta, bytes.len(), path)?;
         let mut model = Model::<f32>::zeroed(cfg).map_err(|e| fmt(e.to_string()))?;
         let read = |name: &str, shape: &[usize]| -> Result<Vec<f32>, CheckpointError> {
             let view = st
@@ -382,16 +382,16 @@ impl Checkpoint {
 mod tests {
     use super::*;
     use crate::data::features::FeatureSet;
+    use crate::nn::ModelConfig;
 
     fn tiny() -> TrainedModel {
         let cfg = ModelConfig {
             c_in: 2,
-            conv_layers: 1,
-            filters: 3,
-            kernel: 3,
-            hidden: 4,
-            fc: 5,
+            conv: crate::nn::ConvBlock::repeat(1, 3, 3),
+            recurrent: Some(crate::nn::Recurrent::bilstm(4)),
+            fc: vec![5],
             out: 2,
+            ..ModelConfig::default()
         };
         let normaliser =
             Normaliser::fit(&[1.0, 2.0, 3.0, 5.0], 2, &[0.0, 1.0, 2.0, 4.0], 2).unwrap();

@@ -7,7 +7,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::data::dataset::Preprocess;
+use crate::data::dataset::{Preprocess, OUTPUTS};
+use crate::nn::{ConvBlock, HeadKind, ModelConfig, Recurrent, RecurrentKind};
 
 /// Why a configuration could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -92,30 +93,275 @@ impl Default for Optim {
     }
 }
 
-/// The network's sizes (the input width follows from the feature set).
+/// The network, described (the input width follows from the feature set, the
+/// output is X, Y): the `[model]` section. `Default` is the paper's CNN-BiLSTM.
+/// [`Arch::describe`] turns it into the engine's [`ModelConfig`], which the model
+/// file records.
+///
+/// In TOML every key is optional and the conv blocks are either all alike
+/// (`conv_layers`, `filters`, `kernel`) or listed (`conv = [{ filters = 36,
+/// kernel = 5 }, ...]`); `preset = "<name>"` starts from one of [`PRESETS`]
+/// (the other keys then change it); `fc` is one width or a list of them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(try_from = "ArchToml", into = "ArchToml")]
 pub struct Arch {
-    /// Conv1D + BatchNorm + ReLU blocks (paper: 2).
-    pub conv_layers: usize,
-    /// Filters per convolution (paper: 36).
-    pub filters: usize,
-    /// Kernel width (paper: 5, padding "same").
-    pub kernel: usize,
-    /// BiLSTM hidden units per direction (paper: 64).
+    /// Conv1D(kernel, padding same) -> BatchNorm -> ReLU blocks (paper: 2 x 36
+    /// filters, kernel 5); empty for none.
+    pub conv: Vec<ConvBlock>,
+    /// Recurrent layer kind (paper: LSTM), `None` for none (the conv blocks feed
+    /// the FC layers step by step).
+    pub recurrent: Option<RecurrentKind>,
+    /// Two directions (paper: a BiLSTM).
+    pub bidirectional: bool,
+    /// Stacked recurrent layers (PyTorch `num_layers`; paper: 1).
+    pub layers: usize,
+    /// Hidden units per direction (paper: 64).
     pub hidden: usize,
-    /// Width of the first fully connected layer **(ours: 64)**.
-    pub fc: usize,
+    /// Centred input window per step, odd (1 = none; the MLP baseline's 9).
+    pub window: usize,
+    /// Hidden FC layer widths, each followed by ReLU; one more FC maps to X, Y
+    /// **(ours: one of 64)**.
+    pub fc: Vec<usize>,
+    /// How the last FC's output becomes the prediction (paper: directly).
+    pub head: HeadKind,
 }
 
 impl Default for Arch {
     fn default() -> Self {
         Arch {
-            conv_layers: 2,
-            filters: 36,
-            kernel: 5,
+            conv: ConvBlock::repeat(2, 36, 5),
+            recurrent: Some(RecurrentKind::Lstm),
+            bidirectional: true,
+            layers: 1,
             hidden: 64,
-            fc: 64,
+            window: 1,
+            fc: vec![64],
+            head: HeadKind::Direct,
+        }
+    }
+}
+
+/// The model kinds of the comparison table (Table 3), by their config name:
+/// `preset = "<name>"` in `[model]`. Each changes one thing of the paper's
+/// CNN-BiLSTM (`cnn-bilstm`), except the MLP.
+pub const PRESETS: [&str; 7] = [
+    "cnn-bilstm",
+    "cnn-bigru",
+    "cnn-birnn",
+    "cnn-lstm",
+    "bilstm",
+    "cnn-bilstm-2layer",
+    "mlp",
+];
+
+impl Arch {
+    /// The model kind called `name` (one of [`PRESETS`]):
+    /// - `cnn-bilstm`: the paper's network ([`Arch::default`]);
+    /// - `cnn-bigru`, `cnn-birnn`: the same with a bidirectional GRU / tanh RNN
+    ///   of the same hidden size;
+    /// - `cnn-lstm`: one direction only (same hidden size, so half the
+    ///   recurrent width: what the reverse direction adds);
+    /// - `bilstm`: no conv blocks, the BiLSTM reads the features;
+    /// - `cnn-bilstm-2layer`: two stacked BiLSTM layers;
+    /// - `mlp`: no conv blocks and no recurrence: per step, two hidden FC layers
+    ///   (256, 128) over a centred window of 9 steps of the features. The window
+    ///   is the paper network's local view, the receptive field of its two
+    ///   kernel-5 conv blocks (1 + 4 + 4 = 9 steps, also the MA feature's
+    ///   window), so the MLP sees per step what the CNN-BiLSTM's conv front end
+    ///   sees and lacks only the sequence context; the widths give it about the
+    ///   paper model's size (61,058 parameters at 12 inputs against 69,466).
+    pub fn preset(name: &str) -> Option<Arch> {
+        let paper = Arch::default();
+        Some(match name {
+            "cnn-bilstm" => paper,
+            "cnn-bigru" => Arch {
+                recurrent: Some(RecurrentKind::Gru),
+                ..paper
+            },
+            "cnn-birnn" => Arch {
+                recurrent: Some(RecurrentKind::Rnn),
+                ..paper
+            },
+            "cnn-lstm" => Arch {
+                bidirectional: false,
+                ..paper
+            },
+            "bilstm" => Arch {
+                conv: Vec::new(),
+                ..paper
+            },
+            "cnn-bilstm-2layer" => Arch { layers: 2, ..paper },
+            "mlp" => Arch {
+                conv: Vec::new(),
+                recurrent: None,
+                window: 9,
+                fc: vec![256, 128],
+                ..paper
+            },
+            _ => return None,
+        })
+    }
+
+    /// The table label of preset `name` ("CNN-BiLSTM (paper)", ..., "MLP").
+    pub fn preset_label(name: &str) -> Option<&'static str> {
+        Some(match name {
+            "cnn-bilstm" => "CNN-BiLSTM (paper)",
+            "cnn-bigru" => "CNN-BiGRU",
+            "cnn-birnn" => "CNN-BiRNN",
+            "cnn-lstm" => "CNN-LSTM (one-way)",
+            "bilstm" => "BiLSTM (no conv blocks)",
+            "cnn-bilstm-2layer" => "CNN-BiLSTM, 2 layers",
+            "mlp" => "MLP (window 9)",
+            _ => return None,
+        })
+    }
+
+    /// The name of the preset this description is, if it is one.
+    pub fn preset_name(&self) -> Option<&'static str> {
+        PRESETS
+            .into_iter()
+            .find(|n| Arch::preset(n).as_ref() == Some(self))
+    }
+
+    /// The engine's description for `c_in` input channels and `out` outputs.
+    pub fn describe(&self, c_in: usize, out: usize) -> ModelConfig {
+        ModelConfig {
+            c_in,
+            window: self.window,
+            conv: self.conv.clone(),
+            recurrent: self.recurrent.map(|kind| Recurrent {
+                kind,
+                bidirectional: self.bidirectional,
+                layers: self.layers,
+                hidden: self.hidden,
+            }),
+            fc: self.fc.clone(),
+            out,
+            head: self.head,
+        }
+    }
+}
+
+/// One FC width or a list of them.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(untagged)]
+enum Widths {
+    One(usize),
+    Many(Vec<usize>),
+}
+
+/// The TOML (and JSON) form of [`Arch`]: every key optional, a preset to
+/// start from, two ways to give the conv blocks.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ArchToml {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    preset: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    conv_layers: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    filters: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    kernel: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    recurrent: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    bidirectional: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    layers: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    hidden: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    window: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    fc: Option<Widths>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    head: Option<HeadKind>,
+    // Last: TOML writes arrays of tables after the plain keys.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    conv: Option<Vec<ConvBlock>>,
+}
+
+impl TryFrom<ArchToml> for Arch {
+    type Error = String;
+    fn try_from(t: ArchToml) -> Result<Self, String> {
+        let mut a = match &t.preset {
+            Some(name) => Arch::preset(name).ok_or_else(|| {
+                format!(
+                    "preset `{name}` is not a model kind (one of {})",
+                    PRESETS.join(", ")
+                )
+            })?,
+            None => Arch::default(),
+        };
+        let uniform = t.conv_layers.is_some() || t.filters.is_some() || t.kernel.is_some();
+        match t.conv {
+            Some(_) if uniform => {
+                return Err(
+                    "give the conv blocks either as `conv = [...]` or as `conv_layers`, `filters` and `kernel`, not both"
+                        .into(),
+                )
+            }
+            Some(list) => a.conv = list,
+            None if uniform => {
+                let first = a.conv.first().copied().unwrap_or(ConvBlock {
+                    filters: 36,
+                    kernel: 5,
+                });
+                a.conv = ConvBlock::repeat(
+                    t.conv_layers.unwrap_or(a.conv.len()),
+                    t.filters.unwrap_or(first.filters),
+                    t.kernel.unwrap_or(first.kernel),
+                );
+            }
+            None => {}
+        }
+        if let Some(r) = t.recurrent {
+            a.recurrent = match r.as_str() {
+                "none" => None,
+                other => Some(
+                    RecurrentKind::ALL
+                        .into_iter()
+                        .find(|k| k.module() == other)
+                        .ok_or_else(|| {
+                            format!("recurrent `{other}` is not one of lstm, gru, rnn, none")
+                        })?,
+                ),
+            };
+        }
+        a.bidirectional = t.bidirectional.unwrap_or(a.bidirectional);
+        a.layers = t.layers.unwrap_or(a.layers);
+        a.hidden = t.hidden.unwrap_or(a.hidden);
+        a.window = t.window.unwrap_or(a.window);
+        match t.fc {
+            Some(Widths::One(w)) => a.fc = vec![w],
+            Some(Widths::Many(ws)) => a.fc = ws,
+            None => {}
+        }
+        a.head = t.head.unwrap_or(a.head);
+        Ok(a)
+    }
+}
+
+impl From<Arch> for ArchToml {
+    fn from(a: Arch) -> Self {
+        ArchToml {
+            preset: None,
+            conv_layers: None,
+            filters: None,
+            kernel: None,
+            recurrent: Some(
+                a.recurrent
+                    .map_or("none", RecurrentKind::module)
+                    .to_string(),
+            ),
+            bidirectional: Some(a.bidirectional),
+            layers: Some(a.layers),
+            hidden: Some(a.hidden),
+            window: Some(a.window),
+            fc: Some(Widths::Many(a.fc)),
+            head: Some(a.head),
+            conv: Some(a.conv),
         }
     }
 }
@@ -222,14 +468,49 @@ impl TrainConfig {
             return bad("data.ma_window", "must be at least 1");
         }
         let m = &self.model;
-        if m.conv_layers == 0 || m.filters == 0 || m.hidden == 0 || m.fc == 0 {
+        if m.conv.iter().any(|c| c.filters == 0) {
+            return bad("model.filters", "must be at least 1");
+        }
+        if let Some(c) = m.conv.iter().find(|c| c.kernel.is_multiple_of(2)) {
             return bad(
-                "model",
-                "conv_layers, filters, hidden and fc must be at least 1",
+                "model.kernel",
+                &format!("must be odd (padding \"same\"), got {}", c.kernel),
             );
         }
-        if m.kernel.is_multiple_of(2) {
-            return bad("model.kernel", "must be odd (padding \"same\")");
+        if m.recurrent.is_some() && m.hidden == 0 {
+            return bad("model.hidden", "must be at least 1");
+        }
+        if m.recurrent.is_some() && m.layers == 0 {
+            return bad("model.layers", "must be at least 1");
+        }
+        if m.window.is_multiple_of(2) {
+            return bad(
+                "model.window",
+                &format!("must be odd (centred on its step), got {}", m.window),
+            );
+        }
+        if m.fc.contains(&0) {
+            return bad("model.fc", "every width must be at least 1");
+        }
+        if let Some(k) = m.recurrent.filter(|k| !k.available()) {
+            return bad(
+                "model.recurrent",
+                &format!("`{k}` is not built into this version of fivebar"),
+            );
+        }
+        if !m.head.available() {
+            return bad(
+                "model.head",
+                &format!(
+                    "`{}` is not built into this version of fivebar",
+                    m.head.name()
+                ),
+            );
+        }
+        let described = m.describe(self.data.features.c_in(), OUTPUTS);
+        if let Err(e) = described.validate() {
+            let e = e.to_string();
+            return bad("model", e.trim_start_matches("model config: "));
         }
         Ok(())
     }
@@ -280,5 +561,79 @@ mod tests {
             TrainConfig::from_toml_str(&cfg.to_toml(), "x").unwrap(),
             cfg
         );
+        // Every preset, including listed conv blocks and none at all; the ones
+        // this build cannot run are refused by validation, not by the format.
+        for name in PRESETS {
+            let cfg = TrainConfig {
+                model: Arch::preset(name).unwrap(),
+                ..TrainConfig::default()
+            };
+            let text = cfg.to_toml();
+            let back: TrainConfig = toml::from_str(&text).unwrap();
+            assert_eq!(back, cfg, "{name}:\n{text}");
+            assert_eq!(back.model.preset_name(), Some(name));
+            let json = serde_json::to_string(&cfg).unwrap();
+            assert_eq!(serde_json::from_str::<TrainConfig>(&json).unwrap(), cfg);
+        }
+    }
+
+    #[test]
+    fn the_model_section_describes_the_network() {
+        let parse = |text: &str| TrainConfig::from_toml_str(text, "m.toml");
+        let paper = Arch::default().describe(12, 2);
+        assert_eq!(paper, ModelConfig::default());
+        assert_eq!(Arch::default().preset_name(), Some("cnn-bilstm"));
+        // Uniform blocks, a list, a preset changed by a key, FC widths.
+        let c = parse("[model]\nconv_layers = 3\nkernel = 7\n").unwrap();
+        assert_eq!(c.model.conv, ConvBlock::repeat(3, 36, 7));
+        let c = parse(
+            "[model]\nconv = [{ filters = 8, kernel = 3 }, { filters = 16, kernel = 5 }]\nfc = [32, 16]\n",
+        )
+        .unwrap();
+        assert_eq!(
+            c.model.conv[1],
+            ConvBlock {
+                filters: 16,
+                kernel: 5
+            }
+        );
+        assert_eq!(c.model.fc, vec![32, 16]);
+        assert_eq!(c.model.preset_name(), None);
+        let c = parse("[model]\npreset = \"bilstm\"\nhidden = 32\n").unwrap();
+        assert!(c.model.conv.is_empty() && c.model.hidden == 32);
+        let c = parse("[model]\npreset = \"mlp\"\n").unwrap();
+        let mlp = c.model.describe(12, 2);
+        assert_eq!((mlp.window, mlp.recurrent, mlp.fc.len()), (9, None, 2));
+        let c = parse("[model]\nrecurrent = \"none\"\nconv_layers = 0\n").unwrap();
+        assert!(c.model.recurrent.is_none() && c.model.conv.is_empty());
+        let c = parse("[model]\nbidirectional = false\nlayers = 2\n").unwrap();
+        let r = c.model.describe(4, 2).recurrent.unwrap();
+        assert_eq!((r.directions(), r.layers), (1, 2));
+        // Mistakes name the key.
+        for (text, want) in [
+            ("[model]\nkernel = 4\n", "model.kernel"),
+            ("[model]\nwindow = 2\n", "model.window"),
+            ("[model]\nfc = [8, 0]\n", "model.fc"),
+            ("[model]\nlayers = 0\n", "model.layers"),
+            ("[model]\nrecurrent = \"tcn\"\n", "tcn"),
+            ("[model]\npreset = \"resnet\"\n", "resnet"),
+            ("[model]\nconv = []\nfilters = 3\n", "not both"),
+            ("[model]\nhead = \"kinematic\"\n", "model.head"),
+        ] {
+            let e = crate::error_chain(&parse(text).unwrap_err());
+            assert!(e.contains("m.toml") && e.contains(want), "{text}: {e}");
+        }
+    }
+
+    #[test]
+    fn train_configs_of_earlier_model_files_still_read() {
+        // `train_config` metadata as fivebar wrote it before the description.
+        let old = r#"{"seed":2026,"epochs":100,"batch_size":6,"shuffle":"every-epoch",
+            "data":{"seq_len":256,"ma_window":9,"features":12},
+            "optim":{"learning_rate":0.0003,"beta1":0.9,"beta2":0.999,"epsilon":1e-8,
+            "gradient_threshold":1.0,"clip":"per-tensor","lr_drop_factor":0.5,"lr_drop_period":25},
+            "model":{"conv_layers":2,"filters":36,"kernel":5,"hidden":64,"fc":64}}"#;
+        let cfg: TrainConfig = serde_json::from_str(old).unwrap();
+        assert_eq!(cfg, TrainConfig::default());
     }
 }

@@ -88,18 +88,9 @@ pub struct TrainRun {
     pub model_path: PathBuf,
 }
 
-/// The engine's model sizes for a config.
+/// The engine's model description for a config.
 pub fn model_config(cfg: &TrainConfig) -> ModelConfig {
-    let a = &cfg.model;
-    ModelConfig {
-        c_in: cfg.data.features.c_in(),
-        conv_layers: a.conv_layers,
-        filters: a.filters,
-        kernel: a.kernel,
-        hidden: a.hidden,
-        fc: a.fc,
-        out: OUTPUTS,
-    }
+    cfg.model.describe(cfg.data.features.c_in(), OUTPUTS)
 }
 
 fn clip_method(cfg: &TrainConfig) -> ClipMethod {
@@ -433,11 +424,10 @@ mod tests {
                 features: FeatureSet::Twelve,
             },
             model: Arch {
-                conv_layers: 1,
-                filters: 4,
-                kernel: 3,
+                conv: crate::nn::ConvBlock::repeat(1, 4, 3),
                 hidden: 6,
-                fc: 6,
+                fc: vec![6],
+                ..Arch::default()
             },
             optim: crate::train::config::Optim {
                 learning_rate: 3e-3,
