@@ -1,12 +1,14 @@
 //! The engine's promise (DESIGN.md, issue 6): once the workspace exists, a whole
-//! training step of the paper's model (forward in training mode, MSE loss and its
-//! gradient, backward, per-tensor clipping, Adam) allocates nothing.
+//! training step (forward in training mode, MSE loss and its gradient, backward,
+//! per-tensor clipping, Adam) allocates nothing, for the paper's model and every
+//! other model kind (issue 12).
 //!
 //! A counting global allocator wraps `System`; every allocation on every thread
 //! (rayon workers included) increments one counter. This file holds a single test
 //! so no other test allocates concurrently.
 
 use fivebar::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
+use fivebar::train::config::{Arch, PRESETS};
 use fivebar::train::{clip, Adam, ClipMethod};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -48,10 +50,10 @@ fn fill(buf: &mut [f32], mut s: u64) {
     }
 }
 
-#[test]
-fn training_step_of_the_paper_model_allocates_nothing() {
+/// Allocations during training steps 2 to 4 of `cfg` at B = 6, T = 256 (the
+/// first warms up).
+fn allocations_after_warm_up(name: &str, cfg: &ModelConfig) -> usize {
     let (b, t) = (6, 256);
-    let cfg = ModelConfig::default();
     let mut model = Model::<f32>::new(cfg.clone(), 7);
     let mut ws = model.workspace(b, t);
     let mut adam = Adam::<f32>::new(model.num_params(), 1e-3);
@@ -81,20 +83,59 @@ fn training_step_of_the_paper_model_allocates_nothing() {
     let (l0, _) = step(&mut model);
     let before = ALLOCATIONS.load(Ordering::SeqCst);
     let (l1, norm) = step(&mut model);
+    step(&mut model);
+    step(&mut model);
     let after = ALLOCATIONS.load(Ordering::SeqCst);
 
     assert!(before > 0, "the counting allocator is not installed");
     // The step really ran: finite loss and gradient, and the parameters moved.
-    assert!(l0.is_finite() && l1.is_finite(), "losses {l0} {l1}");
-    assert!(norm.is_finite() && norm > 0.0, "gradient norm {norm}");
+    assert!(l0.is_finite() && l1.is_finite(), "{name}: losses {l0} {l1}");
+    assert!(
+        norm.is_finite() && norm > 0.0,
+        "{name}: gradient norm {norm}"
+    );
     assert_ne!(
         l0, l1,
-        "the second step saw the same loss: Adam did nothing"
+        "{name}: the second step saw the same loss: Adam did nothing"
     );
+    after - before
+}
+
+/// The paper's model and every other model kind this build has (the Table 3
+/// presets whose layers exist, and conv blocks without recurrence).
+///
+/// The steps run on a thread of rayon's pool, as a caller that must not
+/// allocate runs them: a `join` from outside the pool enqueues its job in
+/// rayon's global injector, whose queue allocates a new 63-job block as it
+/// fills (from outside the pool the paper model's step allocated 1.5 KB about
+/// every sixth step); inside the pool joins go to the worker's own deque.
+#[test]
+fn training_step_of_every_model_kind_allocates_nothing() {
+    let mut kinds: Vec<(String, ModelConfig)> = PRESETS
+        .iter()
+        .map(|name| {
+            (
+                name.to_string(),
+                Arch::preset(name).unwrap().describe(12, 2),
+            )
+        })
+        .filter(|(_, cfg)| cfg.validate().is_ok())
+        .collect();
     assert_eq!(
-        after - before,
-        0,
-        "a training step allocated {} times",
-        after - before
+        kinds[0].1,
+        ModelConfig::default(),
+        "the paper's model first"
     );
+    assert!(kinds.len() >= 5, "{} kinds", kinds.len());
+    kinds.push((
+        "cnn-none".into(),
+        ModelConfig {
+            recurrent: None,
+            ..ModelConfig::default()
+        },
+    ));
+    for (name, cfg) in &kinds {
+        let n = rayon::scope(|_| allocations_after_warm_up(name, cfg));
+        assert_eq!(n, 0, "{name}: a training step allocated {n} times");
+    }
 }

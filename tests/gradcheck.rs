@@ -1,9 +1,14 @@
 //! Finite-difference proofs of every backward pass, in f64, over random shapes
-//! (B 1-4, T 1-40, channels 1-20, hidden 1-20, K in {1, 3, 5, 7}).
+//! (B 1-4, T 1-40, channels 1-20, hidden 1-20, K in {1, 3, 5, 7}), and every
+//! model kind whole (conv blocks or none, one or two directions, stacked
+//! layers, no recurrence, the MLP over a window).
 //! Run with `--release`: the model property does thousands of forward passes.
 
 use fivebar::nn::gradcheck::{self, CheckResult, Tolerance};
-use fivebar::nn::{mse_backward, mse_forward, ConvBlock, Mode, Model, ModelConfig, Recurrent};
+use fivebar::nn::{
+    mse_backward, mse_forward, ConvBlock, HeadKind, Mode, Model, ModelConfig, Recurrent,
+    RecurrentKind, Store,
+};
 use proptest::prelude::*;
 
 /// Asserts every row passed and that kink skips stayed rare (so a check cannot
@@ -92,6 +97,184 @@ proptest! {
     }
 }
 
+/// The model kinds of issue 12 (see `Arch::preset`), each checked whole at
+/// random sizes.
+#[derive(Clone, Copy, Debug)]
+enum Kind {
+    /// Conv blocks and one bidirectional LSTM layer (the paper's shape).
+    CnnBiLstm,
+    /// One direction only.
+    CnnLstm,
+    /// No conv blocks: the BiLSTM reads the input (its input gradient is the model's).
+    BiLstm,
+    /// 2 or 3 stacked LSTM layers, one or two directions.
+    Stacked,
+    /// No recurrence: conv blocks straight to the FC layers.
+    Cnn,
+    /// The per-step MLP over a centred window of the input.
+    Mlp,
+}
+
+/// Sizes drawn for one case; each kind uses the ones it has.
+#[derive(Clone, Debug)]
+struct Sizes {
+    c_in: usize,
+    conv: Vec<ConvBlock>,
+    hidden: usize,
+    layers: usize,
+    bidirectional: bool,
+    fc: Vec<usize>,
+    out: usize,
+    window: usize,
+}
+
+fn sizes() -> impl Strategy<Value = Sizes> {
+    (
+        1usize..=6,
+        prop::collection::vec((1usize..=8, kernel()), 1..=2),
+        1usize..=8,
+        2usize..=3,
+        any::<bool>(),
+        prop::collection::vec(1usize..=8, 0..=2),
+        1usize..=3,
+        prop_oneof![Just(3usize), Just(5), Just(9)],
+    )
+        .prop_map(
+            |(c_in, conv, hidden, layers, bidirectional, fc, out, window)| Sizes {
+                c_in,
+                conv: conv
+                    .into_iter()
+                    .map(|(filters, kernel)| ConvBlock { filters, kernel })
+                    .collect(),
+                hidden,
+                layers,
+                bidirectional,
+                fc,
+                out,
+                window,
+            },
+        )
+}
+
+fn describe(kind: Kind, s: &Sizes) -> ModelConfig {
+    let lstm = |bidirectional, layers| {
+        Some(Recurrent {
+            kind: RecurrentKind::Lstm,
+            bidirectional,
+            layers,
+            hidden: s.hidden,
+        })
+    };
+    let base = ModelConfig {
+        c_in: s.c_in,
+        window: 1,
+        conv: s.conv.clone(),
+        recurrent: lstm(true, 1),
+        fc: s.fc.clone(),
+        out: s.out,
+        head: HeadKind::Direct,
+    };
+    match kind {
+        Kind::CnnBiLstm => base,
+        Kind::CnnLstm => ModelConfig {
+            recurrent: lstm(false, 1),
+            ..base
+        },
+        Kind::BiLstm => ModelConfig {
+            conv: vec![],
+            ..base
+        },
+        Kind::Stacked => ModelConfig {
+            recurrent: lstm(s.bidirectional, s.layers),
+            ..base
+        },
+        Kind::Cnn => ModelConfig {
+            recurrent: None,
+            ..base
+        },
+        Kind::Mlp => ModelConfig {
+            window: s.window,
+            conv: vec![],
+            recurrent: None,
+            ..base
+        },
+    }
+}
+
+/// Every parameter tensor and the input of `kind` at sizes `s`.
+fn check_kind(kind: Kind, s: &Sizes, seed: u64, b: usize, t: usize, eval: bool) {
+    let cfg = describe(kind, s);
+    let mode = if eval { Mode::Eval } else { Mode::Train };
+    let rows = gradcheck::check_model(seed, cfg.clone(), b, t, mode, 12, Tolerance::default())
+        .unwrap_or_else(|e| panic!("{kind:?} {cfg:?}: {e}"));
+    let m = Model::<f64>::zeroed(cfg).unwrap();
+    let params = m
+        .tensor_infos()
+        .iter()
+        .filter(|i| i.store == Store::Param)
+        .count();
+    assert_eq!(
+        rows.len(),
+        params + 1,
+        "{kind:?}: every parameter tensor and the input"
+    );
+    assert_all(&rows);
+}
+
+macro_rules! kind_properties {
+    ($($name:ident => $kind:expr),* $(,)?) => {
+        proptest! {
+            #![proptest_config(ProptestConfig { cases: 16, ..ProptestConfig::default() })]
+            $(
+                #[test]
+                fn $name(seed in any::<u64>(), s in sizes(), b in 1usize..=3, t in 1usize..=24, eval in 0u8..3) {
+                    check_kind($kind, &s, seed, b, t, eval == 0);
+                }
+            )*
+        }
+    };
+}
+
+kind_properties! {
+    cnn_bilstm_gradients => Kind::CnnBiLstm,
+    cnn_lstm_gradients => Kind::CnnLstm,
+    bilstm_without_conv_gradients => Kind::BiLstm,
+    stacked_lstm_gradients => Kind::Stacked,
+    cnn_without_recurrence_gradients => Kind::Cnn,
+    mlp_gradients => Kind::Mlp,
+}
+
+/// The MLP's window layer alone: its backward is the transpose of its forward
+/// (`sum(w * y(x))` is linear in x, so the check is exact up to rounding).
+#[test]
+fn window_layer_gradients() {
+    use fivebar::nn::window::Window;
+    for (b, t, c, w) in [(1, 1, 1, 3), (2, 4, 3, 5), (3, 7, 2, 9), (1, 12, 4, 1)] {
+        let win = Window { c, w };
+        let mut rng = gradcheck::SplitMix(b as u64 * 31 + w as u64);
+        let mut x = rng.vec(b * t * c, 1.0);
+        let wts = rng.vec(b * t * c * w, 1.0);
+        let mut y = vec![0.0; wts.len()];
+        let mut dx = vec![0.0; x.len()];
+        win.backward(&wts, &mut dx, b, t);
+        let coords: Vec<usize> = (0..x.len()).collect();
+        let r = gradcheck::check_coords(
+            "window.input",
+            &dx,
+            &coords,
+            Tolerance::default(),
+            0,
+            &mut |i, d| {
+                x[i] += d;
+                win.forward(&x, &mut y, b, t);
+                x[i] -= d;
+                (y.iter().zip(&wts).map(|(a, b)| a * b).sum(), 0)
+            },
+        );
+        assert_all(&[r]);
+    }
+}
+
 /// The paper's shapes once, with the MSE loss in front: a short sequence keeps it fast.
 #[test]
 fn paper_model_gradients_in_training_mode() {
@@ -140,29 +323,24 @@ fn the_check_can_fail() {
     assert!(!nan.pass, "a NaN gradient must fail");
 }
 
-fn train_step_bits(threads: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
+type StepBits = (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>);
+
+fn train_step_bits(cfg: &ModelConfig, threads: usize) -> StepBits {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .unwrap();
     pool.install(|| {
-        let cfg = ModelConfig {
-            c_in: 5,
-            conv: ConvBlock::repeat(2, 7, 5),
-            recurrent: Some(Recurrent::bilstm(6)),
-            fc: vec![5],
-            ..ModelConfig::default()
-        };
-        let mut m = Model::<f32>::new(cfg, 11);
+        let mut m = Model::<f32>::new(cfg.clone(), 11);
         let (b, t) = (5, 23);
         let mut rng = gradcheck::SplitMix(4);
         let x: Vec<f32> = rng
-            .vec(b * t * 5, 1.0)
+            .vec(b * t * cfg.c_in, 1.0)
             .into_iter()
             .map(|v| v as f32)
             .collect();
         let y: Vec<f32> = rng
-            .vec(b * t * 2, 1.0)
+            .vec(b * t * cfg.out, 1.0)
             .into_iter()
             .map(|v| v as f32)
             .collect();
@@ -178,11 +356,35 @@ fn train_step_bits(threads: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
 }
 
 /// Same seed, same bits with 1 and 2 threads (outputs, every gradient, the input
-/// gradient, the running statistics).
+/// gradient, the running statistics), for every model kind.
 #[test]
 fn training_step_bits_do_not_depend_on_thread_count() {
-    let one = train_step_bits(1);
-    let two = train_step_bits(2);
-    assert_eq!(one, two);
-    assert!(one.1.iter().any(|&g| g != 0.0));
+    let s = Sizes {
+        c_in: 5,
+        conv: ConvBlock::repeat(2, 7, 5),
+        hidden: 6,
+        layers: 2,
+        bidirectional: true,
+        fc: vec![5],
+        out: 2,
+        window: 9,
+    };
+    for kind in [
+        Kind::CnnBiLstm,
+        Kind::CnnLstm,
+        Kind::BiLstm,
+        Kind::Stacked,
+        Kind::Cnn,
+        Kind::Mlp,
+    ] {
+        let cfg = describe(kind, &s);
+        let one = train_step_bits(&cfg, 1);
+        let two = train_step_bits(&cfg, 2);
+        assert!(one == two, "{kind:?}: 1 and 2 threads differ");
+        assert!(one.1.iter().any(|&g| g != 0.0), "{kind:?}: no gradient");
+        assert!(
+            one.2.iter().any(|&g| g != 0.0),
+            "{kind:?}: no input gradient"
+        );
+    }
 }

@@ -9,7 +9,7 @@ use anyhow::bail;
 #[derive(clap::Args, Debug)]
 #[command(
     after_help = "Example:\n  fivebar gradcheck --seed 7 --max-coords 32\n\n\
-Prints one row per layer and for the model (max absolute error, max relative error,\n\
+Prints one row per layer and per model kind (max absolute error, max relative error,\n\
 pass/fail) and exits non-zero if any check fails."
 )]
 pub struct GradcheckArgs {
@@ -45,7 +45,7 @@ pub fn run(args: GradcheckArgs) -> anyhow::Result<()> {
         fc: vec![9],
         ..ModelConfig::default()
     };
-    let rows = vec![
+    let mut rows = vec![
         CheckResult::summary(
             "Linear (n 37, 13 -> 9)",
             &gradcheck::check_linear(s, 37, 13, 9, mc, tol),
@@ -85,6 +85,61 @@ pub fn run(args: GradcheckArgs) -> anyhow::Result<()> {
             &gradcheck::check_model(s, ModelConfig::default(), 2, 12, Mode::Train, mc, tol)?,
         ),
     ];
+    // The other model kinds (issue 12), whole, at small sizes.
+    let lstm = |bidirectional, layers| {
+        Some(crate::nn::Recurrent {
+            kind: crate::nn::RecurrentKind::Lstm,
+            bidirectional,
+            layers,
+            hidden: 5,
+        })
+    };
+    let kinds = [
+        (
+            "CNN-LSTM one-way (B 2, T 11)",
+            ModelConfig {
+                recurrent: lstm(false, 1),
+                ..small.clone()
+            },
+        ),
+        (
+            "BiLSTM, no conv (B 2, T 11)",
+            ModelConfig {
+                conv: vec![],
+                ..small.clone()
+            },
+        ),
+        (
+            "CNN-BiLSTM 2 layers (B 2, T 11)",
+            ModelConfig {
+                recurrent: lstm(true, 2),
+                ..small.clone()
+            },
+        ),
+        (
+            "CNN, no recurrence (B 2, T 11)",
+            ModelConfig {
+                recurrent: None,
+                ..small.clone()
+            },
+        ),
+        (
+            "MLP, window 5 (B 2, T 11)",
+            ModelConfig {
+                window: 5,
+                conv: vec![],
+                recurrent: None,
+                fc: vec![9, 7],
+                ..small.clone()
+            },
+        ),
+    ];
+    for (name, cfg) in kinds {
+        rows.push(CheckResult::summary(
+            name,
+            &gradcheck::check_model(s, cfg, 2, 11, Mode::Train, mc, tol)?,
+        ));
+    }
     println!(
         "{:<34} {:>8} {:>8} {:>12} {:>12}  result",
         "check", "coords", "skipped", "max abs", "max rel"

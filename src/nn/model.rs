@@ -414,6 +414,13 @@ impl ModelConfig {
         self.head.side_channels()
     }
 
+    /// Trainable parameters the description implies, or `None` on overflow.
+    pub fn num_params(&self) -> Option<usize> {
+        // Running mean and variance per BatchNorm channel are state, not parameters.
+        let state = self.conv.iter().map(|c| 2 * c.filters).sum::<usize>();
+        self.num_values()?.checked_sub(state)
+    }
+
     /// Trainable parameters plus running statistics the description implies,
     /// or `None` on overflow. Closed form in the number of stacked layers, so a
     /// crafted description cannot make this loop long.

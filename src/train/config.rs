@@ -625,6 +625,40 @@ mod tests {
         }
     }
 
+    /// The parameter counts the docs give for the compared kinds at 12 inputs
+    /// (README, "Model kinds").
+    #[test]
+    fn preset_parameter_counts() {
+        let counts: Vec<(&str, usize)> = PRESETS
+            .iter()
+            .map(|&n| {
+                (
+                    n,
+                    Arch::preset(n)
+                        .unwrap()
+                        .describe(12, 2)
+                        .num_params()
+                        .unwrap(),
+                )
+            })
+            .collect();
+        assert_eq!(
+            counts,
+            [
+                ("cnn-bilstm", 69_466),
+                ("cnn-bigru", 56_410),
+                ("cnn-birnn", 30_298),
+                ("cnn-lstm", 39_258),
+                ("bilstm", 48_322),
+                ("cnn-bilstm-2layer", 168_794),
+                ("mlp", 61_058),
+            ]
+        );
+        for name in PRESETS {
+            assert!(Arch::preset_label(name).is_some(), "{name} has a label");
+        }
+    }
+
     #[test]
     fn train_configs_of_earlier_model_files_still_read() {
         // `train_config` metadata as fivebar wrote it before the description.
