@@ -9,13 +9,16 @@
 //!   a register-tiled AVX-512/AVX2 kernel.
 //! - [`activation`]: sigmoid, tanh, ReLU forward and backward.
 //! - [`lstm_cell`]: the fused point-wise part of one LSTM time step.
+//! - [`gru_cell`], [`rnn_cell`]: the same for the GRU and the Elman RNN.
 //! - [`reduce`]: per-channel sums (BatchNorm) and norms (gradient clipping).
 
 pub mod activation;
 pub mod gemm;
+pub mod gru_cell;
 pub mod lstm_cell;
 pub mod real;
 pub mod reduce;
+pub mod rnn_cell;
 pub mod small_gemm;
 
 pub use gemm::{gemm, gemm_faer, reserve_scratch, Mat, MatMut, Op};

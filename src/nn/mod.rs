@@ -9,6 +9,7 @@ pub mod batchnorm;
 pub mod conv1d;
 pub mod flops;
 pub mod gradcheck;
+pub mod gru;
 #[cfg(feature = "full")]
 pub mod init;
 pub mod layout;
@@ -16,7 +17,9 @@ pub mod linear;
 pub mod loss;
 pub mod lstm;
 pub mod model;
+mod recurrent;
 pub mod relu;
+pub mod rnn;
 pub mod weights;
 
 pub use layout::{Store, TensorInfo};
