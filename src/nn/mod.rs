@@ -10,6 +10,7 @@ pub mod batchnorm;
 pub mod conv1d;
 pub mod flops;
 pub mod gradcheck;
+pub mod gru;
 #[cfg(feature = "full")]
 pub mod init;
 pub mod layout;
@@ -17,7 +18,9 @@ pub mod linear;
 pub mod loss;
 pub mod lstm;
 pub mod model;
+mod recurrent;
 pub mod relu;
+pub mod rnn;
 pub mod weights;
 pub mod window;
 
