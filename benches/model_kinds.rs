@@ -5,7 +5,7 @@
 //! Run: `cargo bench --bench model_kinds` (PyTorch's equivalents:
 //! `python3 benches/peers/pytorch_model_kinds.py`).
 //!
-//! Kinds: the Table 3 presets this build has (`fivebar::train::config::PRESETS`:
+//! Kinds: the Table 3 presets (`fivebar::train::config::PRESETS`:
 //! cnn-bilstm (the paper), cnn-bigru, cnn-birnn, cnn-lstm, bilstm,
 //! cnn-bilstm-2layer, mlp) and `cnn-none` (the paper's conv blocks straight to
 //! the FC layers). Ids: `model_kinds/<kind>/{forward,backward,train_step}_b6_t256`.
@@ -27,13 +27,11 @@ fn fill(n: usize, seed: u64) -> Vec<f32> {
     (0..n).map(|_| rng.uniform() as f32).collect()
 }
 
-/// Every kind this build can run, by name.
+/// Every kind, by name.
 fn kinds() -> Vec<(String, ModelConfig)> {
     let mut kinds: Vec<(String, ModelConfig)> = PRESETS
         .iter()
-        .map(|n| (n.to_string(), Arch::preset(n).map(|a| a.describe(12, 2))))
-        .filter_map(|(n, c)| Some((n, c?)))
-        .filter(|(_, c)| c.validate().is_ok())
+        .filter_map(|n| Some((n.to_string(), Arch::preset(n)?.describe(12, 2))))
         .collect();
     kinds.push((
         "cnn-none".into(),

@@ -101,8 +101,8 @@ fn allocations_after_warm_up(name: &str, cfg: &ModelConfig) -> usize {
     after - before
 }
 
-/// The paper's model and every other model kind this build has (the Table 3
-/// presets whose layers exist, and conv blocks without recurrence).
+/// The paper's model and every other model kind (the Table 3 presets, and
+/// conv blocks without recurrence).
 ///
 /// The steps run on a thread of rayon's pool, as a caller that must not
 /// allocate runs them: a `join` from outside the pool enqueues its job in
@@ -126,7 +126,7 @@ fn training_step_of_every_model_kind_allocates_nothing() {
         ModelConfig::default(),
         "the paper's model first"
     );
-    assert!(kinds.len() >= 5, "{} kinds", kinds.len());
+    assert_eq!(kinds.len(), PRESETS.len(), "every preset builds");
     kinds.push((
         "cnn-none".into(),
         ModelConfig {

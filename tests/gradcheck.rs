@@ -1,7 +1,7 @@
 //! Finite-difference proofs of every backward pass, in f64, over random shapes
 //! (B 1-4, T 1-40, channels 1-20, hidden 1-20, K in {1, 3, 5, 7}), and every
-//! model kind whole (conv blocks or none, one or two directions, stacked
-//! layers, no recurrence, the MLP over a window).
+//! model kind whole (conv blocks or none, LSTM, GRU or RNN, one or two
+//! directions, stacked layers, no recurrence, the MLP over a window).
 //! Run with `--release`: the model property does thousands of forward passes.
 
 use fivebar::nn::gradcheck::{self, CheckResult, Tolerance};
@@ -113,6 +113,10 @@ enum Kind {
     Cnn,
     /// The per-step MLP over a centred window of the input.
     Mlp,
+    /// Conv blocks and a GRU stack (1 or 2 layers, one or two directions).
+    Gru,
+    /// Conv blocks and a tanh RNN stack (1 or 2 layers, one or two directions).
+    Rnn,
 }
 
 /// Sizes drawn for one case; each kind uses the ones it has.
@@ -157,14 +161,15 @@ fn sizes() -> impl Strategy<Value = Sizes> {
 }
 
 fn describe(kind: Kind, s: &Sizes) -> ModelConfig {
-    let lstm = |bidirectional, layers| {
+    let rec = |kind, bidirectional, layers| {
         Some(Recurrent {
-            kind: RecurrentKind::Lstm,
+            kind,
             bidirectional,
             layers,
             hidden: s.hidden,
         })
     };
+    let lstm = |bidirectional, layers| rec(RecurrentKind::Lstm, bidirectional, layers);
     let base = ModelConfig {
         c_in: s.c_in,
         window: 1,
@@ -196,6 +201,14 @@ fn describe(kind: Kind, s: &Sizes) -> ModelConfig {
             window: s.window,
             conv: vec![],
             recurrent: None,
+            ..base
+        },
+        Kind::Gru => ModelConfig {
+            recurrent: rec(RecurrentKind::Gru, s.bidirectional, s.layers - 1),
+            ..base
+        },
+        Kind::Rnn => ModelConfig {
+            recurrent: rec(RecurrentKind::Rnn, s.bidirectional, s.layers - 1),
             ..base
         },
     }
@@ -242,6 +255,8 @@ kind_properties! {
     stacked_lstm_gradients => Kind::Stacked,
     cnn_without_recurrence_gradients => Kind::Cnn,
     mlp_gradients => Kind::Mlp,
+    cnn_gru_gradients => Kind::Gru,
+    cnn_rnn_gradients => Kind::Rnn,
 }
 
 /// The MLP's window layer alone: its backward is the transpose of its forward
@@ -376,6 +391,8 @@ fn training_step_bits_do_not_depend_on_thread_count() {
         Kind::Stacked,
         Kind::Cnn,
         Kind::Mlp,
+        Kind::Gru,
+        Kind::Rnn,
     ] {
         let cfg = describe(kind, &s);
         let one = train_step_bits(&cfg, 1);

@@ -3,7 +3,8 @@
 //! `fixtures/pytorch/make_fixtures.py`; see `fixtures/pytorch/README.md`).
 //!
 //! For each fixture (every model kind: the paper's CNN-BiLSTM, `nn.LSTM(num_layers
-//! = 2)`, the MLP over a window, no conv blocks, no recurrence; the paper's sizes
+//! = 2)`, `nn.GRU`, `nn.RNN`, the MLP over a window, no conv blocks, no
+//! recurrence; the paper's sizes
 //! at B=6, T=256 and odd shapes) the PyTorch `state_dict` is loaded through
 //! [`fivebar::nn::weights::load_model`] (with its description, as a model file
 //! has it, and without, as PyTorch saves it), then, in training mode (batch statistics) and inference mode (running
@@ -552,12 +553,15 @@ parity_cases!(
     mlp_paper,
     mlp_odd,
     bilstm_odd,
-    cnn_odd
+    cnn_odd,
+    gru_paper,
+    gru_odd,
+    rnn_paper,
+    rnn_odd
 );
 
-/// Every fixture case this build checks (the GRU and RNN fixtures wait for
-/// their layers).
-const CASES: [&str; 9] = [
+/// Every fixture case.
+const CASES: [&str; 13] = [
     "paper",
     "odd_small",
     "odd_wide_kernel",
@@ -567,6 +571,10 @@ const CASES: [&str; 9] = [
     "mlp_odd",
     "bilstm_odd",
     "cnn_odd",
+    "gru_paper",
+    "gru_odd",
+    "rnn_paper",
+    "rnn_odd",
 ];
 
 /// The fixtures are what the README says: every trainable parameter has a
@@ -598,7 +606,7 @@ fn fixtures_are_complete_and_small() {
         }
         assert_eq!(fx.shape("adam.losses"), vec![ADAM_STEPS]);
     }
-    assert!(total < 12_000_000, "fixtures total {total} bytes");
+    assert!(total < 14_000_000, "fixtures total {total} bytes");
 }
 
 /// The comparison can fail: PyTorch's own input gradient is accepted, but not
@@ -633,7 +641,15 @@ fn comparison_rejects_wrong_gradients() {
 /// it writes matches PyTorch's tensors.
 #[test]
 fn parity_command_matches_pytorch() {
-    for case in ["odd_small", "lstm2_odd", "mlp_odd", "bilstm_odd", "cnn_odd"] {
+    for case in [
+        "odd_small",
+        "lstm2_odd",
+        "mlp_odd",
+        "bilstm_odd",
+        "cnn_odd",
+        "gru_odd",
+        "rnn_odd",
+    ] {
         parity_command_case(case);
     }
 }

@@ -78,7 +78,7 @@ pub fn run(args: GradcheckArgs) -> anyhow::Result<()> {
         ),
         CheckResult::summary(
             "Model eval (B 3, T 19)",
-            &gradcheck::check_model(s, small, 3, 19, Mode::Eval, mc, tol)?,
+            &gradcheck::check_model(s, small.clone(), 3, 19, Mode::Eval, mc, tol)?,
         ),
         CheckResult::summary(
             "Paper model train (B 2, T 12)",
@@ -86,14 +86,16 @@ pub fn run(args: GradcheckArgs) -> anyhow::Result<()> {
         ),
     ];
     // The other model kinds (issue 12), whole, at small sizes.
-    let lstm = |bidirectional, layers| {
+    use crate::nn::RecurrentKind::{Gru, Lstm, Rnn};
+    let rec = |kind, bidirectional, layers| {
         Some(crate::nn::Recurrent {
-            kind: crate::nn::RecurrentKind::Lstm,
+            kind,
             bidirectional,
             layers,
             hidden: 5,
         })
     };
+    let lstm = |bidirectional, layers| rec(Lstm, bidirectional, layers);
     let kinds = [
         (
             "CNN-LSTM one-way (B 2, T 11)",
@@ -120,6 +122,20 @@ pub fn run(args: GradcheckArgs) -> anyhow::Result<()> {
             "CNN, no recurrence (B 2, T 11)",
             ModelConfig {
                 recurrent: None,
+                ..small.clone()
+            },
+        ),
+        (
+            "CNN-BiGRU (B 2, T 11)",
+            ModelConfig {
+                recurrent: rec(Gru, true, 1),
+                ..small.clone()
+            },
+        ),
+        (
+            "CNN-RNN 2 layers (B 2, T 11)",
+            ModelConfig {
+                recurrent: rec(Rnn, false, 2),
                 ..small.clone()
             },
         ),

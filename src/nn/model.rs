@@ -41,10 +41,12 @@
 
 use super::batchnorm::BatchNorm1d;
 use super::conv1d::Conv1d;
+use super::gru::{Gru, GruCache};
 use super::layout::{LayoutBuilder, Store, TensorInfo};
 use super::linear::Linear;
 use super::lstm::{Lstm, LstmCache};
 use super::relu;
+use super::rnn::{Rnn, RnnCache};
 use super::window::Window;
 use crate::Real;
 use core::ops::Range;
@@ -102,11 +104,6 @@ impl RecurrentKind {
             RecurrentKind::Gru => 3,
             RecurrentKind::Rnn => 1,
         }
-    }
-
-    /// Whether this build has the layer (see [`RecLayer`]).
-    pub fn available(self) -> bool {
-        matches!(self, RecurrentKind::Lstm)
     }
 }
 
@@ -309,7 +306,7 @@ pub enum ConfigError {
     /// A centred window needs an odd width.
     #[error("model config: window must be odd, centred on its step (got {window})")]
     EvenWindow { window: usize },
-    /// The description names a layer this build does not have.
+    /// The description names a head this build does not have.
     #[error("model config: {what} is not built into this version of fivebar")]
     Unavailable { what: String },
     /// The sizes overflow the address space.
@@ -355,11 +352,6 @@ impl ModelConfig {
             }
             if r.hidden == 0 {
                 return zero("recurrent.hidden".into());
-            }
-            if !r.kind.available() {
-                return Err(ConfigError::Unavailable {
-                    what: format!("recurrent kind {}", r.kind),
-                });
             }
         }
         if let Some(i) = self.fc.iter().position(|&w| w == 0) {
@@ -482,12 +474,16 @@ pub enum Mode {
 #[derive(Clone, Debug)]
 enum RecLayer {
     Lstm(Lstm),
+    Gru(Gru),
+    Rnn(Rnn),
 }
 
 /// Forward cache and backward scratch of a [`RecLayer`].
 #[derive(Clone, Debug)]
 enum RecCache<T> {
     Lstm(LstmCache<T>),
+    Gru(GruCache<T>),
+    Rnn(RnnCache<T>),
 }
 
 impl RecLayer {
@@ -500,10 +496,8 @@ impl RecLayer {
     ) -> Self {
         match kind {
             RecurrentKind::Lstm => RecLayer::Lstm(Lstm::new(c_in, hidden, bidirectional, offset)),
-            // `ModelConfig::validate` refuses kinds this build lacks.
-            RecurrentKind::Gru | RecurrentKind::Rnn => {
-                unreachable!("recurrent kind {kind} is validated as unavailable")
-            }
+            RecurrentKind::Gru => RecLayer::Gru(Gru::new(c_in, hidden, bidirectional, offset)),
+            RecurrentKind::Rnn => RecLayer::Rnn(Rnn::new(c_in, hidden, bidirectional, offset)),
         }
     }
 
@@ -511,18 +505,24 @@ impl RecLayer {
     fn tensors(&self) -> Vec<(String, Vec<usize>, Range<usize>)> {
         match self {
             RecLayer::Lstm(l) => l.tensors(),
+            RecLayer::Gru(l) => l.tensors(),
+            RecLayer::Rnn(l) => l.tensors(),
         }
     }
 
     fn out_dim(&self) -> usize {
         match self {
             RecLayer::Lstm(l) => l.out_dim(),
+            RecLayer::Gru(l) => l.out_dim(),
+            RecLayer::Rnn(l) => l.out_dim(),
         }
     }
 
     fn cache<T: Real>(&self, b: usize, t: usize) -> RecCache<T> {
         match self {
             RecLayer::Lstm(l) => RecCache::Lstm(LstmCache::new(l, b, t)),
+            RecLayer::Gru(l) => RecCache::Gru(GruCache::new(l, b, t)),
+            RecLayer::Rnn(l) => RecCache::Rnn(RnnCache::new(l, b, t)),
         }
     }
 
@@ -538,6 +538,9 @@ impl RecLayer {
     ) {
         match (self, cache) {
             (RecLayer::Lstm(l), RecCache::Lstm(c)) => l.forward(p, x, y, c, b, t),
+            (RecLayer::Gru(l), RecCache::Gru(c)) => l.forward(p, x, y, c, b, t),
+            (RecLayer::Rnn(l), RecCache::Rnn(c)) => l.forward(p, x, y, c, b, t),
+            _ => unreachable!("a recurrent layer's cache is made by its own `cache`"),
         }
     }
 
@@ -555,6 +558,9 @@ impl RecLayer {
     ) {
         match (self, cache) {
             (RecLayer::Lstm(l), RecCache::Lstm(c)) => l.backward(p, x, dy, c, g, dx, b, t),
+            (RecLayer::Gru(l), RecCache::Gru(c)) => l.backward(p, x, dy, c, g, dx, b, t),
+            (RecLayer::Rnn(l), RecCache::Rnn(c)) => l.backward(p, x, dy, c, g, dx, b, t),
+            _ => unreachable!("a recurrent layer's cache is made by its own `cache`"),
         }
     }
 }

@@ -492,12 +492,6 @@ impl TrainConfig {
         if m.fc.contains(&0) {
             return bad("model.fc", "every width must be at least 1");
         }
-        if let Some(k) = m.recurrent.filter(|k| !k.available()) {
-            return bad(
-                "model.recurrent",
-                &format!("`{k}` is not built into this version of fivebar"),
-            );
-        }
         if !m.head.available() {
             return bad(
                 "model.head",
@@ -561,8 +555,7 @@ mod tests {
             TrainConfig::from_toml_str(&cfg.to_toml(), "x").unwrap(),
             cfg
         );
-        // Every preset, including listed conv blocks and none at all; the ones
-        // this build cannot run are refused by validation, not by the format.
+        // Every preset, including listed conv blocks and none at all.
         for name in PRESETS {
             let cfg = TrainConfig {
                 model: Arch::preset(name).unwrap(),
