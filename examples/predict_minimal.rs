@@ -10,8 +10,9 @@
 //! target/release/examples/predict_minimal runs/paper/model.safetensors log.csv > xy.csv
 //! ```
 //!
-//! The model file is the `model.safetensors` that `fivebar train` writes: the
-//! network's tensors plus, in the safetensors metadata, the preprocessing
+//! The model file is the `model.safetensors` that `fivebar train` writes, of
+//! any model kind: the network's tensors plus, in the safetensors metadata, its
+//! description (`model_config`, from which the network is built), the preprocessing
 //! (`preprocess`: sequence length, moving-average window, feature set) and the
 //! z-score statistics (`normaliser`) as JSON. Output: CSV
 //! `trial,sample,time_s,x_mm,y_mm` on stdout.
