@@ -415,12 +415,10 @@ mod tests {
     fn predictor(seq_len: usize) -> Predictor {
         let cfg = ModelConfig {
             c_in: 12,
-            conv_layers: 2,
-            filters: 4,
-            kernel: 3,
-            hidden: 5,
-            fc: 6,
-            out: 2,
+            conv: crate::nn::ConvBlock::repeat(2, 4, 3),
+            recurrent: Some(crate::nn::Recurrent::bilstm(5)),
+            fc: vec![6],
+            ..ModelConfig::default()
         };
         let mut model = Model::<f32>::zeroed(cfg).unwrap();
         for (i, v) in model.params.iter_mut().enumerate() {

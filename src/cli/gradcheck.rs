@@ -9,7 +9,7 @@ use anyhow::bail;
 #[derive(clap::Args, Debug)]
 #[command(
     after_help = "Example:\n  fivebar gradcheck --seed 7 --max-coords 32\n\n\
-Prints one row per layer and for the model (max absolute error, max relative error,\n\
+Prints one row per layer and per model kind (max absolute error, max relative error,\n\
 pass/fail) and exits non-zero if any check fails."
 )]
 pub struct GradcheckArgs {
@@ -40,15 +40,12 @@ pub fn run(args: GradcheckArgs) -> anyhow::Result<()> {
     };
     let (s, mc) = (args.seed, args.max_coords);
     let small = ModelConfig {
-        c_in: 12,
-        conv_layers: 2,
-        filters: 8,
-        kernel: 5,
-        hidden: 7,
-        fc: 9,
-        out: 2,
+        conv: crate::nn::ConvBlock::repeat(2, 8, 5),
+        recurrent: Some(crate::nn::Recurrent::bilstm(7)),
+        fc: vec![9],
+        ..ModelConfig::default()
     };
-    let rows = vec![
+    let mut rows = vec![
         CheckResult::summary(
             "Linear (n 37, 13 -> 9)",
             &gradcheck::check_linear(s, 37, 13, 9, mc, tol),
@@ -81,13 +78,84 @@ pub fn run(args: GradcheckArgs) -> anyhow::Result<()> {
         ),
         CheckResult::summary(
             "Model eval (B 3, T 19)",
-            &gradcheck::check_model(s, small, 3, 19, Mode::Eval, mc, tol)?,
+            &gradcheck::check_model(s, small.clone(), 3, 19, Mode::Eval, mc, tol)?,
         ),
         CheckResult::summary(
             "Paper model train (B 2, T 12)",
             &gradcheck::check_model(s, ModelConfig::default(), 2, 12, Mode::Train, mc, tol)?,
         ),
     ];
+    // The other model kinds (issue 12), whole, at small sizes.
+    use crate::nn::RecurrentKind::{Gru, Lstm, Rnn};
+    let rec = |kind, bidirectional, layers| {
+        Some(crate::nn::Recurrent {
+            kind,
+            bidirectional,
+            layers,
+            hidden: 5,
+        })
+    };
+    let lstm = |bidirectional, layers| rec(Lstm, bidirectional, layers);
+    let kinds = [
+        (
+            "CNN-LSTM one-way (B 2, T 11)",
+            ModelConfig {
+                recurrent: lstm(false, 1),
+                ..small.clone()
+            },
+        ),
+        (
+            "BiLSTM, no conv (B 2, T 11)",
+            ModelConfig {
+                conv: vec![],
+                ..small.clone()
+            },
+        ),
+        (
+            "CNN-BiLSTM 2 layers (B 2, T 11)",
+            ModelConfig {
+                recurrent: lstm(true, 2),
+                ..small.clone()
+            },
+        ),
+        (
+            "CNN, no recurrence (B 2, T 11)",
+            ModelConfig {
+                recurrent: None,
+                ..small.clone()
+            },
+        ),
+        (
+            "CNN-BiGRU (B 2, T 11)",
+            ModelConfig {
+                recurrent: rec(Gru, true, 1),
+                ..small.clone()
+            },
+        ),
+        (
+            "CNN-RNN 2 layers (B 2, T 11)",
+            ModelConfig {
+                recurrent: rec(Rnn, false, 2),
+                ..small.clone()
+            },
+        ),
+        (
+            "MLP, window 5 (B 2, T 11)",
+            ModelConfig {
+                window: 5,
+                conv: vec![],
+                recurrent: None,
+                fc: vec![9, 7],
+                ..small.clone()
+            },
+        ),
+    ];
+    for (name, cfg) in kinds {
+        rows.push(CheckResult::summary(
+            name,
+            &gradcheck::check_model(s, cfg, 2, 11, Mode::Train, mc, tol)?,
+        ));
+    }
     println!(
         "{:<34} {:>8} {:>8} {:>12} {:>12}  result",
         "check", "coords", "skipped", "max abs", "max rel"

@@ -1,5 +1,6 @@
-//! The hand-written CNN-BiLSTM engine: explicit forward and backward passes over
-//! flat buffers, no autograd.
+//! The hand-written engine (the paper's CNN-BiLSTM and the other networks a
+//! [`ModelConfig`] describes): explicit forward and backward passes over flat
+//! buffers, no autograd.
 //!
 //! Every layer is a small descriptor (sizes and offsets into the flat parameter
 //! buffer, no data) with `forward` (assigns its output, fills its cache) and
@@ -9,6 +10,7 @@ pub mod batchnorm;
 pub mod conv1d;
 pub mod flops;
 pub mod gradcheck;
+pub mod gru;
 #[cfg(feature = "full")]
 pub mod init;
 pub mod layout;
@@ -16,9 +18,14 @@ pub mod linear;
 pub mod loss;
 pub mod lstm;
 pub mod model;
+mod recurrent;
 pub mod relu;
+pub mod rnn;
 pub mod weights;
+pub mod window;
 
 pub use layout::{Store, TensorInfo};
 pub use loss::{mse_backward, mse_forward};
-pub use model::{Mode, Model, ModelConfig, Workspace};
+pub use model::{
+    ConvBlock, HeadKind, Mode, Model, ModelConfig, Recurrent, RecurrentKind, Workspace,
+};
