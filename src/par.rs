@@ -15,6 +15,13 @@ where
 {
     #[cfg(feature = "full")]
     {
+        // With one thread there is nothing to run side by side, and a join
+        // from outside the pool (the caller's own thread) would hand the work
+        // to the pool's thread and sleep until it is done: a futex wake-up and
+        // wait per call, several per forward pass.
+        if rayon::current_num_threads() <= 1 {
+            return (a(), b());
+        }
         rayon::join(a, b)
     }
     #[cfg(not(feature = "full"))]
@@ -33,6 +40,13 @@ where
     #[cfg(feature = "full")]
     {
         use rayon::prelude::*;
+        // One chunk (B = 1) or one thread: no hand-off to the pool (see `join`).
+        if data.len() <= chunk_len || rayon::current_num_threads() <= 1 {
+            data.chunks_mut(chunk_len)
+                .enumerate()
+                .for_each(|(i, c)| f(i, c));
+            return;
+        }
         data.par_chunks_mut(chunk_len)
             .enumerate()
             .for_each(|(i, c)| f(i, c));

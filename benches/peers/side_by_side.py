@@ -1,17 +1,21 @@
-"""Runs fivebar's criterion benches and the PyTorch peer (pytorch_paper_model.py)
-alternately in one session on this machine and prints each median and the ratio.
+"""Runs fivebar's criterion benches and every peer (PyTorch, ONNX Runtime, JAX)
+alternately in one session on this machine and prints each median and every ratio.
 
-    python3 benches/peers/side_by_side.py            # 3 rounds, 1 and 2 threads
-    python3 benches/peers/side_by_side.py --rounds 1 --threads 1
+    python3 benches/peers/side_by_side.py                   # 3 rounds, 1 and 2 threads, all peers
+    python3 benches/peers/side_by_side.py --rounds 1 --threads 1 --peers onnxruntime
 
-Each round runs, for every thread count, our bench (RAYON_NUM_THREADS=n) and then
-PyTorch's (torch.set_num_threads(n)), so both see the same machine load. Our median
-is criterion's (target/criterion/<id>/new/estimates.json), PyTorch's the median of
-its timed iterations. The summary takes, per bench, the median over rounds of each
-side at its best thread count; ratio = PyTorch / fivebar (above 1: fivebar faster).
-The bench binary is built once first (`cargo bench --no-run`), with the release
-profile criterion uses. Needs PyTorch (`pip install torch`); nothing else in the
-project does.
+Each round runs, for every thread count n, first our benches (RAYON_NUM_THREADS=n,
+one `cargo bench` per bench), then each peer's script once with all of its benches
+at n threads (PyTorch: torch.set_num_threads(n); ONNX Runtime: intra_op_num_threads
+= n; JAX: n pinned CPUs and XLA's thread pool of n), so all sides see the same
+machine load within a minute or so. Our median is criterion's
+(target/criterion/<id>/new/estimates.json), a peer's the median of its timed
+iterations. The table gives, per bench and per thread count (1, 2, and "best":
+each side at its own best thread count, i.e. the smaller of its medians over
+rounds), every side's median over rounds and ratio = peer / fivebar (above 1:
+fivebar faster). The bench binary is built once first (`cargo bench --no-run`),
+with the release profile criterion uses. Needs the peers' packages (`pip install
+torch onnxruntime onnx jax`); nothing else in the project does.
 """
 
 import argparse
@@ -25,11 +29,18 @@ import sys
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 
-# PyTorch bench name -> (our cargo bench target, our criterion benchmark id).
-PAIRS = {
+# Bench name -> (our cargo bench target, our criterion benchmark id).
+OURS = {
     "train_step": ("train_step", "train_step_b6_t256_paper"),
     "infer_b1": ("train_step", "inference_b1_t256_paper"),
     "infer_b6": ("train_step", "inference_b6_t256_paper"),
+}
+
+# Peer -> (script, the benches it has, extra arguments).
+PEERS = {
+    "pytorch": ("pytorch_paper_model.py", ("train_step", "infer_b1", "infer_b6")),
+    "onnxruntime": ("onnxruntime_paper_model.py", ("infer_b1", "infer_b6")),
+    "jax": ("jax_paper_model.py", ("train_step", "infer_b1", "infer_b6")),
 }
 
 
@@ -49,7 +60,7 @@ def criterion_median_ms(tdir, bench_id):
                     continue
             with open(os.path.join(dirpath, "estimates.json")) as f:
                 return json.load(f)["median"]["point_estimate"] / 1e6
-    raise SystemExit(f"criterion wrote no estimates for {bench_id!r} under {root}; check PAIRS in {__file__}")
+    raise SystemExit(f"criterion wrote no estimates for {bench_id!r} under {root}; check OURS in {__file__}")
 
 
 def run_ours(target, bench_id, threads, args, tdir):
@@ -62,53 +73,91 @@ def run_ours(target, bench_id, threads, args, tdir):
     return criterion_median_ms(tdir, bench_id)
 
 
-def run_torch(bench, threads, args):
-    cmd = [sys.executable, os.path.join(HERE, "pytorch_paper_model.py"), "--threads", str(threads),
-           "--bench", bench, "--iters", str(args.iters), "--warmup", str(args.torch_warmup)]
-    out = subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True).stdout
-    rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
-    return rows[0]["median_ms"], rows[0]["torch"]
+def run_peer(peer, benches, threads, args):
+    """{bench: (median ms, version)} from one run of the peer's script."""
+    script, _ = PEERS[peer]
+    iters = args.ort_iters if peer == "onnxruntime" else args.iters
+    cmd = [sys.executable, os.path.join(HERE, script), "--threads", str(threads), "--bench", ",".join(benches),
+           "--iters", str(iters), "--warmup", str(args.peer_warmup)]
+    run = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    if run.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed:\n{run.stdout}\n{run.stderr}")
+    rows = [json.loads(line) for line in run.stdout.splitlines() if line.startswith("{")]
+    return {r["bench"]: (r["median_ms"], r.get(peer, r.get("torch", "?"))) for r in rows}
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--threads", default="1,2")
-    ap.add_argument("--bench", default=",".join(PAIRS), help="comma-separated subset of " + ", ".join(PAIRS))
+    ap.add_argument("--bench", default=",".join(OURS), help="comma-separated subset of " + ", ".join(OURS))
+    ap.add_argument("--peers", default=",".join(PEERS), help="comma-separated subset of " + ", ".join(PEERS))
     ap.add_argument("--warmup-s", type=float, default=1.0, help="criterion warm-up time (s)")
     ap.add_argument("--measure-s", type=float, default=3.0, help="criterion measurement time (s)")
-    ap.add_argument("--iters", type=int, default=50, help="PyTorch timed iterations")
-    ap.add_argument("--torch-warmup", type=int, default=10, help="PyTorch untimed iterations")
+    ap.add_argument("--iters", type=int, default=50, help="PyTorch and JAX timed iterations")
+    ap.add_argument("--ort-iters", type=int, default=200, help="ONNX Runtime timed iterations")
+    ap.add_argument("--peer-warmup", type=int, default=10, help="peers' untimed iterations")
     args = ap.parse_args()
     if shutil.which("cargo") is None:
         raise SystemExit("cargo not found")
     benches = [b for b in args.bench.split(",") if b]
+    peers = [p for p in args.peers.split(",") if p]
+    for b in benches:
+        if b not in OURS:
+            ap.error(f"unknown bench {b!r}; known: {', '.join(OURS)}")
+    for p in peers:
+        if p not in PEERS:
+            ap.error(f"unknown peer {p!r}; known: {', '.join(PEERS)}")
     threads = [int(t) for t in args.threads.split(",") if t]
     tdir = target_dir()
-    for target in sorted({PAIRS[b][0] for b in benches}):
+    for target in sorted({OURS[b][0] for b in benches}):
         subprocess.run(["cargo", "bench", "--no-run", "-q", "--bench", target], cwd=ROOT, check=True)
-    ours = {}
-    torch = {}
-    version = "?"
+    times = {}  # (side, bench, threads) -> [ms per round]
+    versions = {}
     for r in range(args.rounds):
         for n in threads:
             for b in benches:
-                target, bench_id = PAIRS[b]
-                o = run_ours(target, bench_id, n, args, tdir)
-                t, version = run_torch(b, n, args)
-                ours.setdefault((b, n), []).append(o)
-                torch.setdefault((b, n), []).append(t)
-                print(json.dumps({"round": r + 1, "bench": b, "threads": n, "fivebar_ms": round(o, 4),
-                                  "pytorch_ms": round(t, 4), "ratio": round(t / o, 3)}), flush=True)
-    print(f"\nmedians over {args.rounds} round(s); PyTorch {version}; ratio = PyTorch / fivebar")
-    print(f"{'bench':<12} {'threads':>7} {'fivebar ms':>11} {'PyTorch ms':>11} {'ratio':>7}")
+                target, bench_id = OURS[b]
+                ms = run_ours(target, bench_id, n, args, tdir)
+                times.setdefault(("fivebar", b, n), []).append(ms)
+                print(json.dumps({"round": r + 1, "side": "fivebar", "bench": b, "threads": n,
+                                  "median_ms": round(ms, 4)}), flush=True)
+            for p in peers:
+                mine = [b for b in benches if b in PEERS[p][1]]
+                if not mine:
+                    continue
+                for b, (ms, version) in run_peer(p, mine, n, args).items():
+                    versions[p] = version
+                    times.setdefault((p, b, n), []).append(ms)
+                    print(json.dumps({"round": r + 1, "side": p, "bench": b, "threads": n,
+                                      "median_ms": round(ms, 4)}), flush=True)
+    print(f"\nmedians over {args.rounds} round(s), ms; ratio = peer / fivebar (above 1: fivebar faster); "
+          + ", ".join(f"{p} {v}" for p, v in versions.items()))
+    head = f"{'bench':<11} {'threads':>7} {'fivebar':>9}"
+    for p in peers:
+        head += f" {p:>12} {'ratio':>6}"
+    print(head)
+
+    def median(side, b, n):
+        v = times.get((side, b, n))
+        return statistics.median(v) if v else None
+
     for b in benches:
-        for n in threads:
-            o, t = statistics.median(ours[(b, n)]), statistics.median(torch[(b, n)])
-            print(f"{b:<12} {n:>7} {o:>11.3f} {t:>11.3f} {t / o:>7.2f}")
-        o = min(statistics.median(ours[(b, n)]) for n in threads)
-        t = min(statistics.median(torch[(b, n)]) for n in threads)
-        print(f"{b:<12} {'best':>7} {o:>11.3f} {t:>11.3f} {t / o:>7.2f}")
+        for n in threads + ["best"]:
+            if n == "best":
+                ours = min(median("fivebar", b, k) for k in threads)
+            else:
+                ours = median("fivebar", b, n)
+            line = f"{b:<11} {n:>7} {ours:>9.3f}"
+            for p in peers:
+                if n == "best":
+                    vals = [median(p, b, k) for k in threads]
+                    vals = [v for v in vals if v is not None]
+                    theirs = min(vals) if vals else None
+                else:
+                    theirs = median(p, b, n)
+                line += f" {theirs:>12.3f} {theirs / ours:>6.2f}" if theirs else f" {'-':>12} {'-':>6}"
+            print(line)
 
 
 if __name__ == "__main__":

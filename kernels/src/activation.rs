@@ -3,7 +3,7 @@
 //! Speed: in f32 (training) the slice functions use branch-free exp-based
 //! approximations ([`exp_f32`], [`sigmoid_f32`], [`tanh_f32`]) that LLVM
 //! vectorises, instead of one libm call per element; they are accurate to about
-//! 1e-7 relative (a few f32 ulps). In f64 (gradient checks) everything stays the
+//! 2e-7 relative (a few f32 ulps). In f64 (gradient checks) everything stays the
 //! exact libm formula, so finite-difference checks test the true derivatives.
 
 use core::any::TypeId;
@@ -40,30 +40,47 @@ pub(crate) fn as_f32<T: Real>(x: &[T]) -> Option<&[f32]> {
 /// degree-6 minimax polynomial, `2^n` by building the exponent bits. Relative
 /// error below 2e-7 on `[-87, 88]`; inputs outside are clamped (so the result
 /// stays finite and normal, which is all sigmoid and tanh need).
+///
+/// Written with fused multiply-adds (`mul_add`): one rounding per Horner step
+/// instead of two, and half the instructions of the separate multiply and add.
+/// The AVX-512 twin (`simd::exp`) performs the same operations, so the bits
+/// agree on every path; on a CPU without FMA `mul_add` is a (slow, exact) libm
+/// call, so the slice functions here pick an FMA build at run time.
 #[inline(always)]
 pub fn exp_f32(x: f32) -> f32 {
+    let (em1, two_n) = exp_parts(x.clamp(-87.0, 88.0));
+    (em1 + 1.0) * two_n
+}
+
+/// `(e^r - 1, 2^n)` with `e^x = 2^n e^r`, for `x` in `[-87, 88]` (unchecked).
+/// `e^r - 1 = r + r^2 P(r)` keeps its full relative accuracy for small `r`,
+/// which `tanh` relies on near zero.
+#[inline(always)]
+pub(crate) fn exp_parts(x: f32) -> (f32, f32) {
     const LOG2E: f32 = core::f32::consts::LOG2_E;
     const LN2_HI: f32 = 0.693_359_4;
     const LN2_LO: f32 = -2.121_944_4e-4;
     // Adding and subtracting 1.5 * 2^23 rounds to the nearest integer without a
     // libm call (exact for |v| < 2^22).
     const ROUND: f32 = 12_582_912.0;
-    let x = x.clamp(-87.0, 88.0);
-    let v = x * LOG2E + ROUND;
+    let v = x.mul_add(LOG2E, ROUND);
     let n = v - ROUND;
-    let r = x - n * LN2_HI - n * LN2_LO;
+    let r = (-n).mul_add(LN2_HI, x);
+    let r = (-n).mul_add(LN2_LO, r);
     let z = r * r;
-    let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
-        + 1.666_666_5e-1)
-        * r
-        + 0.5;
-    let er = p * z + r + 1.0;
+    let p = 1.987_569_1e-4f32
+        .mul_add(r, 1.398_199_9e-3)
+        .mul_add(r, 8.333_452e-3)
+        .mul_add(r, 4.166_579_6e-2)
+        .mul_add(r, 1.666_666_5e-1)
+        .mul_add(r, 0.5);
+    let em1 = p.mul_add(z, r);
     // v = 1.5 * 2^23 + n exactly, so its bits are 0x4B40_0000 + n: integer n
-    // without a (saturating, scalar) float-to-int cast. n is in [-126, 127] after
-    // the clamp, so (n + 127) << 23 is the exponent field of the normal float 2^n.
+    // without a (saturating, scalar) float-to-int cast. n is in [-126, 127] for
+    // x in [-87, 88], so (n + 127) << 23 is the exponent field of the normal
+    // float 2^n.
     let n_bits = v.to_bits().wrapping_sub(0x4B40_0000);
-    let two_n = f32::from_bits(n_bits.wrapping_add(127) << 23);
-    er * two_n
+    (em1, f32::from_bits(n_bits.wrapping_add(127) << 23))
 }
 
 /// Logistic sigmoid in f32, branch-free: `1 / (1 + e^-x)` with [`exp_f32`].
@@ -72,27 +89,23 @@ pub fn sigmoid_f32(x: f32) -> f32 {
     1.0 / (1.0 + exp_f32(-x))
 }
 
-/// `tanh` in f32, branch-free, about 1e-7 relative error everywhere.
+/// `tanh` in f32, branch-free, about 2e-7 relative error everywhere.
 ///
-/// `|x| >= 0.625`: `1 - 2 / (e^{2|x|} + 1)` (no cancellation there since
-/// `tanh >= 0.55`). `|x| < 0.625`: `x + x^3 P(x^2)` with `P` a degree-5 fit of
-/// `(tanh x - x) / x^3` weighted for relative error (max 8e-8 in f32), which
-/// keeps small arguments accurate where the exp form would cancel.
+/// `tanh a = m / (m + 2)` with `m = e^{2a} - 1` for `a = |x|` (clamped to 10,
+/// where tanh rounds to 1 in f32), then the sign of `x`. `m` comes from
+/// [`exp_parts`] as `2^n (e^r - 1) + (2^n - 1)` in one fused step: for `n = 0`
+/// (`|x| < 0.17`) that is `e^r - 1` itself, accurate to the last bits as `x`
+/// goes to 0, and for `n >= 1` the subtraction loses at most a bit. One
+/// division, no branch.
 #[inline(always)]
 pub fn tanh_f32(x: f32) -> f32 {
-    // tanh(10) rounds to 1 in f32. Written as a comparison (not `min`) so that a
-    // NaN input stays NaN: a diverging run must show up in the loss.
+    // Written as a comparison (not `min`) so that a NaN input stays NaN: a
+    // diverging run must show up in the loss.
     let a = x.abs();
     let a = if a > 10.0 { 10.0 } else { a };
-    let big = 1.0 - 2.0 / (exp_f32(2.0 * a) + 1.0);
-    let u = a * a;
-    let p = ((((2.248_364_5e-3 * u - 8.293_027e-3) * u + 2.174_769_6e-2) * u - 5.395_539e-2) * u
-        + 1.333_327_5e-1)
-        * u
-        - 3.333_333_3e-1;
-    let small = a + a * u * p;
-    let t = if a < 0.625 { small } else { big };
-    t.copysign(x)
+    let (em1, two_n) = exp_parts(a + a);
+    let m = two_n.mul_add(em1, two_n - 1.0);
+    (m / (m + 2.0)).copysign(x)
 }
 
 /// Logistic sigmoid, written to stay finite for large |x|.
@@ -109,9 +122,7 @@ pub fn sigmoid<T: Real>(x: T) -> T {
 /// y = sigmoid(x), in place (f32: [`sigmoid_f32`]).
 pub fn sigmoid_inplace<T: Real>(x: &mut [T]) {
     if let Some(x) = as_f32_mut(x) {
-        for v in x {
-            *v = sigmoid_f32(*v);
-        }
+        map_f32(x, sigmoid_f32);
         return;
     }
     for v in x {
@@ -122,14 +133,49 @@ pub fn sigmoid_inplace<T: Real>(x: &mut [T]) {
 /// y = tanh(x), in place (f32: [`tanh_f32`]).
 pub fn tanh_inplace<T: Real>(x: &mut [T]) {
     if let Some(x) = as_f32_mut(x) {
-        for v in x {
-            *v = tanh_f32(*v);
-        }
+        map_f32(x, tanh_f32);
         return;
     }
     for v in x {
         *v = v.tanh();
     }
+}
+
+/// `x[i] = f(x[i])`, compiled with FMA (and AVX-512 or AVX2) where the CPU has
+/// it, so that `mul_add` is an instruction, not a libm call; the bits are the
+/// same either way.
+#[inline(always)]
+fn map_f32<F: Fn(f32) -> f32 + Copy>(x: &mut [f32], f: F) {
+    #[inline(always)]
+    fn body<F: Fn(f32) -> f32>(x: &mut [f32], f: F) {
+        for v in x {
+            *v = f(*v);
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f,fma")]
+        fn avx512<F: Fn(f32) -> f32>(x: &mut [f32], f: F) {
+            body(x, f)
+        }
+        #[target_feature(enable = "avx2,fma")]
+        fn avx2<F: Fn(f32) -> f32>(x: &mut [f32], f: F) {
+            body(x, f)
+        }
+        let fma = std::is_x86_feature_detected!("fma");
+        if fma && std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F and FMA, the function's only
+            // requirement.
+            unsafe { avx512(x, f) };
+            return;
+        }
+        if fma && std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 and FMA, the function's only requirement.
+            unsafe { avx2(x, f) };
+            return;
+        }
+    }
+    body(x, f)
 }
 
 /// y = max(x, 0). Overwrites y.

@@ -5,7 +5,7 @@
 //! fixed reduction order, which keeps results bit-identical for any thread count.
 
 use crate::activation::{as_f32, as_f32_mut};
-use crate::small_gemm::Lhs;
+use crate::small_gemm::{Init, Lhs};
 use crate::Real;
 use faer::{Accum, Par};
 
@@ -92,9 +92,28 @@ thread_local! {
 }
 
 /// Elements [`reserve_scratch`] gives each thread: more than any transposed
-/// weight of the paper's model (the largest has 9,216), so once a thread has
-/// reserved, its products allocate nothing.
+/// weight of the paper's model needs (the largest, `W_ih^T`, takes 36 x 272 + 16
+/// = 9,808 padded), so once a thread has reserved, its products allocate
+/// nothing; right operands stored as is are copied only when they fit.
 pub const SCRATCH_MIN: usize = 1 << 16;
+
+/// Products of at least this many rows copy a right operand stored as is into
+/// the aligned scratch (fewer rows reuse it too little to pay for the copy).
+const COPY_ROWS: usize = 32;
+
+/// Row stride, in f32, of a right operand with `n` columns in the aligned
+/// scratch: whole 64-byte lines, so that every row starts aligned; and, when a
+/// row is wider than one strip of the kernel (4 vectors), an odd number of
+/// lines, so that the rows of one strip spread over all of L1's sets (rows of
+/// 16 lines map 64 rows onto 4 of the 64 sets, which then evict each other).
+pub fn packed_ld(n: usize) -> usize {
+    let lines = n.div_ceil(16);
+    if lines > 4 && lines.is_multiple_of(2) {
+        16 * (lines + 1)
+    } else {
+        16 * lines
+    }
+}
 
 /// Allocates the calling thread's scratch for transposed right operands now
 /// ([`SCRATCH_MIN`] f32, 256 KiB) rather than on its first such product. The
@@ -136,6 +155,48 @@ pub fn gemm<T: Real>(
     op_b: Op,
     alpha: T,
 ) {
+    let init = if accumulate { Dest::Add } else { Dest::Store };
+    gemm_dest(c, init, a, op_a, b, op_b, alpha);
+}
+
+/// `C = bias + op(A) op(B)` with the row `bias` (`n` elements, one per column)
+/// added to every row: the bits of filling each row of `C` with `bias` and then
+/// [`gemm`] with `accumulate`, without that extra pass over `C` (which, for the
+/// LSTM's 256-wide gate rows, was a write of the whole gate buffer).
+pub fn gemm_bias<T: Real>(
+    c: MatMut<'_, T>,
+    bias: &[T],
+    a: Mat<'_, T>,
+    op_a: Op,
+    b: Mat<'_, T>,
+    op_b: Op,
+) {
+    assert!(
+        bias.len() == c.cols,
+        "gemm_bias: bias has {} elements, C has {} columns",
+        bias.len(),
+        c.cols
+    );
+    gemm_dest(c, Dest::Bias(bias), a, op_a, b, op_b, T::ONE);
+}
+
+/// What a product does with `C` (see [`crate::small_gemm::Init`]).
+#[derive(Clone, Copy)]
+enum Dest<'a, T> {
+    Store,
+    Add,
+    Bias(&'a [T]),
+}
+
+fn gemm_dest<T: Real>(
+    c: MatMut<'_, T>,
+    dest: Dest<'_, T>,
+    a: Mat<'_, T>,
+    op_a: Op,
+    b: Mat<'_, T>,
+    op_b: Op,
+    alpha: T,
+) {
     let (m, k) = a.shape(op_a);
     let (k2, n) = b.shape(op_b);
     assert!(
@@ -150,9 +211,17 @@ pub fn gemm<T: Real>(
     // The register-tiled kernel where it takes the shape (few rows, or an
     // L2-sized right operand on AVX-512): faster than faer's packing here.
     if alpha == T::ONE && crate::small_gemm::takes(m, k, n) {
-        if let (Some(cd), Some(ad), Some(bd)) =
-            (as_f32_mut(&mut *c.data), as_f32(a.data), as_f32(b.data))
-        {
+        let init = match dest {
+            Dest::Store => Some(Init::Store),
+            Dest::Add => Some(Init::Add),
+            Dest::Bias(bias) => as_f32(bias).map(Init::Bias),
+        };
+        if let (Some(cd), Some(ad), Some(bd), Some(init)) = (
+            as_f32_mut(&mut *c.data),
+            as_f32(a.data),
+            as_f32(b.data),
+            init,
+        ) {
             let lhs = match op_a {
                 Op::N => Lhs {
                     data: ad,
@@ -165,28 +234,73 @@ pub fn gemm<T: Real>(
                     cs: a.ld,
                 },
             };
-            let done = match op_b {
-                Op::N => {
-                    crate::small_gemm::gemm_f32(cd, c.ld, accumulate, lhs, bd, b.ld, (m, k, n))
-                }
-                // B is stored (n, k): the kernel wants its rows, so transpose it
-                // into this thread's scratch buffer first (k n copies against m k n
-                // multiply-adds).
-                Op::T => with_scratch(k * n, |bt| {
-                    for (p, row) in bt.chunks_exact_mut(n).enumerate() {
-                        for (j, v) in row.iter_mut().enumerate() {
-                            *v = bd[j * b.ld + p];
+            // B goes through this thread's scratch buffer, 64-byte aligned with
+            // rows of whole cache lines ([`packed_ld`]): when stored transposed
+            // (the kernel wants its rows: k n copies against m k n
+            // multiply-adds), and, for products of many rows, also when stored
+            // as is, since an unaligned 64-byte load touches two cache lines.
+            let ldp = packed_ld(n);
+            let len = k * ldp + 16;
+            let copy = op_b == Op::T || (m >= COPY_ROWS && len <= SCRATCH_MIN);
+            let done = if copy {
+                with_scratch(len, |buf| {
+                    let off = (64 - buf.as_ptr() as usize % 64) % 64 / 4;
+                    let bt = &mut buf[off..off + k * ldp];
+                    match op_b {
+                        Op::N => {
+                            for (p, row) in bt.chunks_exact_mut(ldp).enumerate() {
+                                row[..n].copy_from_slice(&bd[p * b.ld..p * b.ld + n]);
+                            }
                         }
+                        Op::T => transpose(bd, b.ld, (n, k), bt, ldp),
                     }
-                    crate::small_gemm::gemm_f32(cd, c.ld, accumulate, lhs, bt, n, (m, k, n))
-                }),
+                    crate::small_gemm::gemm_f32_init(cd, c.ld, init, lhs, bt, ldp, (m, k, n))
+                })
+            } else {
+                crate::small_gemm::gemm_f32_init(cd, c.ld, init, lhs, bd, b.ld, (m, k, n))
             };
             if done {
                 return;
             }
         }
     }
+    let accumulate = match dest {
+        Dest::Store => false,
+        Dest::Add => true,
+        Dest::Bias(bias) => {
+            for i in 0..m {
+                c.data[i * c.ld..i * c.ld + n].copy_from_slice(bias);
+            }
+            true
+        }
+    };
     gemm_faer(c, accumulate, a, op_a, b, op_b, alpha);
+}
+
+/// `dst[j][i] = src[i][j]` for the `rows x cols` matrix `src` (row stride
+/// `lds`) into `dst` (row stride `ldd`), in 16 x 16 tiles: reading a column of
+/// `src` element by element touches a new cache line per element, and for a
+/// 64 KiB matrix those lines do not stay in L1 until the next column needs them.
+pub(crate) fn transpose(
+    src: &[f32],
+    lds: usize,
+    (rows, cols): (usize, usize),
+    dst: &mut [f32],
+    ldd: usize,
+) {
+    const TILE: usize = 16;
+    for i0 in (0..rows).step_by(TILE) {
+        let i1 = (i0 + TILE).min(rows);
+        for j0 in (0..cols).step_by(TILE) {
+            let j1 = (j0 + TILE).min(cols);
+            for i in i0..i1 {
+                let row = &src[i * lds + j0..i * lds + j1];
+                for (j, &v) in (j0..j1).zip(row) {
+                    dst[j * ldd + i] = v;
+                }
+            }
+        }
+    }
 }
 
 /// [`gemm`] always through faer (no small-matrix kernel): what [`gemm`] does for
@@ -350,6 +464,49 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// `gemm_bias` has the bits of filling C with the bias and accumulating,
+    /// on the kernel path (f32) and on faer's (f64), every op combination.
+    #[test]
+    fn bias_rows_give_the_bits_of_fill_then_accumulate() {
+        fn check<T: Real>() {
+            for &(m, n, k) in &[(6, 256, 36), (300, 36, 60), (1, 5, 3), (37, 70, 9)] {
+                let (a, b) = operands::<T>(m, n, k);
+                let bias: Vec<T> = (0..n).map(|j| T::from_f64(j as f64 * 0.01 - 0.3)).collect();
+                for ta in [Op::N, Op::T] {
+                    for tb in [Op::N, Op::T] {
+                        let (ar, ac) = if ta == Op::N { (m, k) } else { (k, m) };
+                        let (br, bc) = if tb == Op::N { (k, n) } else { (n, k) };
+                        let (am, bm) = (Mat::new(&a, ar, ac), Mat::new(&b, br, bc));
+                        let mut got = vec![T::ZERO; m * n];
+                        gemm_bias(MatMut::new(&mut got, m, n), &bias, am, ta, bm, tb);
+                        let mut want: Vec<T> = (0..m * n).map(|i| bias[i % n]).collect();
+                        gemm(MatMut::new(&mut want, m, n), true, am, ta, bm, tb, T::ONE);
+                        assert!(got == want, "{m}x{n}x{k} {ta:?}{tb:?}");
+                    }
+                }
+            }
+        }
+        check::<f32>();
+        check::<f64>();
+    }
+
+    #[test]
+    fn tiled_transpose_moves_every_element() {
+        let (rows, cols) = (37, 21);
+        let src: Vec<f32> = (0..rows * 40).map(|i| i as f32).collect();
+        let mut dst = vec![-1.0; cols * 50];
+        transpose(&src, 40, (rows, cols), &mut dst, 50);
+        for i in 0..rows {
+            for j in 0..cols {
+                assert_eq!(dst[j * 50 + i], src[i * 40 + j]);
+            }
+        }
+        assert!(dst[..cols * 50]
+            .iter()
+            .enumerate()
+            .all(|(x, &v)| x % 50 < rows || v == -1.0));
     }
 
     #[test]

@@ -10,16 +10,24 @@
 //! - [`activation`]: sigmoid, tanh, ReLU forward and backward.
 //! - [`lstm_cell`]: the fused point-wise part of one LSTM time step.
 //! - [`gru_cell`], [`rnn_cell`]: the same for the GRU and the Elman RNN.
+//! - [`lstm_seq`]: the serial recurrence of one LSTM direction, all steps in one
+//!   call (AVX-512), bit-identical to the per-step path.
 //! - [`reduce`]: per-channel sums (BatchNorm) and norms (gradient clipping).
+//! - [`aligned`]: 64-byte aligned buffers for operands the kernels stream.
 
 pub mod activation;
+pub mod aligned;
 pub mod gemm;
 pub mod gru_cell;
 pub mod lstm_cell;
+pub mod lstm_seq;
 pub mod real;
 pub mod reduce;
 pub mod rnn_cell;
+#[cfg(target_arch = "x86_64")]
+mod simd;
 pub mod small_gemm;
 
-pub use gemm::{gemm, gemm_faer, reserve_scratch, Mat, MatMut, Op};
+pub use aligned::AlignedVec;
+pub use gemm::{gemm, gemm_bias, gemm_faer, reserve_scratch, Mat, MatMut, Op};
 pub use real::Real;

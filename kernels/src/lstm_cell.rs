@@ -47,9 +47,11 @@ pub fn forward<T: Real>(gates: &mut [T], c_prev: &[T], c: &mut [T], tanh_c: &mut
     }
 }
 
-/// [`forward`] in f32 with the vectorisable activations, compiled for AVX2 when
-/// the CPU has it (8 lanes instead of SSE2's 4). No FMA contraction happens
-/// (Rust never fuses `a * b + c` on its own), so both paths give the same bits.
+/// [`forward`] in f32 with the vectorisable activations: on AVX-512 CPUs the
+/// explicit 16-lane form ([`crate::simd::cell_forward`]), else the same formulas
+/// auto-vectorised for AVX2 + FMA (8 lanes) or scalar. Each `mul_add` is one
+/// fused multiply-add on every path (a libm call without FMA hardware) and Rust
+/// never fuses `a * b + c` on its own, so every path gives the same bits.
 fn forward_f32(
     gates: &mut [f32],
     c_prev: &[f32],
@@ -60,14 +62,24 @@ fn forward_f32(
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU supports AVX-512F (checked just above), the only
-        // requirement of the target_feature function; same borrows as the
-        // portable path.
-        unsafe { forward_f32_avx512(gates, c_prev, c, tanh_c, h) };
+        // requirement of the target_feature function; the lengths were checked
+        // by `forward` (4H gates, H per state) and the slices are distinct
+        // borrows, so `c` does not overlap `c_prev`.
+        unsafe {
+            crate::simd::cell_forward(
+                gates.as_mut_ptr(),
+                c_prev.as_ptr(),
+                c.as_mut_ptr(),
+                tanh_c.as_mut_ptr(),
+                h.as_mut_ptr(),
+                c.len(),
+            )
+        };
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2 (checked just above), the only
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU supports AVX2 and FMA (checked just above), the only
         // requirement of the target_feature function; it takes the same
         // borrows as the portable path, so aliasing is unchanged.
         unsafe { forward_f32_avx2(gates, c_prev, c, tanh_c, h) };
@@ -77,19 +89,7 @@ fn forward_f32(
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn forward_f32_avx512(
-    gates: &mut [f32],
-    c_prev: &[f32],
-    c: &mut [f32],
-    tanh_c: &mut [f32],
-    h: &mut [f32],
-) {
-    forward_f32_body(gates, c_prev, c, tanh_c, h);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 fn forward_f32_avx2(
     gates: &mut [f32],
     c_prev: &[f32],
@@ -127,7 +127,7 @@ fn forward_f32_body(
     let (gi, gf, gg, go) = (&gi[..hd], &gf[..hd], &gg[..hd], &go[..hd]);
     let (c_prev, tanh_c, h) = (&c_prev[..hd], &mut tanh_c[..hd], &mut h[..hd]);
     for j in 0..hd {
-        let cj = gf[j] * c_prev[j] + gi[j] * gg[j];
+        let cj = gf[j].mul_add(c_prev[j], gi[j] * gg[j]);
         let tc = tanh_f32(cj);
         c[j] = cj;
         tanh_c[j] = tc;
@@ -154,6 +154,32 @@ pub fn backward<T: Real>(
     dc: &mut [T],
     d_pre: &mut [T],
 ) {
+    backward_body(gates, c_prev, tanh_c, dh, dc, d_pre);
+}
+
+/// [`backward`] in f32, for the fused recurrence (`lstm_seq`), which inlines it
+/// into its AVX-512 loop: the same expressions, so the same bits.
+#[inline(always)]
+pub(crate) fn backward_f32_body(
+    gates: &[f32],
+    c_prev: &[f32],
+    tanh_c: &[f32],
+    dh: &[f32],
+    dc: &mut [f32],
+    d_pre: &mut [f32],
+) {
+    backward_body(gates, c_prev, tanh_c, dh, dc, d_pre);
+}
+
+#[inline(always)]
+fn backward_body<T: Real>(
+    gates: &[T],
+    c_prev: &[T],
+    tanh_c: &[T],
+    dh: &[T],
+    dc: &mut [T],
+    d_pre: &mut [T],
+) {
     let hd = dh.len();
     assert!(
         gates.len() == 4 * hd
@@ -163,14 +189,26 @@ pub fn backward<T: Real>(
             && d_pre.len() == 4 * hd,
         "lstm_cell::backward: gates must be 4H and states H"
     );
+    let (gi, rest) = gates.split_at(hd);
+    let (gf, rest) = rest.split_at(hd);
+    let (gg, go) = rest.split_at(hd);
     let (di, rest) = d_pre.split_at_mut(hd);
     let (df, rest) = rest.split_at_mut(hd);
     let (dg, dout) = rest.split_at_mut(hd);
+    let (gf, gg, go, c_prev, tanh_c, dc) = (
+        &gf[..hd],
+        &gg[..hd],
+        &go[..hd],
+        &c_prev[..hd],
+        &tanh_c[..hd],
+        &mut dc[..hd],
+    );
+    let (df, dg, dout) = (&mut df[..hd], &mut dg[..hd], &mut dout[..hd]);
     for j in 0..hd {
-        let i = gates[j];
-        let f = gates[hd + j];
-        let g = gates[2 * hd + j];
-        let o = gates[3 * hd + j];
+        let i = gi[j];
+        let f = gf[j];
+        let g = gg[j];
+        let o = go[j];
         let tc = tanh_c[j];
         let dct = dc[j] + dh[j] * o * (T::ONE - tc * tc);
         dout[j] = dh[j] * tc * o * (T::ONE - o);
@@ -214,6 +252,84 @@ mod tests {
                 (*a as f64 - b).abs() <= 1e-6 * b.abs().max(1e-2),
                 "{a} vs {b}"
             );
+        }
+    }
+
+    /// The explicit AVX-512 cell and the scalar formulas (what AVX2 and SSE2
+    /// machines run) agree bit for bit, over a dense sweep of pre-activations
+    /// and cell states, the clamps and both tanh branches, and non-finite input.
+    #[test]
+    fn avx512_cell_has_the_bits_of_the_scalar_formulas() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !std::is_x86_feature_detected!("avx512f") {
+                return;
+            }
+            let special = [
+                0.0f32,
+                -0.0,
+                0.625,
+                -0.625,
+                0.624_999_9,
+                10.0,
+                -10.0,
+                10.000_001,
+                87.0,
+                -87.0,
+                88.0,
+                89.0,
+                -100.0,
+                1e-30,
+                -1e-30,
+                f32::INFINITY,
+                f32::NEG_INFINITY,
+                f32::NAN,
+            ];
+            // H = 37: two full vectors and a masked remainder.
+            let hd = 37;
+            let mut k = 0usize;
+            for round in 0..4000 {
+                let mut pre = vec![0.0f32; 4 * hd];
+                let mut cp = vec![0.0f32; hd];
+                for v in pre.iter_mut().chain(cp.iter_mut()) {
+                    k += 1;
+                    *v = if round % 10 == 0 {
+                        special[k % special.len()]
+                    } else {
+                        // Spread over [-24, 24] with a fine, irregular step.
+                        ((k.wrapping_mul(2_654_435_761) % 1_000_003) as f32 / 1_000_003.0 - 0.5)
+                            * 48.0
+                            / (1 + k % 7) as f32
+                    };
+                }
+                let run = |avx: bool| {
+                    let mut g = pre.clone();
+                    let (mut c, mut tc, mut h) = (vec![0.0; hd], vec![0.0; hd], vec![0.0; hd]);
+                    if avx {
+                        // SAFETY: AVX-512F detected; 4H gates and H per state.
+                        unsafe {
+                            crate::simd::cell_forward(
+                                g.as_mut_ptr(),
+                                cp.as_ptr(),
+                                c.as_mut_ptr(),
+                                tc.as_mut_ptr(),
+                                h.as_mut_ptr(),
+                                hd,
+                            )
+                        };
+                    } else {
+                        forward_f32_body(&mut g, &cp, &mut c, &mut tc, &mut h);
+                    }
+                    [g, c, tc, h]
+                };
+                let (a, b) = (run(true), run(false));
+                for (x, y) in a.iter().flatten().zip(b.iter().flatten()) {
+                    assert!(
+                        x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()),
+                        "round {round}: {x} vs {y}"
+                    );
+                }
+            }
         }
     }
 

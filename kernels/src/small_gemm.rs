@@ -23,9 +23,11 @@
 /// Up to this many rows the kernel runs on every CPU; more rows only with
 /// AVX-512 and a right operand of fewer than [`MAX_B_ELEMENTS`] elements.
 pub const MAX_ROWS: usize = 8;
-/// The largest right operand (`k n` elements, 1 MiB of f32) taken for tall
-/// products: beyond it a packed, cache-blocked GEMM (faer) wins.
-pub const MAX_B_ELEMENTS: usize = 1 << 18;
+/// The largest right operand (`k n` elements, 2 MiB of f32, this machine's L2)
+/// taken for tall products: beyond it a packed, cache-blocked GEMM (faer) wins.
+/// The largest in the model is the LSTM's `d_pre` (1,536 x 256) in the
+/// transposed weight gradient `dW_ih^T = x^T d_pre`.
+pub const MAX_B_ELEMENTS: usize = 1 << 19;
 
 /// The left operand: element `(i, p)` is `data[i * rs + p * cs]`, so a row-major
 /// `A` is `rs = ld, cs = 1` and a transposed one `rs = 1, cs = ld`.
@@ -68,6 +70,17 @@ fn fma_path() -> Option<Path> {
     Some(Path::Portable)
 }
 
+/// What a product does with its destination: `C = A B` (`Store`), `C += A B`
+/// (`Add`), or `C = bias + A B` with the same `bias` row (`n` elements) added to
+/// every row (`Bias`: what filling `C` with the bias and then adding gives,
+/// without the extra pass over `C`).
+#[derive(Clone, Copy, Debug)]
+pub enum Init<'a> {
+    Store,
+    Add,
+    Bias(&'a [f32]),
+}
+
 /// `C = A B` (or `C += A B` with `accumulate`); `C` and `B` row-major with row
 /// strides `ldc` and `ldb`. Returns `false` (and touches nothing) when
 /// [`takes`] says no; the caller then uses the general GEMM.
@@ -77,6 +90,20 @@ pub fn gemm_f32(
     c: &mut [f32],
     ldc: usize,
     accumulate: bool,
+    a: Lhs<'_>,
+    b: &[f32],
+    ldb: usize,
+    mkn: (usize, usize, usize),
+) -> bool {
+    let init = if accumulate { Init::Add } else { Init::Store };
+    gemm_f32_init(c, ldc, init, a, b, ldb, mkn)
+}
+
+/// [`gemm_f32`] with any [`Init`].
+pub fn gemm_f32_init(
+    c: &mut [f32],
+    ldc: usize,
+    init: Init<'_>,
     a: Lhs<'_>,
     b: &[f32],
     ldb: usize,
@@ -92,10 +119,16 @@ pub fn gemm_f32(
         c.len() >= (m - 1) * ldc + n,
         "small gemm: C view is larger than its slice"
     );
+    if let Init::Bias(bias) = init {
+        assert!(bias.len() >= n, "small gemm: bias shorter than a row");
+    }
     if k == 0 {
-        if !accumulate {
-            for i in 0..m {
-                c[i * ldc..i * ldc + n].fill(0.0);
+        for i in 0..m {
+            let row = &mut c[i * ldc..i * ldc + n];
+            match init {
+                Init::Store => row.fill(0.0),
+                Init::Add => {}
+                Init::Bias(bias) => row.copy_from_slice(&bias[..n]),
             }
         }
         return true;
@@ -109,11 +142,11 @@ pub fn gemm_f32(
         // SAFETY: the CPU has AVX-512F (`fma_path` checked), the only requirement
         // of the target_feature function; the slice lengths were checked against
         // every index the kernel forms.
-        Some(Path::Avx512) => unsafe { avx512::gemm(c, ldc, accumulate, a, b, ldb, m, k, n) },
+        Some(Path::Avx512) => unsafe { avx512::gemm(c, ldc, init, a, b, ldb, m, k, n) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above, with AVX2 and FMA.
-        Some(Path::Avx2) => unsafe { avx2::gemm(c, ldc, accumulate, a, b, ldb, m, k, n) },
-        _ => columns(c, ldc, accumulate, a, b, ldb, m, k, 0..n),
+        Some(Path::Avx2) => unsafe { avx2::gemm(c, ldc, init, a, b, ldb, m, k, n) },
+        _ => columns(c, ldc, init, a, b, ldb, m, k, 0..n),
     }
     true
 }
@@ -135,7 +168,7 @@ fn dot(a: Lhs<'_>, i: usize, b: &[f32], ldb: usize, k: usize, j: usize) -> f32 {
 fn columns(
     c: &mut [f32],
     ldc: usize,
-    accumulate: bool,
+    init: Init<'_>,
     a: Lhs<'_>,
     b: &[f32],
     ldb: usize,
@@ -147,7 +180,11 @@ fn columns(
         for j in cols.clone() {
             let s = dot(a, i, b, ldb, k, j);
             let out = &mut c[i * ldc + j];
-            *out = if accumulate { *out + s } else { s };
+            *out = match init {
+                Init::Store => s,
+                Init::Add => *out + s,
+                Init::Bias(bias) => bias[j] + s,
+            };
         }
     }
 }
@@ -163,7 +200,7 @@ fn rows_from(a: Lhs<'_>, i0: usize) -> Lhs<'_> {
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{rows_from, Lhs};
+    use super::{rows_from, Init, Lhs};
     use core::arch::x86_64::*;
 
     /// Rows in blocks of at most 6; each block sweeps the columns in strips of
@@ -175,7 +212,7 @@ mod avx2 {
     pub(super) unsafe fn gemm(
         c: &mut [f32],
         ldc: usize,
-        acc: bool,
+        acc: Init<'_>,
         a: Lhs<'_>,
         b: &[f32],
         ldb: usize,
@@ -208,7 +245,7 @@ mod avx2 {
     unsafe fn block<const M: usize, const NV: usize>(
         c: &mut [f32],
         ldc: usize,
-        acc: bool,
+        acc: Init<'_>,
         a: Lhs<'_>,
         b: &[f32],
         ldb: usize,
@@ -236,7 +273,7 @@ mod avx2 {
     unsafe fn strip<const M: usize, const NV: usize>(
         c: &mut [f32],
         ldc: usize,
-        accumulate: bool,
+        init: Init<'_>,
         a: Lhs<'_>,
         b: &[f32],
         ldb: usize,
@@ -267,10 +304,12 @@ mod avx2 {
                 // SAFETY: row i < M, columns j+8v..j+8v+8 <= n of C.
                 unsafe {
                     let out = cp.add(i * ldc + j + 8 * v);
-                    let s = if accumulate {
-                        _mm256_add_ps(_mm256_loadu_ps(out), s)
-                    } else {
-                        s
+                    let s = match init {
+                        Init::Store => s,
+                        Init::Add => _mm256_add_ps(_mm256_loadu_ps(out), s),
+                        Init::Bias(bias) => {
+                            _mm256_add_ps(_mm256_loadu_ps(bias.as_ptr().add(j + 8 * v)), s)
+                        }
                     };
                     _mm256_storeu_ps(out, s);
                 }
@@ -281,7 +320,7 @@ mod avx2 {
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::{rows_from, Lhs};
+    use super::{rows_from, Init, Lhs};
     use core::arch::x86_64::*;
 
     /// As the AVX2 path with 16-lane registers: rows in blocks of at most 6,
@@ -293,7 +332,7 @@ mod avx512 {
     pub(super) unsafe fn gemm(
         c: &mut [f32],
         ldc: usize,
-        acc: bool,
+        acc: Init<'_>,
         a: Lhs<'_>,
         b: &[f32],
         ldb: usize,
@@ -329,7 +368,7 @@ mod avx512 {
     unsafe fn block<const M: usize, const NV: usize>(
         c: &mut [f32],
         ldc: usize,
-        acc: bool,
+        acc: Init<'_>,
         a: Lhs<'_>,
         b: &[f32],
         ldb: usize,
@@ -380,7 +419,7 @@ mod avx512 {
     unsafe fn strip<const M: usize, const NV: usize>(
         c: &mut [f32],
         ldc: usize,
-        accumulate: bool,
+        init: Init<'_>,
         a: Lhs<'_>,
         b: &[f32],
         ldb: usize,
@@ -413,10 +452,13 @@ mod avx512 {
                 // SAFETY: row i < M, unmasked columns < n of C.
                 unsafe {
                     let out = cp.add(i * ldc + j + 16 * v);
-                    let s = if accumulate {
-                        _mm512_add_ps(_mm512_maskz_loadu_ps(lanes(v), out), s)
-                    } else {
-                        s
+                    let s = match init {
+                        Init::Store => s,
+                        Init::Add => _mm512_add_ps(_mm512_maskz_loadu_ps(lanes(v), out), s),
+                        Init::Bias(bias) => _mm512_add_ps(
+                            _mm512_maskz_loadu_ps(lanes(v), bias.as_ptr().add(j + 16 * v)),
+                            s,
+                        ),
                     };
                     _mm512_mask_storeu_ps(out, lanes(v), s);
                 }
@@ -440,7 +482,7 @@ mod tests {
     fn reference(
         c: &mut [f32],
         ldc: usize,
-        acc: bool,
+        acc: Init<'_>,
         a: Lhs<'_>,
         b: &[f32],
         ldb: usize,
@@ -452,12 +494,16 @@ mod tests {
                 for p in 0..k {
                     s = a.data[i * a.rs + p * a.cs].mul_add(b[p * ldb + j], s);
                 }
-                c[i * ldc + j] = if acc { c[i * ldc + j] + s } else { s };
+                c[i * ldc + j] = match acc {
+                    Init::Store => s,
+                    Init::Add => c[i * ldc + j] + s,
+                    Init::Bias(bias) => bias[j] + s,
+                };
             }
         }
     }
 
-    type Kernel = fn(&mut [f32], usize, bool, Lhs<'_>, &[f32], usize, (usize, usize, usize));
+    type Kernel = fn(&mut [f32], usize, Init<'_>, Lhs<'_>, &[f32], usize, (usize, usize, usize));
 
     /// Every code path this CPU can run, not only the one `gemm_f32` picks.
     fn paths() -> Vec<(&'static str, Kernel)> {
@@ -499,7 +545,14 @@ mod tests {
         for (name, path) in paths() {
             for m in (1..=MAX_ROWS).chain([13, 37]) {
                 for &(k, n) in &shapes {
-                    for (acc, transposed) in [(false, false), (true, false), (true, true)] {
+                    let bias = data(n, 4);
+                    let inits = [
+                        (Init::Store, false),
+                        (Init::Add, false),
+                        (Init::Add, true),
+                        (Init::Bias(&bias), false),
+                    ];
+                    for (acc, transposed) in inits {
                         // Strided views with padding, as the layers read them.
                         let (ldb, ldc) = (n + 5, n + 2);
                         let (rs, cs) = if transposed { (1, m + 3) } else { (k + 3, 1) };
@@ -514,7 +567,7 @@ mod tests {
                             .iter()
                             .zip(&want)
                             .all(|(x, y)| x.to_bits() == y.to_bits());
-                        assert!(same, "{name}: m {m} k {k} n {n} acc {acc} A^T {transposed}");
+                        assert!(same, "{name}: m {m} k {k} n {n} {acc:?} A^T {transposed}");
                     }
                 }
             }
@@ -540,7 +593,7 @@ mod tests {
 
     #[test]
     fn declines_tall_products_with_a_big_right_operand() {
-        let (m, k, n) = (600, 512, 512);
+        let (m, k, n) = (600, 1024, 512);
         assert!(!takes(m, k, n));
         let (a, b) = (vec![1.0; m * k], vec![1.0; k * n]);
         let mut c = vec![7.0; m * n];

@@ -11,7 +11,7 @@
 //! into the workspace (C_out*C_in*K elements: tiny next to the activations).
 //! Backward computes `dWt` in the packed layout and adds it back transposed.
 
-use crate::kernels::{gemm, Mat, MatMut, Op};
+use crate::kernels::{gemm, gemm_bias, Mat, MatMut, Op};
 use crate::Real;
 
 /// Sizes and parameter offsets of one Conv1D layer; holds no data.
@@ -68,18 +68,13 @@ impl Conv1d {
         xpad[..pad * ci].fill(T::ZERO);
         xpad[pad * ci..(pad + t) * ci].copy_from_slice(&x[..t * ci]);
         xpad[(pad + t) * ci..self.padded_rows(t) * ci].fill(T::ZERO);
-        let bias = &p[self.b..self.b + co];
-        for row in y[..t * co].chunks_exact_mut(co) {
-            row.copy_from_slice(bias);
-        }
-        gemm(
+        gemm_bias(
             MatMut::new(&mut y[..t * co], t, co),
-            true,
+            &p[self.b..self.b + co],
             Mat::strided(xpad, t, k * ci, /* ld = */ ci),
             Op::N,
             Mat::new(wt, co, k * ci),
             Op::T,
-            T::ONE,
         );
     }
 

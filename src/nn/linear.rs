@@ -1,6 +1,6 @@
 //! Linear layer over `(N, in)` rows: `y = x W^T + b`, W in PyTorch layout `(out, in)`.
 
-use crate::kernels::{gemm, Mat, MatMut, Op};
+use crate::kernels::{gemm, gemm_bias, Mat, MatMut, Op};
 use crate::Real;
 
 /// Sizes and parameter offsets of one Linear layer; holds no data.
@@ -20,18 +20,13 @@ impl Linear {
     /// `y (n, out) = x (n, in) W^T + b`. Overwrites y.
     pub fn forward<T: Real>(&self, p: &[T], x: &[T], y: &mut [T], n: usize) {
         let (di, dout) = (self.d_in, self.d_out);
-        let y = &mut y[..n * dout];
-        for row in y.chunks_exact_mut(dout) {
-            row.copy_from_slice(&p[self.b..self.b + dout]);
-        }
-        gemm(
-            MatMut::new(y, n, dout),
-            true,
+        gemm_bias(
+            MatMut::new(&mut y[..n * dout], n, dout),
+            &p[self.b..self.b + dout],
             Mat::new(&x[..n * di], n, di),
             Op::N,
             Mat::new(&p[self.w..self.w + dout * di], dout, di),
             Op::T,
-            T::ONE,
         );
     }
 

@@ -29,7 +29,7 @@
 
 use core::ops::Range;
 
-use crate::kernels::{gemm, lstm_cell, reduce, Mat, MatMut, Op};
+use crate::kernels::{gemm, gemm_bias, lstm_cell, lstm_seq, reduce, AlignedVec, Mat, MatMut, Op};
 use crate::Real;
 
 /// Sizes of one (optionally bidirectional) LSTM layer and where its parameters
@@ -268,33 +268,50 @@ impl Lstm {
         let (c, h, g4) = (self.c_in, self.hidden, 4 * self.hidden);
         let w = self.split_params(p);
         // Input projection for all steps at once: pre = (b_ih + b_hh) + x W_ih^T.
-        for row in dc.gates.chunks_exact_mut(g4) {
-            for ((r, &bi), &bh) in row.iter_mut().zip(w.b_ih).zip(w.b_hh) {
-                *r = bi + bh;
-            }
+        for ((r, &bi), &bh) in dc.bias.iter_mut().zip(w.b_ih).zip(w.b_hh) {
+            *r = bi + bh;
         }
-        gemm(
+        gemm_bias(
             MatMut::new(&mut dc.gates, b * t, g4),
-            true,
+            &dc.bias,
             Mat::new(x, b * t, c),
             Op::N,
             Mat::new(w.w_ih, g4, c),
             Op::T,
-            T::ONE,
         );
-        // W_hh^T (H, 4H) row-major, once per call: as the right operand of the
-        // per-step GEMM this is the layout faer reads without repacking it at
-        // each of the T steps (repacking W_hh was 20% of forward).
-        for (k, row) in dc.w_hh_t.chunks_exact_mut(g4).enumerate() {
-            for (j, v) in row.iter_mut().enumerate() {
-                *v = w.w_hh[j * h + k];
-            }
-        }
         let z = dir.zero_slot(t);
         for bi in 0..b {
             let at = (bi * (t + 1) + z) * h;
             dc.h[at..at + h].fill(T::ZERO);
             dc.c[at..at + h].fill(T::ZERO);
+        }
+        // The whole recurrence in one kernel call where the CPU has it (same
+        // bits as the per-step loop below, see `kernels::lstm_seq`).
+        let shape = lstm_seq::Shape {
+            b,
+            t,
+            hidden: h,
+            reverse: dir == Dir::Reverse,
+        };
+        if lstm_seq::forward(
+            w.w_hh,
+            &mut dc.pack,
+            &mut dc.gates,
+            &mut dc.c,
+            &mut dc.h,
+            &mut dc.tanh_c,
+            shape,
+        ) {
+            return;
+        }
+        // W_hh^T (H, 4H) row-major, once per call: as the right operand of the
+        // per-step GEMM this is the layout faer reads without repacking it at
+        // each of the T steps (repacking W_hh was 20% of forward).
+        let w_hh_t = &mut dc.pack[..h * g4];
+        for (k, row) in w_hh_t.chunks_exact_mut(g4).enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = w.w_hh[j * h + k];
+            }
         }
         for step in 0..t {
             let ti = dir.time(step, t);
@@ -306,7 +323,7 @@ impl Lstm {
                     true,
                     Mat::strided(&dc.h[prev * h..], b, h, /* ld = */ (t + 1) * h),
                     Op::N,
-                    Mat::new(&dc.w_hh_t, h, g4),
+                    Mat::new(&dc.pack[..h * g4], h, g4),
                     Op::N,
                     T::ONE,
                 );
@@ -410,22 +427,19 @@ impl Lstm {
         }
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn backward_dir<T: Real>(
+    /// The per-step backward recurrence (what [`lstm_seq::backward`] does in one
+    /// call on AVX-512 CPUs, with the same bits): fills `dc.d_pre`.
+    fn backward_steps<T: Real>(
         &self,
         dir: Dir,
-        p: &[T],
-        x: &[T],
+        w_hh: &[T],
         dy: &[T],
         dc: &mut LstmDirCache<T>,
-        g: &mut [T],
         b: usize,
         t: usize,
     ) {
-        let (c, h, g4) = (self.c_in, self.hidden, 4 * self.hidden);
+        let (h, g4) = (self.hidden, 4 * self.hidden);
         let (dw, col) = (self.out_dim(), if dir == Dir::Forward { 0 } else { h });
-        let w = self.split_params(p);
-        let gw = self.split_grads(g);
         // Walk the steps in the opposite order of forward. dc carries dL/dc_t
         // from the later step (zero after the last one); dh_rec carries the
         // recurrent part of dL/dh_t, i.e. d_pre_{next} W_hh.
@@ -464,22 +478,72 @@ impl Lstm {
                     false,
                     Mat::strided(&dc.d_pre[ti * g4..], b, g4, /* ld = */ t * g4),
                     Op::N,
-                    Mat::new(w.w_hh, g4, h),
+                    Mat::new(w_hh, g4, h),
                     Op::N,
                     T::ONE,
                 );
             }
         }
-        // dW_ih += d_pre^T x: one (4H, B*T) x (B*T, C) GEMM over all steps.
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn backward_dir<T: Real>(
+        &self,
+        dir: Dir,
+        p: &[T],
+        x: &[T],
+        dy: &[T],
+        dc: &mut LstmDirCache<T>,
+        g: &mut [T],
+        b: usize,
+        t: usize,
+    ) {
+        let (c, h, g4) = (self.c_in, self.hidden, 4 * self.hidden);
+        let (dw, col) = (self.out_dim(), if dir == Dir::Forward { 0 } else { h });
+        let w = self.split_params(p);
+        let gw = self.split_grads(g);
+        let shape = lstm_seq::Shape {
+            b,
+            t,
+            hidden: h,
+            reverse: dir == Dir::Reverse,
+        };
+        let fused = lstm_seq::backward(
+            w.w_hh,
+            &mut dc.pack,
+            &dc.gates,
+            &dc.c,
+            &dc.tanh_c,
+            dy,
+            (dw, col),
+            &mut dc.dh,
+            &mut dc.dh_rec,
+            &mut dc.dc,
+            &mut dc.d_pre,
+            shape,
+        );
+        if !fused {
+            self.backward_steps(dir, w.w_hh, dy, dc, b, t);
+        }
+        // dW_ih += d_pre^T x over all steps, computed transposed: dW_ih^T (C, 4H)
+        // = x^T d_pre has rows 4H = 256 wide, where (4H, C) rows of C = 36 fill
+        // only 36 of the 48 lanes of three vectors. Each element is the same
+        // chain over the B*T rows either way, so the bits are those of the
+        // direct product.
         gemm(
-            MatMut::new(gw.w_ih, g4, c),
-            true,
-            Mat::new(&dc.d_pre, b * t, g4),
-            Op::T,
+            MatMut::new(&mut dc.dw_ih_t, c, g4),
+            false,
             Mat::new(x, b * t, c),
+            Op::T,
+            Mat::new(&dc.d_pre, b * t, g4),
             Op::N,
             T::ONE,
         );
+        for (j, row) in gw.w_ih.chunks_exact_mut(c).enumerate() {
+            for (k, v) in row.iter_mut().enumerate() {
+                *v += dc.dw_ih_t[k * g4 + j];
+            }
+        }
         // dW_hh += sum_t d_pre_t^T h_prev(t): per batch row the h_prev of all
         // steps are T consecutive rows of the shifted state buffer, so this is one
         // (4H, T) x (T, H) GEMM per batch row (the zero slot contributes nothing).
@@ -528,25 +592,31 @@ fn prev_and_cur<T>(row: &mut [T], prev: usize, cur: usize, h: usize) -> (&[T], &
 pub struct LstmDirCache<T> {
     /// (B, T, 4H) `i f g o`: input projection plus biases, then the
     /// recurrent term, then (after the cell) the gate activations.
-    pub gates: Vec<T>,
+    pub gates: AlignedVec<T>,
     /// (B, T+1, H) shifted cell states.
     pub c: Vec<T>,
     /// (B, T, H) `tanh(c_t)`.
     pub tanh_c: Vec<T>,
     /// (B, T+1, H) shifted hidden states (this direction's outputs).
     pub h: Vec<T>,
-    /// (H, 4H) forward scratch: `W_hh` transposed.
-    pub w_hh_t: Vec<T>,
+    /// Scratch for `W_hh` in the layout the recurrence streams: transposed
+    /// `(H, 4H)` forward, as is `(4H, H)` backward; padded and aligned for the
+    /// fused kernels (`kernels::lstm_seq`), dense for the per-step path.
+    pub pack: Vec<T>,
     /// (B, T, 4H) backward: gradient of the gate pre-activations.
-    pub d_pre: Vec<T>,
+    pub d_pre: AlignedVec<T>,
     /// (B, H) backward: total gradient reaching `h_t` at the current step.
     pub dh: Vec<T>,
     /// (B, H) backward: recurrent part of the gradient reaching `h_t`.
     pub dh_rec: Vec<T>,
     /// (B, H) backward: gradient reaching `c_t`, then `c_prev`.
     pub dc: Vec<T>,
+    /// (4H) forward: `b_ih + b_hh`, the row every step's pre-activation starts from.
+    pub bias: Vec<T>,
     /// (4H) backward: column sums of `d_pre` (the bias gradient).
     pub db: Vec<T>,
+    /// (C, 4H) backward: `dW_ih` transposed, before it is added to the gradient.
+    pub dw_ih_t: Vec<T>,
     /// (B, T, C) backward, reverse direction only (empty otherwise): its input
     /// gradient, kept apart so that the sum into `dx` has a fixed order.
     pub dx: Vec<T>,
@@ -572,16 +642,21 @@ impl<T: Real> LstmCache<T> {
         let (c, h) = (lstm.c_in, lstm.hidden);
         let dirs = (0..lstm.directions())
             .map(|d| LstmDirCache {
-                gates: vec![T::ZERO; b * t * 4 * h],
+                gates: AlignedVec::zeroed(b * t * 4 * h),
                 c: vec![T::ZERO; b * (t + 1) * h],
                 tanh_c: vec![T::ZERO; b * t * h],
                 h: vec![T::ZERO; b * (t + 1) * h],
-                w_hh_t: vec![T::ZERO; 4 * h * h],
-                d_pre: vec![T::ZERO; b * t * 4 * h],
+                pack: vec![
+                    T::ZERO;
+                    lstm_seq::forward_pack_len(h).max(lstm_seq::backward_pack_len(h))
+                ],
+                d_pre: AlignedVec::zeroed(b * t * 4 * h),
                 dh: vec![T::ZERO; b * h],
                 dh_rec: vec![T::ZERO; b * h],
                 dc: vec![T::ZERO; b * h],
+                bias: vec![T::ZERO; 4 * h],
                 db: vec![T::ZERO; 4 * h],
+                dw_ih_t: vec![T::ZERO; c * 4 * h],
                 dx: if d == 1 {
                     vec![T::ZERO; b * t * c]
                 } else {
