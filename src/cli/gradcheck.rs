@@ -71,6 +71,22 @@ pub fn run(args: GradcheckArgs) -> anyhow::Result<()> {
             "BiLSTM (B 2, T 13, 5 -> 2x6)",
             &gradcheck::check_lstm(s, 2, 13, 5, 6, true, mc, tol),
         ),
+        CheckResult::summary(
+            "GRU forward (B 2, T 13, 5 -> 6)",
+            &gradcheck::check_gru(s, 2, 13, 5, 6, false, mc, tol),
+        ),
+        CheckResult::summary(
+            "BiGRU (B 2, T 13, 5 -> 2x6)",
+            &gradcheck::check_gru(s, 2, 13, 5, 6, true, mc, tol),
+        ),
+        CheckResult::summary(
+            "RNN forward (B 2, T 13, 5 -> 6)",
+            &gradcheck::check_rnn(s, 2, 13, 5, 6, false, mc, tol),
+        ),
+        CheckResult::summary(
+            "BiRNN (B 2, T 13, 5 -> 2x6)",
+            &gradcheck::check_rnn(s, 2, 13, 5, 6, true, mc, tol),
+        ),
         CheckResult::summary("MSE loss (n 40)", &gradcheck::check_mse(s, 40, tol)),
         CheckResult::summary(
             "Model train (B 3, T 19)",

@@ -9,6 +9,7 @@ pub mod parity;
 pub mod predict;
 pub mod reproduce;
 pub mod simulate;
+pub mod sweep;
 pub mod train;
 
 use clap::{Parser, Subcommand};
@@ -54,6 +55,9 @@ pub enum Command {
     Parity(parity::ParityArgs),
     /// Finite-difference checks of every layer's backward and of the whole model.
     Gradcheck(gradcheck::GradcheckArgs),
+    /// Payload x torque robustness study: each condition simulated, the default-trained,
+    /// the condition's own and a mixed model scored, and the floor; shardable, resumable.
+    Sweep(sweep::SweepArgs),
 }
 
 /// Parses the command line, runs the command, prints any error with its causes,
@@ -84,5 +88,6 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Manipulability(a) => kinematics::run_manipulability(a),
         Command::Parity(a) => parity::run(a),
         Command::Gradcheck(a) => gradcheck::run(a),
+        Command::Sweep(a) => sweep::run(a),
     }
 }

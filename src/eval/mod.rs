@@ -4,3 +4,4 @@ pub mod metrics;
 pub mod paper;
 pub mod pipeline;
 pub mod report;
+pub mod sweep;

@@ -491,6 +491,62 @@ pub fn table2_rows(seeds_12: usize) -> Vec<RowSpec> {
     ]
 }
 
+/// A variant that swaps the network for preset `name` of
+/// [`crate::train::config::PRESETS`] (the rest of the config stays).
+pub fn preset_variant(name: &str) -> Option<fn(&mut TrainConfig)> {
+    use crate::train::config::Arch;
+    macro_rules! swap {
+        ($n:literal) => {
+            (|c: &mut TrainConfig| {
+                if let Some(a) = Arch::preset($n) {
+                    c.model = a;
+                }
+            }) as fn(&mut TrainConfig)
+        };
+    }
+    Some(match name {
+        "cnn-bilstm" => no_change,
+        "cnn-bigru" => swap!("cnn-bigru"),
+        "cnn-birnn" => swap!("cnn-birnn"),
+        "cnn-lstm" => swap!("cnn-lstm"),
+        "bilstm" => swap!("bilstm"),
+        "cnn-bilstm-2layer" => swap!("cnn-bilstm-2layer"),
+        "mlp" => swap!("mlp"),
+        _ => return None,
+    })
+}
+
+/// The row of model kind `name` (a preset) with `features`: the paper's
+/// model row itself for `cnn-bilstm` (so Table 2 and Table 3 share its
+/// runs), else `<name>-<inputs>`; `None` for an unknown name.
+pub fn model_kind_row(name: &str, features: FeatureSet, seeds: usize) -> Option<RowSpec> {
+    let variant = preset_variant(name)?;
+    let label = crate::train::config::Arch::preset_label(name)?;
+    if name == "cnn-bilstm" {
+        let mut r = RowSpec::paper_model(features, seeds);
+        r.tables.push(ReportTable::Table3);
+        return Some(r);
+    }
+    Some(RowSpec::variant(
+        &format!("{name}-{}", features.c_in()),
+        label,
+        features,
+        seeds,
+        &[ReportTable::Table3],
+        variant,
+    ))
+}
+
+/// Table 3's rows other than the paper's model (which `table2_rows` has): every
+/// other preset with 12 inputs, one training seed each.
+pub fn table3_rows() -> Vec<RowSpec> {
+    crate::train::config::PRESETS
+        .iter()
+        .filter(|&&n| n != "cnn-bilstm")
+        .filter_map(|n| model_kind_row(n, FeatureSet::Twelve, 1))
+        .collect()
+}
+
 /// What a reference hook is given.
 pub struct ReferenceInput<'a> {
     /// The simulator profile of the run.
@@ -520,6 +576,19 @@ pub struct ReferenceHook {
 /// they exist; until then there are none and the report shows none.
 pub fn default_references() -> Vec<ReferenceHook> {
     Vec::new()
+}
+
+/// The full protocol's rows: Table 2, then Table 3's other model kinds (the
+/// paper's 12-input row is in both).
+pub fn full_rows() -> Vec<RowSpec> {
+    let mut rows = table2_rows(FULL_SEEDS_12);
+    for r in rows.iter_mut() {
+        if r.paper_model && r.features == FeatureSet::Twelve {
+            r.tables.push(ReportTable::Table3);
+        }
+    }
+    rows.extend(table3_rows());
+    rows
 }
 
 /// The protocol of a `reproduce` run.
@@ -572,7 +641,7 @@ impl Protocol {
             data_seed: crate::seed::DEFAULT_DATA_SEED,
             test_draws: TEST_DRAWS,
             train: TrainConfig::default(),
-            rows: table2_rows(FULL_SEEDS_12),
+            rows: full_rows(),
             references: default_references(),
             bootstrap: Bootstrap::default(),
             progress: true,
@@ -592,10 +661,11 @@ impl Protocol {
         p
     }
 
-    /// Sets the training seeds of every 12-input row.
+    /// Sets the training seeds of every 12-input row of Table 2 (Table 3's
+    /// other model kinds keep one).
     pub fn set_seeds_12(&mut self, seeds: usize) {
         for r in &mut self.rows {
-            if r.features == FeatureSet::Twelve {
+            if r.features == FeatureSet::Twelve && r.tables.contains(&ReportTable::Table2) {
                 r.seeds = seeds;
             }
         }
@@ -665,6 +735,26 @@ fn data_set(
     seed: u64,
     what: &str,
 ) -> Result<(DatasetReader, f64), PipelineError> {
+    simulated_set(
+        path, &p.profile, p.progress, positions, kind, trials, seed, what,
+    )
+}
+
+/// Opens `path` if it holds `trials` trials per position of `positions` made
+/// with `profile` and `seed`, else simulates them, writes them there (atomic)
+/// and opens the file written; returns the reader and the simulation time, s
+/// (0 when reused).
+#[allow(clippy::too_many_arguments)]
+pub fn simulated_set(
+    path: &Path,
+    profile: &Profile,
+    progress: bool,
+    positions: &[(f64, f64)],
+    kind: DatasetKind,
+    trials: usize,
+    seed: u64,
+    what: &str,
+) -> Result<(DatasetReader, f64), PipelineError> {
     let open = |context: &str| {
         DatasetReader::open(path).map_err(|source| PipelineError::Data {
             context: format!("{context} {}", path.display()),
@@ -682,12 +772,12 @@ fn data_set(
                         (x - m.grid_x_mm).abs() < 1e-9 && (y - m.grid_y_mm).abs() < 1e-9
                     })
             });
-        if same_grid && ds.profile() == Some(p.profile.to_toml().as_str()) {
+        if same_grid && ds.profile() == Some(profile.to_toml().as_str()) {
             return Ok((ds, 0.0));
         }
     }
     let t0 = Instant::now();
-    let bar = if p.progress {
+    let bar = if progress {
         indicatif::ProgressBar::new((positions.len() * trials) as u64)
     } else {
         indicatif::ProgressBar::hidden()
@@ -699,7 +789,7 @@ fn data_set(
     }
     bar.set_prefix(what.to_string());
     let cb = |done: usize, _total: usize| bar.set_position(done as u64);
-    let ds = simulate_positions(&p.profile, positions, kind, trials, seed, Some(&cb)).map_err(
+    let ds = simulate_positions(profile, positions, kind, trials, seed, Some(&cb)).map_err(
         |source| PipelineError::Sim {
             what: what.to_string(),
             source,
@@ -1119,8 +1209,30 @@ mod tests {
         let full = Protocol::full();
         let quick = Protocol::quick();
         let keys = |p: &Protocol| p.rows.iter().map(|r| r.key.clone()).collect::<Vec<_>>();
-        assert_eq!(keys(&full), ["direct-12", "direct-4", "direct-2"]);
-        assert_eq!(keys(&quick), keys(&full));
+        assert_eq!(keys(&quick), ["direct-12", "direct-4", "direct-2"]);
+        assert_eq!(keys(&full)[..3], keys(&quick)[..]);
+        // Table 3: every other model kind with 12 inputs, the paper's row shared.
+        assert_eq!(
+            keys(&full)[3..],
+            [
+                "cnn-bigru-12",
+                "cnn-birnn-12",
+                "cnn-lstm-12",
+                "bilstm-12",
+                "cnn-bilstm-2layer-12",
+                "mlp-12"
+            ]
+        );
+        assert!(full.rows[0].tables.contains(&ReportTable::Table3));
+        assert!(full.rows[1..3]
+            .iter()
+            .all(|r| !r.tables.contains(&ReportTable::Table3)));
+        assert!(model_kind_row("transformer", FeatureSet::Twelve, 1).is_none());
+        let gru = full.rows[3].config(&full.train, 0);
+        assert_eq!(
+            gru.model,
+            crate::train::config::Arch::preset("cnn-bigru").unwrap()
+        );
         assert_eq!(full.rows[0].seeds, FULL_SEEDS_12);
         assert!(quick.rows.iter().all(|r| r.seeds == QUICK_SEEDS));
         assert_eq!(

@@ -809,6 +809,36 @@ pub fn table2_markdown(rows: &[RowResult], test_sequences: usize, boot: &Bootstr
     s
 }
 
+/// Table 3 on its own (`fivebar ablate --models`): model kind x inputs with
+/// parameter count and seconds per epoch.
+pub fn table3_markdown(rows: &[RowResult], test_sequences: usize, boot: &Bootstrap) -> String {
+    let mut s =
+        String::from("# Table 3: model kind x inputs (pooled RMSE over all test steps, mm)\n\n");
+    let _ = writeln!(
+        s,
+        "Ours (simulator): {test_sequences} test sequences; 95 % percentile-bootstrap intervals \
+         over whole test sequences in brackets (B = {}, seed {}). The paper has no Table 3 \
+         (its future work 4 asks for it).\n",
+        boot.replicates, boot.seed
+    );
+    s.push_str("| inputs | model | X ours | Y ours | parameters | s / epoch | training seeds |\n|---|---|---|---|---|---|---|\n");
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} |",
+            r.inputs,
+            r.model,
+            with_ci(r.rmse_mm[0], r.rmse_ci95_mm[0]),
+            with_ci(r.rmse_mm[1], r.rmse_ci95_mm[1]),
+            r.parameters,
+            r.seconds_per_epoch()
+                .map_or("-".into(), |t| format!("{t:.1}")),
+            seeds_cell(r)
+        );
+    }
+    s
+}
+
 /// A report that could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {

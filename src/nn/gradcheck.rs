@@ -22,10 +22,12 @@
 
 use super::batchnorm::BatchNorm1d;
 use super::conv1d::Conv1d;
+use super::gru::GruCache;
 use super::layout::Store;
 use super::linear::Linear;
 use super::lstm::{Lstm, LstmCache};
 use super::model::{Mode, Model, ModelConfig};
+use super::rnn::RnnCache;
 use crate::seed::splitmix64;
 
 /// Tolerances and step of a check.
@@ -437,60 +439,92 @@ pub fn check_relu(seed: u64, n: usize, tol: Tolerance) -> Vec<CheckResult> {
     )]
 }
 
-/// LSTM (one or two directions) over `b` sequences of `t` steps: every
-/// parameter tensor and the input.
-#[allow(clippy::too_many_arguments)]
-pub fn check_lstm(
-    seed: u64,
-    b: usize,
-    t: usize,
-    c: usize,
-    h: usize,
-    bidirectional: bool,
-    max_coords: usize,
-    tol: Tolerance,
-) -> Vec<CheckResult> {
-    let mut rng = SplitMix(seed);
-    let lstm = Lstm::new(c, h, bidirectional, 0);
-    let np = lstm.num_params();
-    let mut p = rng.vec(np, lstm.init_bound() * 2.0);
-    let mut x = rng.vec(b * t * c, 1.0);
-    let w = rng.vec(b * t * lstm.out_dim(), 1.0);
-    let mut cache = LstmCache::new(&lstm, b, t);
-    let mut y = vec![0.0; b * t * lstm.out_dim()];
-    lstm.forward(&p, &x, &mut y, &mut cache, b, t);
-    let mut g = vec![0.0; np];
-    let mut dx = vec![0.0; x.len()];
-    lstm.backward(&p, &x, &w, &mut cache, &mut g, Some(&mut dx), b, t);
-    let mut out = Vec::new();
-    for (name, _shape, range) in lstm.tensors() {
-        let coords: Vec<usize> = pick(range.len(), max_coords, &mut rng)
-            .into_iter()
-            .map(|i| range.start + i)
-            .collect();
-        out.push(check_coords(
-            &format!("lstm.{name}"),
-            &g,
-            &coords,
-            tol,
-            0,
-            &mut |i, d| {
-                p[i] += d;
-                lstm.forward(&p, &x, &mut y, &mut cache, b, t);
-                p[i] -= d;
-                (dot2(&y, &w), 0)
-            },
-        ));
-    }
-    let cx = pick(x.len(), max_coords, &mut rng);
-    out.push(check_coords("lstm.input", &dx, &cx, tol, 0, &mut |i, d| {
-        x[i] += d;
-        lstm.forward(&p, &x, &mut y, &mut cache, b, t);
-        x[i] -= d;
-        (dot2(&y, &w), 0)
-    }));
-    out
+macro_rules! recurrent_check {
+    ($(#[$doc:meta])* $fname:ident, $ty:ty, $cache:ident, $tag:literal) => {
+        $(#[$doc])*
+        #[allow(clippy::too_many_arguments)]
+        pub fn $fname(
+            seed: u64,
+            b: usize,
+            t: usize,
+            c: usize,
+            h: usize,
+            bidirectional: bool,
+            max_coords: usize,
+            tol: Tolerance,
+        ) -> Vec<CheckResult> {
+            let mut rng = SplitMix(seed);
+            let layer = <$ty>::new(c, h, bidirectional, 0);
+            let np = layer.num_params();
+            let mut p = rng.vec(np, layer.init_bound() * 2.0);
+            let mut x = rng.vec(b * t * c, 1.0);
+            let w = rng.vec(b * t * layer.out_dim(), 1.0);
+            let mut cache = $cache::new(&layer, b, t);
+            let mut y = vec![0.0; b * t * layer.out_dim()];
+            layer.forward(&p, &x, &mut y, &mut cache, b, t);
+            let mut g = vec![0.0; np];
+            let mut dx = vec![0.0; x.len()];
+            layer.backward(&p, &x, &w, &mut cache, &mut g, Some(&mut dx), b, t);
+            let mut out = Vec::new();
+            for (name, _shape, range) in layer.tensors() {
+                let coords: Vec<usize> = pick(range.len(), max_coords, &mut rng)
+                    .into_iter()
+                    .map(|i| range.start + i)
+                    .collect();
+                out.push(check_coords(
+                    &format!(concat!($tag, ".{}"), name),
+                    &g,
+                    &coords,
+                    tol,
+                    0,
+                    &mut |i, d| {
+                        p[i] += d;
+                        layer.forward(&p, &x, &mut y, &mut cache, b, t);
+                        p[i] -= d;
+                        (dot2(&y, &w), 0)
+                    },
+                ));
+            }
+            let cx = pick(x.len(), max_coords, &mut rng);
+            out.push(check_coords(
+                concat!($tag, ".input"),
+                &dx,
+                &cx,
+                tol,
+                0,
+                &mut |i, d| {
+                    x[i] += d;
+                    layer.forward(&p, &x, &mut y, &mut cache, b, t);
+                    x[i] -= d;
+                    (dot2(&y, &w), 0)
+                },
+            ));
+            out
+        }
+    };
 }
+
+recurrent_check!(
+    /// LSTM (one or two directions) over `b` sequences of `t` steps: every
+    /// parameter tensor and the input.
+    check_lstm, Lstm, LstmCache, "lstm"
+);
+recurrent_check!(
+    /// GRU (one or two directions) over `b` sequences of `t` steps: every
+    /// parameter tensor and the input.
+    check_gru,
+    crate::nn::gru::Gru,
+    GruCache,
+    "gru"
+);
+recurrent_check!(
+    /// Elman RNN (tanh; one or two directions) over `b` sequences of `t`
+    /// steps: every parameter tensor and the input.
+    check_rnn,
+    crate::nn::rnn::Rnn,
+    RnnCache,
+    "rnn"
+);
 
 /// MSE loss: gradient with respect to the prediction.
 pub fn check_mse(seed: u64, n: usize, tol: Tolerance) -> Vec<CheckResult> {

@@ -393,6 +393,110 @@ fn draw_map<DB: DrawingBackend>(
     Ok(())
 }
 
+/// Heat maps of a payload x torque sweep: one panel per `(title, values)` in
+/// `panels` (values payload-major, `None` drawn as a grey "n/a" cell), laid
+/// out four to a row, every cell labelled with its value; panels whose title
+/// ends with the same axis letter share a colour scale (0 to the largest X or
+/// Y value).
+pub fn condition_heat_maps(
+    stem: &Path,
+    title: &str,
+    payloads_kg: &[f64],
+    torques_nm: &[f64],
+    panels: &[(String, Vec<Option<f64>>)],
+) -> Result<Vec<PathBuf>, PlotError> {
+    let name = stem.display().to_string();
+    let cells = payloads_kg.len() * torques_nm.len();
+    if panels.is_empty() || cells == 0 || panels.iter().any(|(_, v)| v.len() != cells) {
+        return Err(PlotError::Empty { figure: name });
+    }
+    let cols = 4usize;
+    let rows = panels.len().div_ceil(cols);
+    let size = (320 * cols as u32 + 20, 300 * rows as u32 + 50);
+    render!(stem, size, |root| draw_heat_maps(
+        root,
+        &name,
+        title,
+        (payloads_kg, torques_nm),
+        panels,
+        cols
+    ))
+}
+
+fn draw_heat_maps<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    name: &str,
+    title: &str,
+    (payloads, torques): (&[f64], &[f64]),
+    panels: &[(String, Vec<Option<f64>>)],
+    cols: usize,
+) -> Result<(), PlotError> {
+    let (top, body) = root.split_vertically(40);
+    top.draw(&Text::new(title.to_string(), (20, 10), font(18)))
+        .map_err(draw_err(name))?;
+    let rows = panels.len().div_ceil(cols);
+    let areas = body.split_evenly((rows, cols));
+    let vmax = |axis: char| {
+        panels
+            .iter()
+            .filter(|(t, _)| t.ends_with(axis))
+            .flat_map(|(_, v)| v.iter().flatten().copied())
+            .filter(|v| v.is_finite())
+            .fold(0.0, f64::max)
+            .max(1e-9)
+    };
+    let (nt, np) = (torques.len(), payloads.len());
+    for ((t, values), area) in panels.iter().zip(areas.iter()) {
+        let scale = vmax(t.chars().last().unwrap_or('X'));
+        let mut chart = ChartBuilder::on(area)
+            .caption(format!("{t} (0-{scale:.2} mm)"), font(14))
+            .margin(8)
+            .x_label_area_size(35)
+            .y_label_area_size(45)
+            .build_cartesian_2d(0f64..nt as f64, 0f64..np as f64)
+            .map_err(draw_err(name))?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_labels(nt)
+            .y_labels(np)
+            .x_label_formatter(&|v| {
+                let i = v.floor() as usize;
+                torques.get(i).map_or(String::new(), |x| format!("{x}"))
+            })
+            .y_label_formatter(&|v| {
+                let i = v.floor() as usize;
+                payloads.get(i).map_or(String::new(), |x| format!("{x}"))
+            })
+            .x_desc("torque (N m)")
+            .y_desc("payload (kg)")
+            .label_style(font(11))
+            .axis_desc_style(font(12))
+            .draw()
+            .map_err(draw_err(name))?;
+        let at = |k: usize| ((k % nt) as f64, (k / nt) as f64);
+        chart
+            .draw_series(values.iter().enumerate().map(|(k, v)| {
+                let (x, y) = at(k);
+                let color = v.map_or(RGBColor(200, 200, 200), |v| viridis(v / scale));
+                Rectangle::new([(x, y), (x + 1.0, y + 1.0)], color.filled())
+            }))
+            .map_err(draw_err(name))?;
+        chart
+            .draw_series(values.iter().enumerate().map(|(k, v)| {
+                let (x, y) = at(k);
+                let (text, dark) = match v {
+                    Some(v) => (format!("{v:.2}"), v / scale > 0.6),
+                    None => ("n/a".to_string(), true),
+                };
+                let color: &'static RGBColor = if dark { &BLACK } else { &WHITE };
+                Text::new(text, (x + 0.3, y + 0.6), font(13).color(color))
+            }))
+            .map_err(draw_err(name))?;
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
