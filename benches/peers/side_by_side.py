@@ -3,6 +3,7 @@ alternately in one session on this machine and prints each median and every rati
 
     python3 benches/peers/side_by_side.py                   # 3 rounds, 1 and 2 threads, all peers
     python3 benches/peers/side_by_side.py --rounds 1 --threads 1 --peers onnxruntime
+    python3 benches/peers/side_by_side.py --bench kinds --peers pytorch   # issue 12's model kinds
 
 Each round runs, for every thread count n, first our benches (RAYON_NUM_THREADS=n,
 one `cargo bench` per bench), then each peer's script once with all of its benches
@@ -36,9 +37,19 @@ OURS = {
     "infer_b6": ("train_step", "inference_b6_t256_paper"),
 }
 
+# The model kinds of issue 12 (benches/model_kinds.rs against
+# pytorch_model_kinds.py): "<kind>/<forward|backward|train_step>", B = 6, T = 256.
+KINDS = ("cnn-bilstm", "cnn-bigru", "cnn-birnn", "cnn-lstm", "bilstm", "cnn-bilstm-2layer", "mlp")
+KIND_BENCHES = ("forward", "backward", "train_step")
+for _k in KINDS:
+    for _b in KIND_BENCHES:
+        OURS[f"{_k}/{_b}"] = ("model_kinds", f"model_kinds/{_k}/{_b}_b6_t256")
+KIND_SCRIPT = "pytorch_model_kinds.py"
+
 # Peer -> (script, the benches it has, extra arguments).
 PEERS = {
-    "pytorch": ("pytorch_paper_model.py", ("train_step", "infer_b1", "infer_b6")),
+    "pytorch": ("pytorch_paper_model.py",
+                ("train_step", "infer_b1", "infer_b6") + tuple(f"{k}/{b}" for k in KINDS for b in KIND_BENCHES)),
     "onnxruntime": ("onnxruntime_paper_model.py", ("infer_b1", "infer_b6")),
     "jax": ("jax_paper_model.py", ("train_step", "infer_b1", "infer_b6")),
 }
@@ -73,8 +84,29 @@ def run_ours(target, bench_id, threads, args, tdir):
     return criterion_median_ms(tdir, bench_id)
 
 
+def run_kinds(benches, threads, args):
+    """PyTorch's model-kind benches: {"<kind>/<bench>": (median ms, version)}."""
+    kinds = sorted({b.split("/")[0] for b in benches})
+    which = sorted({b.split("/")[1] for b in benches})
+    cmd = [sys.executable, os.path.join(HERE, KIND_SCRIPT), "--threads", str(threads), "--kinds", ",".join(kinds),
+           "--bench", ",".join(which), "--iters", str(args.iters), "--warmup", str(args.peer_warmup)]
+    run = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    if run.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed:\n{run.stdout}\n{run.stderr}")
+    rows = [json.loads(line) for line in run.stdout.splitlines() if line.startswith("{")]
+    out = {f"{r['kind']}/{r['bench']}": (r["median_ms"], r.get("torch", "?")) for r in rows}
+    return {b: v for b, v in out.items() if b in benches}
+
+
 def run_peer(peer, benches, threads, args):
     """{bench: (median ms, version)} from one run of the peer's script."""
+    kinds = [b for b in benches if "/" in b]
+    if kinds:
+        rest = [b for b in benches if "/" not in b]
+        out = run_kinds(kinds, threads, args)
+        if rest:
+            out.update(run_peer(peer, rest, threads, args))
+        return out
     script, _ = PEERS[peer]
     iters = args.ort_iters if peer == "onnxruntime" else args.iters
     cmd = [sys.executable, os.path.join(HERE, script), "--threads", str(threads), "--bench", ",".join(benches),
@@ -90,7 +122,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--threads", default="1,2")
-    ap.add_argument("--bench", default=",".join(OURS), help="comma-separated subset of " + ", ".join(OURS))
+    ap.add_argument("--bench", default="train_step,infer_b1,infer_b6",
+                    help="comma-separated subset of " + ", ".join(OURS) + "; 'kinds' = every model-kind bench")
     ap.add_argument("--peers", default=",".join(PEERS), help="comma-separated subset of " + ", ".join(PEERS))
     ap.add_argument("--warmup-s", type=float, default=1.0, help="criterion warm-up time (s)")
     ap.add_argument("--measure-s", type=float, default=3.0, help="criterion measurement time (s)")
@@ -101,6 +134,8 @@ def main():
     if shutil.which("cargo") is None:
         raise SystemExit("cargo not found")
     benches = [b for b in args.bench.split(",") if b]
+    if "kinds" in benches:
+        benches = [b for b in benches if b != "kinds"] + [f"{k}/{b}" for k in KINDS for b in KIND_BENCHES]
     peers = [p for p in args.peers.split(",") if p]
     for b in benches:
         if b not in OURS:
@@ -133,7 +168,8 @@ def main():
                                       "median_ms": round(ms, 4)}), flush=True)
     print(f"\nmedians over {args.rounds} round(s), ms; ratio = peer / fivebar (above 1: fivebar faster); "
           + ", ".join(f"{p} {v}" for p, v in versions.items()))
-    head = f"{'bench':<11} {'threads':>7} {'fivebar':>9}"
+    width = max(11, max(len(b) for b in benches))
+    head = f"{'bench':<{width}} {'threads':>7} {'fivebar':>9}"
     for p in peers:
         head += f" {p:>12} {'ratio':>6}"
     print(head)
@@ -148,7 +184,7 @@ def main():
                 ours = min(median("fivebar", b, k) for k in threads)
             else:
                 ours = median("fivebar", b, n)
-            line = f"{b:<11} {n:>7} {ours:>9.3f}"
+            line = f"{b:<{width}} {n:>7} {ours:>9.3f}"
             for p in peers:
                 if n == "best":
                     vals = [median(p, b, k) for k in threads]
