@@ -11,7 +11,7 @@ use crate::provenance::ProfileStamp;
 /// Arguments of `fivebar reproduce`.
 #[derive(clap::Args, Debug)]
 #[command(
-    after_help = "Examples:\n  fivebar reproduce --quick              # < 5 min: every grid position and row, fewer trials, epochs and seeds\n  fivebar reproduce --out reproduction   # the paper's full protocol (hours; says how long up front)\n  fivebar reproduce --quick --test-draws 2 --seeds 2 --out small\n\nExisting data sets and finished or checkpointed models in --out are reused, so an\ninterrupted run continues where it stopped. data/ holds exactly what\n`fivebar simulate --seed S --test-draws K` writes for the same data seed S and draws K."
+    after_help = "Examples:\n  fivebar reproduce --quick              # < 5 min: every grid position and row, fewer trials, epochs and seeds\n  fivebar reproduce --out reproduction   # the paper's full protocol (hours; says how long up front)\n  fivebar reproduce --quick --test-draws 2 --seeds 2 --out small\n  fivebar reproduce --rows direct-12,cnn-bigru-12 --seeds 1 --out two-rows   # a subset of the full protocol\n\nExisting data sets and finished or checkpointed models in --out are reused, so an\ninterrupted run continues where it stopped. data/ holds exactly what\n`fivebar simulate --seed S --test-draws K` writes for the same data seed S and draws K."
 )]
 pub struct ReproduceArgs {
     /// Output folder: data/, runs/, figures/, report.md, report.json.
@@ -41,6 +41,10 @@ pub struct ReproduceArgs {
     /// Training seeds of the 12-input rows (default: 3, quick: 1).
     #[arg(long)]
     pub seeds: Option<usize>,
+    /// Only these rows of the protocol (keys as in report.json, e.g.
+    /// direct-12,kinematic-12,cnn-bigru-12); the others are left out of the report.
+    #[arg(long, value_delimiter = ',')]
+    pub rows: Vec<String>,
     /// Skip the up-front time estimate.
     #[arg(long)]
     pub no_estimate: bool,
@@ -147,6 +151,19 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
             anyhow::bail!("--seeds 0: at least 1 training seed is needed");
         }
         p.set_seeds_12(n);
+        p.mode = "custom".into();
+    }
+    if !args.rows.is_empty() {
+        for k in &args.rows {
+            if !p.rows.iter().any(|r| &r.key == k) {
+                anyhow::bail!(
+                    "--rows: no row {k:?} in the {} protocol (rows: {})",
+                    p.mode,
+                    p.rows.iter().map(|r| r.key.as_str()).collect::<Vec<_>>().join(", ")
+                );
+            }
+        }
+        p.rows.retain(|r| args.rows.contains(&r.key));
         p.mode = "custom".into();
     }
     if args.trials == Some(0) {
