@@ -159,7 +159,11 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
                 anyhow::bail!(
                     "--rows: no row {k:?} in the {} protocol (rows: {})",
                     p.mode,
-                    p.rows.iter().map(|r| r.key.as_str()).collect::<Vec<_>>().join(", ")
+                    p.rows
+                        .iter()
+                        .map(|r| r.key.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
                 );
             }
         }

@@ -423,6 +423,18 @@ pub fn condition_heat_maps(
     ))
 }
 
+/// The label of the tick at `v`: the value of cell `v` when `v` is a cell
+/// centre (an integer), else none.
+fn tick(values: &[f64], v: f64) -> String {
+    let i = v.round();
+    if (v - i).abs() > 1e-6 || i < 0.0 {
+        return String::new();
+    }
+    values
+        .get(i as usize)
+        .map_or(String::new(), |x| format!("{x}"))
+}
+
 fn draw_heat_maps<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     name: &str,
@@ -453,28 +465,23 @@ fn draw_heat_maps<DB: DrawingBackend>(
             .margin(8)
             .x_label_area_size(35)
             .y_label_area_size(45)
-            .build_cartesian_2d(0f64..nt as f64, 0f64..np as f64)
+            .build_cartesian_2d(-0.5f64..nt as f64 - 0.5, -0.5f64..np as f64 - 0.5)
             .map_err(draw_err(name))?;
         chart
             .configure_mesh()
             .disable_mesh()
             .x_labels(nt)
             .y_labels(np)
-            .x_label_formatter(&|v| {
-                let i = v.floor() as usize;
-                torques.get(i).map_or(String::new(), |x| format!("{x}"))
-            })
-            .y_label_formatter(&|v| {
-                let i = v.floor() as usize;
-                payloads.get(i).map_or(String::new(), |x| format!("{x}"))
-            })
+            .x_label_formatter(&|v| tick(torques, *v))
+            .y_label_formatter(&|v| tick(payloads, *v))
             .x_desc("torque (N m)")
             .y_desc("payload (kg)")
             .label_style(font(11))
             .axis_desc_style(font(12))
             .draw()
             .map_err(draw_err(name))?;
-        let at = |k: usize| ((k % nt) as f64, (k / nt) as f64);
+        // Cell k is centred on (torque index, payload index).
+        let at = |k: usize| ((k % nt) as f64 - 0.5, (k / nt) as f64 - 0.5);
         chart
             .draw_series(values.iter().enumerate().map(|(k, v)| {
                 let (x, y) = at(k);
