@@ -39,6 +39,8 @@ pub mod par;
 pub mod plot;
 pub mod provenance;
 pub mod robot;
+#[cfg(feature = "full")]
+pub mod runlock;
 pub mod seed;
 pub mod st;
 #[cfg(feature = "full")]

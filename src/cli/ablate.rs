@@ -52,8 +52,10 @@ pub fn run(args: AblateArgs) -> anyhow::Result<()> {
     // Streamed from the file for each model trained (see `fivebar train`).
     let train =
         super::train::open_dataset(&args.data.join("train.safetensors"), "train.safetensors")?;
+    super::logs::require_labels(train.is_labelled(), train.path(), "ablate")?;
     let files = super::evaluate::draw_files(std::slice::from_ref(&args.data))?;
-    let draws = super::evaluate::read_draws(&files)?;
+    let draws =
+        super::evaluate::read_draws(&files, &crate::data::csv::LogFormat::default(), "ablate")?;
     let trials: Vec<&[crate::data::trial::RawTrial]> =
         draws.iter().map(|d| d.trials.as_slice()).collect();
     let rows: Vec<RowSpec> = args

@@ -15,18 +15,21 @@ use crate::train::checkpoint::TrainedModel;
 /// Arguments of `fivebar evaluate`.
 #[derive(clap::Args, Debug)]
 #[command(
-    after_help = "Examples:\n  fivebar evaluate --model runs/paper/model.safetensors --data data --out eval/paper\n  fivebar evaluate --model M.safetensors --data data/test.safetensors data/test_1.safetensors --out eval\n\nA folder given to --data stands for its test.safetensors and every test_<k>.safetensors\n(`fivebar simulate --test-draws K` writes them); each file is one test draw. Writes\nevaluation.md, evaluation.json, test_sequences.csv, Figures 6-8 (first draw) and the error\nmap (all draws) as SVG+PNG; every pooled RMSE and Table 1 share has its 95 % bootstrap\ninterval over the test sequences of all draws."
+    after_help = "Examples:\n  fivebar evaluate --model runs/paper/model.safetensors --data data --out eval/paper\n  fivebar evaluate --model M.safetensors --data data/test.safetensors data/test_1.safetensors --out eval\n\nA folder given to --data stands for its test.safetensors and every test_<k>.safetensors\n(`fivebar simulate --test-draws K` writes them); each file is one test draw. Writes\nevaluation.md, evaluation.json, test_sequences.csv, Figures 6-8 (first draw) and the error\nmap (all draws) as SVG+PNG; every pooled RMSE and Table 1 share has its 95 % bootstrap\ninterval over the test sequences of all draws. A labelled CSV log (with x,y) is one draw too,
+read with the CSV log options."
 )]
 pub struct EvaluateArgs {
     /// Trained model (model.safetensors from `fivebar train`) or a run's checkpoint.safetensors.
     #[arg(long)]
     pub model: PathBuf,
-    /// Test draws: data-set files (.safetensors) or folders of `test.safetensors` + `test_<k>.safetensors`.
+    /// Test draws: data-set files (.safetensors), labelled CSV logs, or folders of `test.safetensors` + `test_<k>.safetensors`.
     #[arg(long, required = true, num_args = 1..)]
     pub data: Vec<PathBuf>,
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
+    #[command(flatten)]
+    pub log: super::logs::LogArgs,
 }
 
 /// `evaluation.json`: the scores and what they were computed from.
@@ -67,12 +70,28 @@ pub fn draw_files(data: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-/// Reads the test draws, refusing the same simulated draw twice (its
-/// sequences would count double and narrow the intervals).
-pub fn read_draws(files: &[PathBuf]) -> anyhow::Result<Vec<Dataset>> {
+/// Reads the test draws (data sets, or CSV logs in `fmt`), refusing the same
+/// simulated draw twice (its sequences would count double and narrow the
+/// intervals) and unlabelled trials (nothing to score against).
+pub fn read_draws(
+    files: &[PathBuf],
+    fmt: &crate::data::csv::LogFormat,
+    command: &str,
+) -> anyhow::Result<Vec<Dataset>> {
     let mut draws: Vec<Dataset> = Vec::with_capacity(files.len());
     for (i, f) in files.iter().enumerate() {
-        let ds = Dataset::read(f).context("reading the test set")?;
+        let ds = if super::logs::is_csv(f) {
+            Dataset {
+                kind: DatasetKind::Imported,
+                profile: None,
+                profile_stamp: None,
+                seed: 0,
+                trials: super::logs::read_log(f, fmt)?,
+            }
+        } else {
+            Dataset::read(f).context("reading the test set")?
+        };
+        super::logs::require_labels(ds.is_labelled(), f, command)?;
         if ds.kind != DatasetKind::Imported {
             if let Some(j) = draws.iter().position(|o| {
                 o.kind == ds.kind && o.seed == ds.seed && o.profile_stamp == ds.profile_stamp
@@ -106,7 +125,7 @@ pub fn load_model_or_checkpoint(path: &std::path::Path) -> anyhow::Result<Traine
 pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
     let mut model = load_model_or_checkpoint(&args.model)?;
     let files = draw_files(&args.data)?;
-    let draws = read_draws(&files)?;
+    let draws = read_draws(&files, &args.log.format()?, "evaluate")?;
     // One warning per profile the model meets, not one per draw.
     let mut warned: Vec<Option<&ProfileStamp>> = Vec::new();
     for (ds, f) in draws.iter().zip(&files) {

@@ -5,6 +5,7 @@ pub mod ablate;
 pub mod evaluate;
 pub mod gradcheck;
 pub mod kinematics;
+pub mod logs;
 pub mod parity;
 pub mod predict;
 pub mod reproduce;

@@ -17,18 +17,22 @@ pub struct PredictArgs {
     /// Trained model (model.safetensors from `fivebar train`).
     #[arg(long)]
     pub model: PathBuf,
-    /// A data set (.safetensors) or a CSV log (columns time,tau1,tau4,Fx,Fy,enc1,enc2,x,y).
+    /// A data set (.safetensors) or a CSV log (columns time,tau1,tau4,Fx,Fy,enc1,enc2 and,
+    /// optionally, the labels x,y; see the CSV log options).
     #[arg(long)]
     pub input: PathBuf,
     /// Output CSV: one row per sequence and resampled step.
     #[arg(long)]
     pub out: PathBuf,
+    #[command(flatten)]
+    pub log: super::logs::LogArgs,
 }
 
 /// Runs `fivebar predict`.
 pub fn run(args: PredictArgs) -> anyhow::Result<()> {
+    let fmt = args.log.format()?;
     let mut model = Predictor::load(&args.model).context("loading the model")?;
-    let trials = super::reproduce::read_trials(&args.input)?;
+    let trials = super::reproduce::read_trials(&args.input, &fmt)?;
     super::reproduce::warn_on_profile_mismatch(
         model.profile.as_ref(),
         &args.model,
@@ -44,19 +48,27 @@ pub fn run(args: PredictArgs) -> anyhow::Result<()> {
     let mut s = String::from(
         "sequence,position_index,trial_index,sample,time_s,x_pred_mm,y_pred_mm,x_ref_mm,y_ref_mm\n",
     );
+    // An unlabelled log has no reference: its x_ref, y_ref cells are empty.
+    let reference = |v: f64| {
+        if v.is_finite() {
+            format!("{v:.4}")
+        } else {
+            String::new()
+        }
+    };
     for (i, m) in seqs.meta.iter().enumerate() {
         for k in 0..t {
             let j = i * t + k;
             let _ = writeln!(
                 s,
-                "{i},{},{},{k},{:.6},{:.4},{:.4},{:.4},{:.4}",
+                "{i},{},{},{k},{:.6},{:.4},{:.4},{},{}",
                 m.position_index,
                 m.trial_index,
                 seqs.time[j],
                 pred[2 * j],
                 pred[2 * j + 1],
-                seqs.targets[2 * j],
-                seqs.targets[2 * j + 1]
+                reference(seqs.targets[2 * j]),
+                reference(seqs.targets[2 * j + 1])
             );
         }
     }

@@ -46,13 +46,10 @@ pub struct ReproduceArgs {
     pub no_estimate: bool,
 }
 
-/// Reads the trials of a data set (.safetensors) or a CSV log.
-pub fn read_trials(path: &Path) -> anyhow::Result<Vec<RawTrial>> {
-    let is_csv = path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
-    if is_csv {
-        return crate::data::csv::read_csv_file(path).context("reading the CSV log");
+/// Reads the trials of a data set (.safetensors) or a CSV log (in `fmt`).
+pub fn read_trials(path: &Path, fmt: &crate::data::csv::LogFormat) -> anyhow::Result<Vec<RawTrial>> {
+    if super::logs::is_csv(path) {
+        return super::logs::read_log(path, fmt);
     }
     let ds = crate::data::store::Dataset::read(path).context("reading the data set")?;
     Ok(ds.trials)

@@ -2,7 +2,7 @@
 //! data sets with the simulator, move trials between data sets and CSV, and look
 //! at a few trials.
 
-use crate::data::csv::{read_csv_file, trial_to_csv, trials_to_csv};
+use crate::data::csv::{trial_to_csv, trials_to_csv};
 use crate::data::store::{Dataset, DatasetKind};
 use crate::robot::experiment::{simulate_dataset, summarize, Grid, Summary};
 use crate::robot::profile::Profile;
@@ -216,8 +216,11 @@ pub fn run_export_csv(args: ExportCsvArgs) -> anyhow::Result<()> {
 #[derive(clap::Args, Debug)]
 #[command(
     after_help = "Example: fivebar import logs/*.csv --out data/robot.safetensors\n\
-Columns: time,tau1,tau4,Fx,Fy,enc1,enc2,x,y (s, N m, N m, N, N, rad, rad, mm, mm), optional trial column.\n\
-A directory argument imports every *.csv in it (sorted by name)."
+Columns: time,tau1,tau4,Fx,Fy,enc1,enc2 (s, N m, N m, N, N, rad, rad), optional labels x,y (mm)\n\
+and trial column; other names and units with the CSV log options, e.g.\n\
+  fivebar import log.csv --out robot.safetensors --columns time=t_ms,Fx=force_x --time-unit ms\n\
+A directory argument imports every *.csv in it (sorted by name). Logs without x,y make an\n\
+unlabelled data set: predict takes it, train and evaluate refuse it."
 )]
 pub struct ImportArgs {
     /// CSV files or directories of CSV files.
@@ -226,6 +229,8 @@ pub struct ImportArgs {
     /// Output data set (safetensors).
     #[arg(long)]
     pub out: PathBuf,
+    #[command(flatten)]
+    pub log: super::logs::LogArgs,
 }
 
 /// Runs `fivebar import`.
@@ -247,9 +252,27 @@ pub fn run_import(args: ImportArgs) -> anyhow::Result<()> {
     if files.is_empty() {
         bail!("no CSV files found in the inputs");
     }
-    let mut trials = Vec::new();
+    let fmt = args.log.format()?;
+    let mut trials: Vec<crate::data::trial::RawTrial> = Vec::new();
+    let mut first_labelled: Option<(bool, &PathBuf)> = None;
     for f in &files {
-        trials.extend(read_csv_file(f)?);
+        let got = super::logs::read_log(f, &fmt)?;
+        let labelled = got.iter().all(|t| t.is_labelled());
+        match first_labelled {
+            None if !got.is_empty() => first_labelled = Some((labelled, f)),
+            Some((l, g)) if l != labelled && !got.is_empty() => {
+                let word = |l: bool| if l { "has labels x, y" } else { "has no labels" };
+                bail!(
+                    "{} {} but {} {}: import labelled and unlabelled logs into separate data sets",
+                    f.display(),
+                    word(labelled),
+                    g.display(),
+                    word(l)
+                );
+            }
+            _ => {}
+        }
+        trials.extend(got);
     }
     let ds = Dataset {
         kind: DatasetKind::Imported,
@@ -261,8 +284,9 @@ pub fn run_import(args: ImportArgs) -> anyhow::Result<()> {
     ds.write(&args.out)
         .with_context(|| format!("writing {}", args.out.display()))?;
     println!(
-        "imported {} trials from {} files into {}",
+        "imported {} {}trials from {} files into {}",
         ds.trials.len(),
+        if ds.is_labelled() { "" } else { "unlabelled " },
         files.len(),
         args.out.display()
     );

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
+use anyhow::{bail, Context};
 
 use crate::data::features::FeatureSet;
 use crate::data::store::DatasetReader;
@@ -25,8 +25,11 @@ pub struct TrainArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Continue from the run folder's last checkpoint (bit-identical to an uninterrupted run).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "overwrite")]
     pub resume: bool,
+    /// Start over in a run folder that holds a run (its model, checkpoint and losses are removed).
+    #[arg(long)]
+    pub overwrite: bool,
     /// Override the config's input channels: 2, 4 or 12.
     #[arg(long)]
     pub features: Option<FeatureSet>,
@@ -68,6 +71,43 @@ pub fn open_dataset(path: &std::path::Path, default_name: &str) -> anyhow::Resul
     DatasetReader::open(&file).context("reading the data set")
 }
 
+/// Refuses a fresh run in a folder that holds one (unless `overwrite`, which
+/// removes its files); `resume` continues it.
+pub fn prepare_run_folder(out: &std::path::Path, resume: bool, overwrite: bool) -> anyhow::Result<()> {
+    let held: Vec<&str> = [trainer::MODEL_FILE, trainer::CHECKPOINT_FILE]
+        .into_iter()
+        .filter(|f| out.join(f).exists())
+        .collect();
+    if held.is_empty() || resume {
+        return Ok(());
+    }
+    if !overwrite {
+        bail!(
+            "{}: holds a run ({}): --resume continues it, --overwrite starts over",
+            out.display(),
+            held.join(", ")
+        );
+    }
+    for f in [
+        trainer::MODEL_FILE,
+        trainer::CHECKPOINT_FILE,
+        trainer::LOSS_CSV,
+        trainer::LOSS_JSON,
+        "loss.png",
+        "loss.svg",
+        "config.toml",
+    ] {
+        let p = out.join(f);
+        match std::fs::remove_file(&p) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(e).with_context(|| format!("removing {}", p.display())),
+        }
+    }
+    eprintln!("--overwrite: removed the run in {}", out.display());
+    Ok(())
+}
+
 /// Runs `fivebar train`.
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     let mut cfg = load_config(args.config.as_ref())?;
@@ -82,6 +122,11 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     // The trials are streamed from the file into the training tensors: the
     // paper's training set (275 MB) is never held whole, in bytes or features.
     let data = open_dataset(&args.data, "train.safetensors")?;
+    super::logs::require_labels(data.is_labelled(), data.path(), "train")?;
+    // Held until the loss curve is drawn: a second `train --out` the same
+    // folder is refused with this process's pid.
+    let lock = crate::runlock::RunLock::acquire(&args.out)?;
+    prepare_run_folder(&args.out, args.resume, args.overwrite)?;
     let steps = data.len() / cfg.batch_size;
     eprintln!(
         "training {} inputs on {} sequences: {} epochs x {} steps of {} (seed {})",
@@ -98,7 +143,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         progress: true,
         label: format!("{} inputs", cfg.data.features),
     };
-    let run = trainer::train(&data, &cfg, &opts)
+    let run = trainer::train_locked(&data, &cfg, &opts, &lock)
         .with_context(|| format!("training into {}", args.out.display()))?;
     let series = vec![(
         format!("{} inputs", cfg.data.features),

@@ -53,6 +53,12 @@ pub enum DatasetError {
     },
     #[error("no trials to build sequences from")]
     Empty,
+    #[error("trial {index} (position {position}, trial {trial}) has no labels x, y: training needs the reference positions")]
+    Unlabelled {
+        index: usize,
+        position: usize,
+        trial: usize,
+    },
     #[error(transparent)]
     Normalise(#[from] NormaliseError),
     #[error("batch size {batch} is larger than the {n} sequences available")]
@@ -195,9 +201,10 @@ fn featurise(
     if let Some(time) = time {
         time.extend_from_slice(&r.time);
     }
+    // Unlabelled: NaN targets (predict prints no reference for them).
     for s in 0..t {
-        targets.push(r.x[s]);
-        targets.push(r.y[s]);
+        targets.push(r.x.get(s).copied().unwrap_or(f64::NAN));
+        targets.push(r.y.get(s).copied().unwrap_or(f64::NAN));
     }
     Ok(())
 }
@@ -291,6 +298,13 @@ fn for_each_sequence<S: TrialSource + ?Sized>(
     source.for_each_trial(&mut |index, trial| {
         inputs.clear();
         targets.clear();
+        if !trial.is_labelled() {
+            return Err(DatasetError::Unlabelled {
+                index,
+                position: trial.meta.position_index,
+                trial: trial.meta.trial_index,
+            });
+        }
         featurise(index, trial, pre, &mut inputs, &mut targets, None)?;
         f(&inputs, &targets);
         Ok(())

@@ -71,7 +71,7 @@ pub struct Resampled {
     /// Relative encoders, rad.
     pub enc1: Vec<f64>,
     pub enc2: Vec<f64>,
-    /// Labels, mm.
+    /// Labels, mm (empty for an unlabelled trial).
     pub x: Vec<f64>,
     pub y: Vec<f64>,
 }
@@ -95,7 +95,11 @@ pub fn resample_trial(trial: &RawTrial, n: usize) -> Result<Resampled, ResampleE
         ("x", &trial.x),
         ("y", &trial.y),
     ];
+    let labelled = trial.is_labelled();
     for (signal, v) in named {
+        if v.is_empty() && !labelled && (signal == "x" || signal == "y") {
+            continue;
+        }
         if v.len() != time.len() {
             return Err(ResampleError::LengthMismatch {
                 signal,
@@ -123,8 +127,8 @@ pub fn resample_trial(trial: &RawTrial, n: usize) -> Result<Resampled, ResampleE
         fy: f(&trial.fy),
         enc1: f(&trial.enc1),
         enc2: f(&trial.enc2),
-        x: f(&trial.x),
-        y: f(&trial.y),
+        x: if labelled { f(&trial.x) } else { Vec::new() },
+        y: if labelled { f(&trial.y) } else { Vec::new() },
         time: axis,
     })
 }

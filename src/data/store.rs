@@ -9,6 +9,11 @@
 //! hash, if any),
 //! `signals` (JSON list of the tensor names in order) and `trials` (JSON list of
 //! each trial's [`TrialMeta`]). numpy/PyTorch read it with the `safetensors` package.
+//!
+//! A set of unlabelled trials (imported from logs without x, y) has the key
+//! `labelled` = `false` and NaN in its `x`, `y` tensors (same shapes, so the
+//! layout is unchanged); its trials read back with empty x, y. Without the key
+//! a set is labelled (every file written before the key existed).
 
 use crate::data::trial::{RawTrial, TrialMeta, SIGNALS};
 use crate::provenance::ProfileStamp;
@@ -91,6 +96,13 @@ pub enum DataError {
     /// or its contents are inconsistent.
     #[error("{path}: {message}")]
     Format { path: PathBuf, message: String },
+    /// Labelled and unlabelled trials in one set.
+    #[error("trial {index} is {this}, trial 0 is {first}: a data set is all labelled or all unlabelled")]
+    MixedLabels {
+        index: usize,
+        this: &'static str,
+        first: &'static str,
+    },
     /// A trial's signals have different lengths.
     #[error("trial {index}: signal {signal} has {got} samples, time has {expected}")]
     Ragged {
@@ -107,13 +119,27 @@ impl Dataset {
         self.trials.iter().map(|t| t.len()).sum()
     }
 
+    /// Whether the trials carry labels x, y (an empty set counts as labelled).
+    pub fn is_labelled(&self) -> bool {
+        self.trials.iter().all(|t| t.is_labelled())
+    }
+
     /// The safetensors header (length prefix, JSON, padding) and the `offsets`
     /// tensor's bytes; the signal bytes go between them.
     fn header(&self) -> Result<(Vec<u8>, Vec<u8>), DataError> {
+        let labelled = self.trials.first().is_none_or(|t| t.is_labelled());
+        let word = |l: bool| if l { "labelled" } else { "unlabelled" };
         for (index, t) in self.trials.iter().enumerate() {
             let n = t.len();
-            for (signal, s) in SIGNALS.iter().zip(t.signals()) {
-                if s.len() != n {
+            if t.is_labelled() != labelled {
+                return Err(DataError::MixedLabels {
+                    index,
+                    this: word(t.is_labelled()),
+                    first: word(labelled),
+                });
+            }
+            for (k, (signal, s)) in SIGNALS.iter().zip(t.signals()).enumerate() {
+                if s.len() != n && !(k >= 7 && !labelled && s.is_empty()) {
                     return Err(DataError::Ragged {
                         index,
                         signal,
@@ -140,6 +166,9 @@ impl Dataset {
         md.insert("format".into(), s(FORMAT));
         md.insert("version".into(), s(&VERSION.to_string()));
         md.insert("kind".into(), s(self.kind.as_str()));
+        if !labelled {
+            md.insert("labelled".into(), s("false"));
+        }
         md.insert("seed".into(), s(&self.seed.to_string()));
         if let Some(st) = &self.profile_stamp {
             // A struct of strings and an integer always serialises.
@@ -199,7 +228,13 @@ impl Dataset {
         for k in 0..SIGNALS.len() {
             for t in &self.trials {
                 buf.clear();
-                buf.extend(t.signals()[k].iter().flat_map(|v| v.to_le_bytes()));
+                let sig = t.signals()[k];
+                if sig.len() == t.len() {
+                    buf.extend(sig.iter().flat_map(|v| v.to_le_bytes()));
+                } else {
+                    // Unlabelled x, y: NaN of the trial's length.
+                    buf.extend((0..t.len()).flat_map(|_| f64::NAN.to_le_bytes()));
+                }
                 w.write_all(&buf)?;
             }
         }
@@ -325,6 +360,8 @@ struct Layout {
     profile: Option<String>,
     profile_stamp: Option<ProfileStamp>,
     seed: u64,
+    /// False for a set of unlabelled trials (metadata `labelled` = `false`).
+    labelled: bool,
     metas: Vec<TrialMeta>,
     /// n_trials + 1 row offsets: trial i is rows offsets[i]..offsets[i + 1].
     offsets: Vec<usize>,
@@ -424,6 +461,13 @@ impl Layout {
         let seed: u64 = get("seed")?
             .parse()
             .map_err(|_| fmt("seed is not a u64".into()))?;
+        let labelled = match md.get("labelled").map(String::as_str) {
+            None | Some("true") => true,
+            Some("false") => false,
+            Some(other) => {
+                return Err(fmt(format!("labelled is {other:?}, expected \"true\" or \"false\"")).into())
+            }
+        };
         let metas: Vec<TrialMeta> = serde_json::from_str(get("trials")?)
             .map_err(|e| fmt(format!("metadata \"trials\": {e}")))?;
         let profile_stamp = md
@@ -480,6 +524,7 @@ impl Layout {
             profile: md.get("profile").cloned(),
             profile_stamp,
             seed,
+            labelled,
             metas,
             offsets: offsets.iter().map(|&o| o as usize).collect(),
             columns,
@@ -506,6 +551,10 @@ impl Layout {
             .collect();
         let mut buf = vec![0u8; rows * 8];
         for (k, &column) in self.columns.iter().enumerate() {
+            if k >= 7 && !self.labelled {
+                // Unlabelled: x, y stay empty (the file holds NaN).
+                continue;
+            }
             src.read_at(&mut buf, column + first as u64 * 8)?;
             for (t, i) in trials.iter_mut().zip(range.clone()) {
                 let (a, b) = (self.offsets[i] - first, self.offsets[i + 1] - first);
@@ -593,6 +642,11 @@ impl DatasetReader {
     /// That profile's name, revision and value hash, if simulated.
     pub fn profile_stamp(&self) -> Option<&ProfileStamp> {
         self.layout.profile_stamp.as_ref()
+    }
+
+    /// Whether the trials carry labels x, y (see the module docs).
+    pub fn is_labelled(&self) -> bool {
+        self.layout.labelled
     }
 
     /// The data-set seed.

@@ -46,7 +46,9 @@ pub struct RawTrial {
     /// differences carry information).
     pub enc1: Vec<f64>,
     pub enc2: Vec<f64>,
-    /// Reference absolute end-effector position, mm (the labels).
+    /// Reference absolute end-effector position, mm (the labels): N samples,
+    /// or both empty for an unlabelled trial (a robot's log has no absolute
+    /// reference; see [`RawTrial::is_labelled`]).
     pub x: Vec<f64>,
     pub y: Vec<f64>,
 }
@@ -59,6 +61,13 @@ impl RawTrial {
 
     pub fn is_empty(&self) -> bool {
         self.time.is_empty()
+    }
+
+    /// Whether the trial carries its labels x, y (a trial of no samples counts
+    /// as labelled). Unlabelled trials have both empty: they can be predicted
+    /// on, not trained or scored on.
+    pub fn is_labelled(&self) -> bool {
+        self.time.is_empty() || !(self.x.is_empty() && self.y.is_empty())
     }
 
     /// The signals in [`SIGNALS`] order, mutable.

@@ -17,6 +17,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use crate::data::dataset::{self, batches, epoch_order, Tensors, TrialSource, OUTPUTS};
 use crate::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
 use crate::train::adam::Adam;
+use crate::runlock::RunLock;
 use crate::train::checkpoint::{Checkpoint, CheckpointError, OptimState, TrainedModel};
 use crate::train::clip::{clip, ClipMethod};
 use crate::train::config::{ClipMode, Shuffle, TrainConfig};
@@ -49,6 +50,8 @@ pub enum TrainError {
     },
     #[error("model config")]
     Model(#[from] crate::nn::model::ConfigError),
+    #[error(transparent)]
+    Lock(#[from] crate::runlock::LockError),
     #[error(transparent)]
     Prepare(#[from] dataset::PrepareError),
     #[error("the loss became non-finite at epoch {epoch}, step {step}: training stopped; the checkpoint of the last finished epoch is kept (lower the learning rate, or check the data)")]
@@ -220,10 +223,33 @@ fn progress_bar(opts: &TrainOptions, total: u64) -> ProgressBar {
 /// features ([`dataset::fit_normaliser`], [`dataset::tensors`]), so `train`
 /// can be a data-set file read a few trials at a time. Bad data are reported
 /// before the run folder is created.
+///
+/// The run folder is locked ([`RunLock`]) while it is written: a second
+/// writer of the same folder is refused with the holder's pid.
 pub fn train<S: TrialSource + ?Sized>(
     train: &S,
     cfg: &TrainConfig,
     opts: &TrainOptions,
+) -> Result<TrainRun, TrainError> {
+    train_inner(train, cfg, opts, None)
+}
+
+/// [`train`] by a caller that already holds the run folder's lock (taken
+/// before it looked into the folder).
+pub fn train_locked<S: TrialSource + ?Sized>(
+    train: &S,
+    cfg: &TrainConfig,
+    opts: &TrainOptions,
+    lock: &RunLock,
+) -> Result<TrainRun, TrainError> {
+    train_inner(train, cfg, opts, Some(lock))
+}
+
+fn train_inner<S: TrialSource + ?Sized>(
+    train: &S,
+    cfg: &TrainConfig,
+    opts: &TrainOptions,
+    held: Option<&RunLock>,
 ) -> Result<TrainRun, TrainError> {
     let started = Instant::now();
     let ckpt_path = opts.out_dir.join(CHECKPOINT_FILE);
@@ -274,6 +300,10 @@ pub fn train<S: TrialSource + ?Sized>(
         dir: opts.out_dir.clone(),
         source,
     })?;
+    let _own_lock = match held {
+        Some(_) => None,
+        None => Some(RunLock::acquire(&opts.out_dir)?),
+    };
     let TrainedModel {
         model,
         normaliser,

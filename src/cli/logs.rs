@@ -1,0 +1,100 @@
+//! The options every command that reads robot logs (CSV) shares: separator,
+//! column names and units.
+
+use std::path::Path;
+
+use anyhow::Context;
+
+use crate::data::csv::{AngleUnit, ForceUnit, LengthUnit, LogFormat, TimeUnit, TorqueSide};
+use crate::data::trial::RawTrial;
+
+/// How the CSV logs name and scale their columns (`predict`, `import`, `evaluate`).
+#[derive(clap::Args, Debug, Clone, Default)]
+#[command(next_help_heading = "CSV logs")]
+pub struct LogArgs {
+    /// Column separator of CSV logs: ',', ';' or 'tab' (default: detected from the header line).
+    #[arg(long, value_parser = parse_delimiter)]
+    pub delimiter: Option<u8>,
+    /// The log's names for fivebar's columns, NAME=COLUMN,...; NAME is one of
+    /// time,tau1,tau4,Fx,Fy,enc1,enc2,x,y,trial (e.g. Fx=force_x,enc1=motor1_rad).
+    #[arg(long, value_name = "NAME=COLUMN,...")]
+    pub columns: Option<String>,
+    /// Unit of the time column.
+    #[arg(long, value_enum, default_value_t = TimeUnit::S)]
+    pub time_unit: TimeUnit,
+    /// Unit of the encoder columns enc1, enc2 (counts: with --counts-per-rev).
+    #[arg(long, value_enum, default_value_t = AngleUnit::Rad)]
+    pub angle_unit: AngleUnit,
+    /// Encoder counts per link revolution (--angle-unit counts).
+    #[arg(long, value_name = "N")]
+    pub counts_per_rev: Option<f64>,
+    /// Where the logged torques tau1, tau4 act (motor: with --gear-ratio; link = G x motor).
+    #[arg(long, value_enum, default_value_t = TorqueSide::Link)]
+    pub torque_side: TorqueSide,
+    /// Gear ratio G of the joint drives (--torque-side motor).
+    #[arg(long, value_name = "G")]
+    pub gear_ratio: Option<f64>,
+    /// Unit of the force columns Fx, Fy.
+    #[arg(long, value_enum, default_value_t = ForceUnit::N)]
+    pub force_unit: ForceUnit,
+    /// Unit of the label columns x, y.
+    #[arg(long, value_enum, default_value_t = LengthUnit::Mm)]
+    pub length_unit: LengthUnit,
+}
+
+fn parse_delimiter(s: &str) -> Result<u8, String> {
+    match s {
+        "," | "comma" => Ok(b','),
+        ";" | "semicolon" => Ok(b';'),
+        "\t" | "tab" | "\\t" => Ok(b'\t'),
+        other => Err(format!(
+            "{other:?} is not a separator (',', ';' or 'tab')"
+        )),
+    }
+}
+
+impl LogArgs {
+    /// The checked log format.
+    pub fn format(&self) -> anyhow::Result<LogFormat> {
+        let columns = match &self.columns {
+            Some(spec) => LogFormat::parse_columns(spec)?,
+            None => Vec::new(),
+        };
+        let f = LogFormat {
+            delimiter: self.delimiter,
+            columns,
+            time_unit: self.time_unit,
+            angle_unit: self.angle_unit,
+            counts_per_rev: self.counts_per_rev,
+            torque_side: self.torque_side,
+            gear_ratio: self.gear_ratio,
+            force_unit: self.force_unit,
+            length_unit: self.length_unit,
+        };
+        f.validate()?;
+        Ok(f)
+    }
+}
+
+/// Whether `path` names a CSV log (by its extension).
+pub fn is_csv(path: &Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
+}
+
+/// Reads the trials of a CSV log in `fmt`.
+pub fn read_log(path: &Path, fmt: &LogFormat) -> anyhow::Result<Vec<RawTrial>> {
+    crate::data::csv::read_log_file(path, fmt).context("reading the CSV log")
+}
+
+/// The error of a command that needs labels given unlabelled trials from `path`.
+pub fn require_labels(labelled: bool, path: &Path, command: &str) -> anyhow::Result<()> {
+    if labelled {
+        return Ok(());
+    }
+    anyhow::bail!(
+        "{}: no labels (columns x, y): `fivebar {command}` needs the reference positions; \
+         `fivebar predict` and `fivebar import` take logs without them",
+        path.display()
+    )
+}
