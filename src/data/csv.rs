@@ -499,21 +499,54 @@ pub fn parse_log(text: &str, file: &Path, fmt: &LogFormat) -> Result<Vec<RawTria
         }
     }
     let delimiter = fmt.delimiter.unwrap_or_else(|| detect_delimiter(text));
+    // Comment and blank lines become a one-cell record "#" that is skipped
+    // below, rather than being dropped by the reader, whose line count would
+    // then miss them: every record keeps its line number.
+    let marked: String = text
+        .split_inclusive('\n')
+        .map(|l| {
+            let body = l.trim();
+            if body.is_empty() || body.starts_with('#') {
+                let end = if l.ends_with("\r\n") {
+                    "\r\n"
+                } else if l.ends_with('\n') {
+                    "\n"
+                } else {
+                    ""
+                };
+                std::borrow::Cow::Owned(format!("#{end}"))
+            } else {
+                std::borrow::Cow::Borrowed(l)
+            }
+        })
+        .collect();
+    let text = marked.as_str();
     let mut rdr = ::csv::ReaderBuilder::new()
         .has_headers(false)
         .delimiter(delimiter)
-        .comment(Some(b'#'))
         .flexible(true)
         .trim(::csv::Trim::All)
         .from_reader(text.as_bytes());
     let scale = fmt.scales();
+    // A record's line from its byte position (the reader's own line count
+    // lags on CRLF): after a CRLF the position is that line's '\n', after an
+    // LF the next line's first byte.
+    let newlines: Vec<u64> = text
+        .bytes()
+        .enumerate()
+        .filter(|(_, b)| *b == b'\n')
+        .map(|(i, _)| i as u64)
+        .collect();
+    let line_at = |p: Option<&::csv::Position>| {
+        p.map_or(0, |p| 1 + newlines.partition_point(|&nl| nl <= p.byte()))
+    };
     let mut cols: Option<Columns> = None;
     let mut trials: Vec<RawTrial> = Vec::new();
     let mut current_id: Option<String> = None;
     let mut record = ::csv::StringRecord::new();
     loop {
         let more = rdr.read_record(&mut record).map_err(|e| {
-            let line = e.position().map_or(0, |p| p.line() as usize);
+            let line = line_at(e.position());
             CsvError::Syntax {
                 file: file_buf(),
                 line,
@@ -528,9 +561,10 @@ pub fn parse_log(text: &str, file: &Path, fmt: &LogFormat) -> Result<Vec<RawTria
         if !more {
             break;
         }
-        let line = record.position().map_or(0, |p| p.line() as usize);
-        // A line of only separators (a spreadsheet's empty row) is blank.
-        if record.iter().all(str::is_empty) {
+        let line = line_at(record.position());
+        // A comment or blank line (marked above), or a line of only separators
+        // (a spreadsheet's empty row).
+        if (record.len() == 1 && &record[0] == "#") || record.iter().all(str::is_empty) {
             continue;
         }
         let Some(c) = &cols else {
