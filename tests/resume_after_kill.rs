@@ -121,8 +121,20 @@ fn sigkill_mid_epoch_then_resume_gives_the_same_bits() {
         );
         std::thread::sleep(Duration::from_millis(1));
     }
+    // A second writer of the folder is refused, naming the holder's pid.
+    let second = fivebar(&train_args(&data, &b, &config)).output().unwrap();
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert!(!second.status.success(), "a second train ran alongside: {err}");
+    assert!(
+        err.contains(&format!("pid {}", child.id())) && err.contains("another process"),
+        "{err}"
+    );
     child.kill().unwrap(); // SIGKILL on unix
     let status = child.wait().unwrap();
+    // The killed run leaves its lock file (with its pid) behind: a stale lock,
+    // released by the system, which must not block the resume below.
+    let lock = std::fs::read_to_string(Path::new(&b).join(".lock")).unwrap();
+    assert_eq!(lock.trim(), child.id().to_string());
     assert!(!status.success(), "the run finished before it was killed");
     assert!(
         !Path::new(&b).join("model.safetensors").exists(),
@@ -170,6 +182,24 @@ fn sigkill_mid_epoch_then_resume_gives_the_same_bits() {
     .unwrap();
     assert_eq!(losses.len(), 16);
     assert!(losses.iter().all(|l| l.is_finite()));
+
+    // A finished run folder is refused without --resume or --overwrite; with
+    // --overwrite the run starts over and, being seeded, gives the same file.
+    let again = fivebar(&train_args(&data, &a, &config)).output().unwrap();
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert!(!again.status.success(), "train into a finished run succeeded");
+    assert!(err.contains("holds a run") && err.contains("--overwrite"), "{err}");
+    let before = std::fs::read(Path::new(&a).join("model.safetensors")).unwrap();
+    let mut over = train_args(&data, &a, &config);
+    over.push("--overwrite");
+    let out = fivebar(&over).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("removed the run") && err.contains("epochs"), "{err}");
+    assert!(
+        std::fs::read(Path::new(&a).join("model.safetensors")).unwrap() == before,
+        "--overwrite did not retrain the same model"
+    );
 }
 
 #[test]
