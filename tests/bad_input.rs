@@ -130,6 +130,21 @@ fn replace(text: &str, from: &str, to: &str) -> String {
     text.replacen(from, to, 1)
 }
 
+/// A run folder the test itself holds locked while the cases run.
+const LOCKED_RUN: &str = "locked_run";
+
+/// `csv` (fivebar's own, labelled) without its metadata comment and labels: a
+/// robot's log.
+fn unlabelled_csv(csv: &str) -> String {
+    csv.lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            format!("{}\n", cells[..7].join(","))
+        })
+        .collect()
+}
+
 fn cases(f: &Files) -> Vec<Case> {
     let mut v = Vec::new();
     let csv = String::from_utf8(f.read("trial.csv")).unwrap();
@@ -300,6 +315,160 @@ fn cases(f: &Files) -> Vec<Case> {
         "csv: malformed metadata comment",
         import(&p),
         &["bad_meta.csv:1", "fivebar-meta"],
+    );
+
+    // Robot logs (issue 13): names, units, labels.
+    let with = |mut args: Vec<String>, extra: &[&str]| {
+        args.extend(extra.iter().map(|s| s.to_string()));
+        args
+    };
+    let plain = unlabelled_csv(&csv);
+    let log = f.write("log.csv", &plain);
+    push(
+        "logs: unknown --columns key",
+        with(import(&log), &["--columns", "Fz=force_z"]),
+        &["--columns", "unknown column \"Fz\"", "Fx"],
+    );
+    push(
+        "logs: --columns item without =",
+        with(import(&log), &["--columns", "Fx"]),
+        &["--columns", "\"Fx\" is not NAME=COLUMN"],
+    );
+    push(
+        "logs: mapped column not in the file",
+        with(import(&log), &["--columns", "Fx=force_x"]),
+        &["log.csv:1", "missing column \"force_x\"", "--columns Fx=force_x"],
+    );
+    push(
+        "logs: bad unit",
+        with(import(&log), &["--angle-unit", "grad"]),
+        &["--angle-unit", "grad"],
+    );
+    push(
+        "logs: counts without counts per revolution",
+        with(import(&log), &["--angle-unit", "counts"]),
+        &["--counts-per-rev"],
+    );
+    push(
+        "logs: motor torque without gear ratio",
+        with(import(&log), &["--torque-side", "motor"]),
+        &["--gear-ratio"],
+    );
+    push(
+        "logs: bad gear ratio",
+        with(import(&log), &["--torque-side", "motor", "--gear-ratio=-3"]),
+        &["--gear-ratio", "-3", "positive"],
+    );
+    push(
+        "logs: bad delimiter",
+        with(import(&log), &["--delimiter", "|"]),
+        &["--delimiter", "\"|\" is not a separator"],
+    );
+    let mut semi: Vec<String> = plain.lines().map(|l| l.replace(',', ";")).collect();
+    let mut cells: Vec<String> = semi[4].split(';').map(String::from).collect();
+    cells[5] = "\"0,25\"".into();
+    semi[4] = cells.join(";");
+    let p = f.write("semicolon_bad.csv", semi.join("\r\n"));
+    push(
+        "logs: non-numeric cell (;, CRLF, quoted) named by line and column",
+        import(&p),
+        &["semicolon_bad.csv:5", "column 6 \"enc1\"", "\"0,25\" is not a number"],
+    );
+    let p = f.write(
+        "half_labelled.csv",
+        replace(&csv, "enc2,x,y", "enc2,x,z"),
+    );
+    push(
+        "logs: x without y",
+        import(&p),
+        &["half_labelled.csv:2", "\"x\" without \"y\""],
+    );
+    push(
+        "logs: labelled and unlabelled logs in one import",
+        vec![
+            "import".into(),
+            f.p("trial.csv"),
+            log.clone(),
+            "--out".into(),
+            f.p("mixed.safetensors"),
+        ],
+        &["log.csv has no labels", "trial.csv has labels", "separate"],
+    );
+    push(
+        "logs: evaluate on an unlabelled log",
+        vec![
+            "evaluate".into(),
+            "--model".into(),
+            f.p("run/model.safetensors"),
+            "--data".into(),
+            log.clone(),
+            "--out".into(),
+            out_dir.clone(),
+        ],
+        &["log.csv", "no labels", "evaluate"],
+    );
+    let unlabelled = f.p("unlabelled.safetensors");
+    let mut ds = Dataset::read(Path::new(&f.p("train.safetensors"))).unwrap();
+    ds.kind = DatasetKind::Imported;
+    for t in &mut ds.trials {
+        t.x.clear();
+        t.y.clear();
+    }
+    ds.write(Path::new(&unlabelled)).unwrap();
+    push(
+        "logs: train on an unlabelled data set",
+        vec![
+            "train".into(),
+            "--data".into(),
+            unlabelled.clone(),
+            "--out".into(),
+            f.p("run_unlabelled"),
+            "--config".into(),
+            f.p("tiny.toml"),
+        ],
+        &["unlabelled.safetensors", "no labels", "train"],
+    );
+    push(
+        "logs: evaluate on an unlabelled data set",
+        vec![
+            "evaluate".into(),
+            "--model".into(),
+            f.p("run/model.safetensors"),
+            "--data".into(),
+            unlabelled.clone(),
+            "--out".into(),
+            out_dir.clone(),
+        ],
+        &["unlabelled.safetensors", "no labels", "evaluate"],
+    );
+
+    // Run folders.
+    let train_into = |out: &str| -> Vec<String> {
+        vec![
+            "train".into(),
+            "--data".into(),
+            f.p("train.safetensors"),
+            "--out".into(),
+            out.into(),
+            "--config".into(),
+            f.p("tiny.toml"),
+        ]
+    };
+    push(
+        "run folder: train into a finished run",
+        train_into(&f.p("run")),
+        &["run: holds a run", "model.safetensors", "--resume", "--overwrite"],
+    );
+    push(
+        "run folder: --resume with --overwrite",
+        with(train_into(&f.p("run")), &["--resume", "--overwrite"]),
+        &["--resume", "--overwrite", "cannot be used with"],
+    );
+    let pid = format!("pid {}", std::process::id());
+    push(
+        "run folder: locked by another writer",
+        train_into(&f.p(LOCKED_RUN)),
+        &[LOCKED_RUN, "another process is writing", &pid],
     );
 
     // Data-set files (export-csv, train).
@@ -767,6 +936,7 @@ fn repeated_segment(stderr: &str) -> Option<String> {
 #[test]
 fn every_malformed_input_is_refused_clearly() {
     let files = setup();
+    let _held = fivebar::runlock::RunLock::acquire(&files.root.join(LOCKED_RUN)).unwrap();
     let cases = cases(&files);
     assert!(cases.len() >= 25, "only {} cases", cases.len());
     let mut failures = Vec::new();
@@ -806,4 +976,104 @@ fn every_malformed_input_is_refused_clearly() {
         failures.join("\n")
     );
     eprintln!("{} malformed inputs refused clearly", cases.len());
+}
+
+/// Logs as loggers and spreadsheets write them are read, and read as the
+/// same trial: byte-order mark, CRLF, quoted cells, columns in another order,
+/// extra columns, comment and blank lines, `;` and tab separators, other
+/// names and units through the log options; logs without labels too.
+#[test]
+fn spreadsheet_and_logger_dialects_are_accepted() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let profile = Profile::paper();
+    let test =
+        simulate_positions(&profile, &[(10.0, -310.0)], DatasetKind::Test, 1, 6, None).unwrap();
+    let want = &test.trials[0];
+    let base = trial_to_csv(want);
+    let body: Vec<String> = base
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(String::from)
+        .collect();
+    let join = |lines: &[String], end: &str| lines.iter().map(|l| format!("{l}{end}")).collect::<String>();
+    // Columns reversed, with an extra quoted text column in the middle.
+    let reordered: Vec<String> = body
+        .iter()
+        .enumerate()
+        .map(|(i, l)| {
+            let mut c: Vec<String> = l.split(',').map(String::from).collect();
+            c.reverse();
+            c.insert(4, if i == 0 { "note".into() } else { "\"a, b\"".into() });
+            c.join(",")
+        })
+        .collect();
+    let quoted: Vec<String> = body
+        .iter()
+        .map(|l| l.split(',').map(|c| format!("\" {c} \"")).collect::<Vec<_>>().join(","))
+        .collect();
+    let variants: Vec<(&str, String, Vec<&str>)> = vec![
+        ("bom.csv", format!("\u{feff}{}", join(&body, "\n")), vec![]),
+        ("crlf.csv", join(&body, "\r\n"), vec![]),
+        ("quoted.csv", join(&quoted, "\n"), vec![]),
+        ("reordered_extra.csv", join(&reordered, "\n"), vec![]),
+        (
+            "comments.csv",
+            format!("# logger 1.0\n\n{}# end of log\n", join(&body, "\n")),
+            vec![],
+        ),
+        (
+            "semicolon.csv",
+            join(&body, "\n").replace(',', ";"),
+            vec![],
+        ),
+        ("tab.csv", join(&body, "\n").replace(',', "\t"), vec!["--delimiter", "tab"]),
+        (
+            "everything.csv",
+            format!("\u{feff}# exported\r\n{}", join(&reordered, "\r\n").replace(',', ";").replace("\"a; b\"", "\"a, b\"")),
+            vec![],
+        ),
+        (
+            "renamed.csv",
+            join(&body, "\n").replacen("Fx", "force_x", 1).replacen("enc1", "motor1_rad", 1),
+            vec!["--columns", "Fx=force_x,enc1=motor1_rad"],
+        ),
+    ];
+    for (name, text, extra) in &variants {
+        let path = root.join(name);
+        std::fs::write(&path, text).unwrap();
+        let out_path = root.join(format!("{name}.safetensors"));
+        let out = Command::new(env!("CARGO_BIN_EXE_fivebar"))
+            .arg("import")
+            .arg(&path)
+            .arg("--out")
+            .arg(&out_path)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let ds = Dataset::read(&out_path).unwrap();
+        assert_eq!(ds.trials.len(), 1, "{name}");
+        assert!(ds.trials[0].signals() == want.signals(), "{name}: the trial changed");
+    }
+    // Unlabelled: imported and marked, predicted without reference cells.
+    let log = root.join("unlabelled.csv");
+    std::fs::write(&log, unlabelled_csv(&base)).unwrap();
+    let data = root.join("unlabelled.safetensors");
+    let out = Command::new(env!("CARGO_BIN_EXE_fivebar"))
+        .arg("import")
+        .arg(&log)
+        .arg("--out")
+        .arg(&data)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let ds = Dataset::read(&data).unwrap();
+    assert!(!ds.is_labelled());
+    assert_eq!(ds.trials[0].fx, want.fx);
+    assert!(ds.trials[0].x.is_empty());
 }
