@@ -164,7 +164,10 @@ impl From<InferError> for Failure {
                 },
                 DatasetError::Empty => FIVEBAR_BAD_LENGTH,
                 DatasetError::Normalise(_) => FIVEBAR_BAD_MODEL,
-                DatasetError::BatchTooLarge { .. } | DatasetError::ZeroBatch => FIVEBAR_PANIC,
+                // Training-only errors: prediction never raises them.
+                DatasetError::BatchTooLarge { .. }
+                | DatasetError::ZeroBatch
+                | DatasetError::Unlabelled { .. } => FIVEBAR_PANIC,
             },
         };
         Failure::new(code, fivebar::error_chain(&e))
