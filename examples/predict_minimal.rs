@@ -7,7 +7,7 @@
 //! controller needs:
 //!
 //! ```text
-//! cargo build --release --example predict_minimal --no-default-features
+//! cargo build --release --example predict_minimal --no-default-features --features logs
 //! target/release/examples/predict_minimal runs/paper/model.safetensors log.csv > xy.csv
 //! ```
 //!

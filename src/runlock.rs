@@ -18,7 +18,9 @@ pub const LOCK_FILE: &str = ".lock";
 #[derive(Debug, thiserror::Error)]
 pub enum LockError {
     /// Another process writes the folder.
-    #[error("{dir}: another process is writing this run folder ({holder}); wait for it or stop it")]
+    #[error(
+        "{dir}: another process is writing this run folder ({holder}); wait for it or stop it"
+    )]
     Held { dir: PathBuf, holder: String },
     /// The lock file could not be created or locked.
     #[error("{path}: cannot lock the run folder")]
@@ -92,10 +94,7 @@ mod tests {
         let run = dir.path().join("run");
         let a = RunLock::acquire(&run).unwrap();
         let e = RunLock::acquire(&run).unwrap_err().to_string();
-        assert!(
-            e.contains(&format!("pid {}", std::process::id())),
-            "{e}"
-        );
+        assert!(e.contains(&format!("pid {}", std::process::id())), "{e}");
         drop(a);
         let b = RunLock::acquire(&run).unwrap();
         assert_eq!(b.path(), run.join(LOCK_FILE));

@@ -337,7 +337,11 @@ fn cases(f: &Files) -> Vec<Case> {
     push(
         "logs: mapped column not in the file",
         with(import(&log), &["--columns", "Fx=force_x"]),
-        &["log.csv:1", "missing column \"force_x\"", "--columns Fx=force_x"],
+        &[
+            "log.csv:1",
+            "missing column \"force_x\"",
+            "--columns Fx=force_x",
+        ],
     );
     push(
         "logs: bad unit",
@@ -372,12 +376,13 @@ fn cases(f: &Files) -> Vec<Case> {
     push(
         "logs: non-numeric cell (;, CRLF, quoted) named by line and column",
         import(&p),
-        &["semicolon_bad.csv:5", "column 6 \"enc1\"", "\"0,25\" is not a number"],
+        &[
+            "semicolon_bad.csv:5",
+            "column 6 \"enc1\"",
+            "\"0,25\" is not a number",
+        ],
     );
-    let p = f.write(
-        "half_labelled.csv",
-        replace(&csv, "enc2,x,y", "enc2,x,z"),
-    );
+    let p = f.write("half_labelled.csv", replace(&csv, "enc2,x,y", "enc2,x,z"));
     push(
         "logs: x without y",
         import(&p),
@@ -457,7 +462,12 @@ fn cases(f: &Files) -> Vec<Case> {
     push(
         "run folder: train into a finished run",
         train_into(&f.p("run")),
-        &["run: holds a run", "model.safetensors", "--resume", "--overwrite"],
+        &[
+            "run: holds a run",
+            "model.safetensors",
+            "--resume",
+            "--overwrite",
+        ],
     );
     push(
         "run folder: --resume with --overwrite",
@@ -996,7 +1006,12 @@ fn spreadsheet_and_logger_dialects_are_accepted() {
         .filter(|l| !l.starts_with('#'))
         .map(String::from)
         .collect();
-    let join = |lines: &[String], end: &str| lines.iter().map(|l| format!("{l}{end}")).collect::<String>();
+    let join = |lines: &[String], end: &str| {
+        lines
+            .iter()
+            .map(|l| format!("{l}{end}"))
+            .collect::<String>()
+    };
     // Columns reversed, with an extra quoted text column in the middle.
     let reordered: Vec<String> = body
         .iter()
@@ -1004,13 +1019,25 @@ fn spreadsheet_and_logger_dialects_are_accepted() {
         .map(|(i, l)| {
             let mut c: Vec<String> = l.split(',').map(String::from).collect();
             c.reverse();
-            c.insert(4, if i == 0 { "note".into() } else { "\"a, b\"".into() });
+            c.insert(
+                4,
+                if i == 0 {
+                    "note".into()
+                } else {
+                    "\"a, b\"".into()
+                },
+            );
             c.join(",")
         })
         .collect();
     let quoted: Vec<String> = body
         .iter()
-        .map(|l| l.split(',').map(|c| format!("\" {c} \"")).collect::<Vec<_>>().join(","))
+        .map(|l| {
+            l.split(',')
+                .map(|c| format!("\" {c} \""))
+                .collect::<Vec<_>>()
+                .join(",")
+        })
         .collect();
     let variants: Vec<(&str, String, Vec<&str>)> = vec![
         ("bom.csv", format!("\u{feff}{}", join(&body, "\n")), vec![]),
@@ -1022,20 +1049,27 @@ fn spreadsheet_and_logger_dialects_are_accepted() {
             format!("# logger 1.0\n\n{}# end of log\n", join(&body, "\n")),
             vec![],
         ),
+        ("semicolon.csv", join(&body, "\n").replace(',', ";"), vec![]),
         (
-            "semicolon.csv",
-            join(&body, "\n").replace(',', ";"),
-            vec![],
+            "tab.csv",
+            join(&body, "\n").replace(',', "\t"),
+            vec!["--delimiter", "tab"],
         ),
-        ("tab.csv", join(&body, "\n").replace(',', "\t"), vec!["--delimiter", "tab"]),
         (
             "everything.csv",
-            format!("\u{feff}# exported\r\n{}", join(&reordered, "\r\n").replace(',', ";").replace("\"a; b\"", "\"a, b\"")),
+            format!(
+                "\u{feff}# exported\r\n{}",
+                join(&reordered, "\r\n")
+                    .replace(',', ";")
+                    .replace("\"a; b\"", "\"a, b\"")
+            ),
             vec![],
         ),
         (
             "renamed.csv",
-            join(&body, "\n").replacen("Fx", "force_x", 1).replacen("enc1", "motor1_rad", 1),
+            join(&body, "\n")
+                .replacen("Fx", "force_x", 1)
+                .replacen("enc1", "motor1_rad", 1),
             vec!["--columns", "Fx=force_x,enc1=motor1_rad"],
         ),
     ];
@@ -1058,7 +1092,10 @@ fn spreadsheet_and_logger_dialects_are_accepted() {
         );
         let ds = Dataset::read(&out_path).unwrap();
         assert_eq!(ds.trials.len(), 1, "{name}");
-        assert!(ds.trials[0].signals() == want.signals(), "{name}: the trial changed");
+        assert!(
+            ds.trials[0].signals() == want.signals(),
+            "{name}: the trial changed"
+        );
     }
     // Unlabelled: imported and marked, predicted without reference cells.
     let log = root.join("unlabelled.csv");
@@ -1071,7 +1108,11 @@ fn spreadsheet_and_logger_dialects_are_accepted() {
         .arg(&data)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let ds = Dataset::read(&data).unwrap();
     assert!(!ds.is_labelled());
     assert_eq!(ds.trials[0].fx, want.fx);

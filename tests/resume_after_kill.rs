@@ -124,7 +124,10 @@ fn sigkill_mid_epoch_then_resume_gives_the_same_bits() {
     // A second writer of the folder is refused, naming the holder's pid.
     let second = fivebar(&train_args(&data, &b, &config)).output().unwrap();
     let err = String::from_utf8_lossy(&second.stderr);
-    assert!(!second.status.success(), "a second train ran alongside: {err}");
+    assert!(
+        !second.status.success(),
+        "a second train ran alongside: {err}"
+    );
     assert!(
         err.contains(&format!("pid {}", child.id())) && err.contains("another process"),
         "{err}"
@@ -187,15 +190,24 @@ fn sigkill_mid_epoch_then_resume_gives_the_same_bits() {
     // --overwrite the run starts over and, being seeded, gives the same file.
     let again = fivebar(&train_args(&data, &a, &config)).output().unwrap();
     let err = String::from_utf8_lossy(&again.stderr);
-    assert!(!again.status.success(), "train into a finished run succeeded");
-    assert!(err.contains("holds a run") && err.contains("--overwrite"), "{err}");
+    assert!(
+        !again.status.success(),
+        "train into a finished run succeeded"
+    );
+    assert!(
+        err.contains("holds a run") && err.contains("--overwrite"),
+        "{err}"
+    );
     let before = std::fs::read(Path::new(&a).join("model.safetensors")).unwrap();
     let mut over = train_args(&data, &a, &config);
     over.push("--overwrite");
     let out = fivebar(&over).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
-    assert!(err.contains("removed the run") && err.contains("epochs"), "{err}");
+    assert!(
+        err.contains("removed the run") && err.contains("epochs"),
+        "{err}"
+    );
     assert!(
         std::fs::read(Path::new(&a).join("model.safetensors")).unwrap() == before,
         "--overwrite did not retrain the same model"

@@ -130,10 +130,18 @@ fn example_robot_log_imports_and_predicts_like_the_simulated_trial() {
     fivebar(&import);
     let from_import = p("from_import.csv");
     fivebar(&[
-        "predict", "--model", MODEL, "--input", &data, "--out", &from_import,
+        "predict",
+        "--model",
+        MODEL,
+        "--input",
+        &data,
+        "--out",
+        &from_import,
     ]);
     let from_log = p("from_log.csv");
-    let mut direct = vec!["predict", "--model", MODEL, "--input", FIXTURE, "--out", &from_log];
+    let mut direct = vec![
+        "predict", "--model", MODEL, "--input", FIXTURE, "--out", &from_log,
+    ];
     direct.extend(LOG_OPTIONS);
     fivebar(&direct);
     // The original trial, in fivebar's own CSV.
@@ -141,7 +149,13 @@ fn example_robot_log_imports_and_predicts_like_the_simulated_trial() {
     std::fs::write(&original, trial_to_csv(&trial)).unwrap();
     let from_original = p("from_original.csv");
     fivebar(&[
-        "predict", "--model", MODEL, "--input", &original, "--out", &from_original,
+        "predict",
+        "--model",
+        MODEL,
+        "--input",
+        &original,
+        "--out",
+        &from_original,
     ]);
 
     let (a, b, c) = (
@@ -154,8 +168,15 @@ fn example_robot_log_imports_and_predicts_like_the_simulated_trial() {
     assert!(!a.is_empty());
     let mut worst = 0.0f64;
     for (r, o) in a.iter().zip(&c) {
-        assert!(r.3.is_empty(), "an unlabelled log printed a reference {:?}", r.3);
-        assert!(!o.3.is_empty(), "the labelled original printed no reference");
+        assert!(
+            r.3.is_empty(),
+            "an unlabelled log printed a reference {:?}",
+            r.3
+        );
+        assert!(
+            !o.3.is_empty(),
+            "the labelled original printed no reference"
+        );
         assert!((r.0 - o.0).abs() <= 1e-6, "time {} vs {}", r.0, o.0);
         worst = worst.max((r.1 - o.1).abs()).max((r.2 - o.2).abs());
     }

@@ -47,9 +47,7 @@ fn parse_delimiter(s: &str) -> Result<u8, String> {
         "," | "comma" => Ok(b','),
         ";" | "semicolon" => Ok(b';'),
         "\t" | "tab" | "\\t" => Ok(b'\t'),
-        other => Err(format!(
-            "{other:?} is not a separator (',', ';' or 'tab')"
-        )),
+        other => Err(format!("{other:?} is not a separator (',', ';' or 'tab')")),
     }
 }
 

@@ -47,7 +47,10 @@ pub struct ReproduceArgs {
 }
 
 /// Reads the trials of a data set (.safetensors) or a CSV log (in `fmt`).
-pub fn read_trials(path: &Path, fmt: &crate::data::csv::LogFormat) -> anyhow::Result<Vec<RawTrial>> {
+pub fn read_trials(
+    path: &Path,
+    fmt: &crate::data::csv::LogFormat,
+) -> anyhow::Result<Vec<RawTrial>> {
     if super::logs::is_csv(path) {
         return super::logs::read_log(path, fmt);
     }

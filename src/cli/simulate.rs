@@ -261,7 +261,13 @@ pub fn run_import(args: ImportArgs) -> anyhow::Result<()> {
         match first_labelled {
             None if !got.is_empty() => first_labelled = Some((labelled, f)),
             Some((l, g)) if l != labelled && !got.is_empty() => {
-                let word = |l: bool| if l { "has labels x, y" } else { "has no labels" };
+                let word = |l: bool| {
+                    if l {
+                        "has labels x, y"
+                    } else {
+                        "has no labels"
+                    }
+                };
                 bail!(
                     "{} {} but {} {}: import labelled and unlabelled logs into separate data sets",
                     f.display(),

@@ -73,7 +73,11 @@ pub fn open_dataset(path: &std::path::Path, default_name: &str) -> anyhow::Resul
 
 /// Refuses a fresh run in a folder that holds one (unless `overwrite`, which
 /// removes its files); `resume` continues it.
-pub fn prepare_run_folder(out: &std::path::Path, resume: bool, overwrite: bool) -> anyhow::Result<()> {
+pub fn prepare_run_folder(
+    out: &std::path::Path,
+    resume: bool,
+    overwrite: bool,
+) -> anyhow::Result<()> {
     let held: Vec<&str> = [trainer::MODEL_FILE, trainer::CHECKPOINT_FILE]
         .into_iter()
         .filter(|f| out.join(f).exists())

@@ -99,7 +99,9 @@ pub enum CsvError {
         cell: String,
     },
     /// Time does not increase within a trial.
-    #[error("{file}:{line}: column {index} {column:?}: {value} s does not increase after {previous} s")]
+    #[error(
+        "{file}:{line}: column {index} {column:?}: {value} s does not increase after {previous} s"
+    )]
     TimeNotIncreasing {
         file: PathBuf,
         line: usize,
@@ -306,7 +308,9 @@ impl LogFormat {
             LengthUnit::Mm => 1.0,
             LengthUnit::M => 1e3,
         };
-        [time, torque, torque, force, force, angle, angle, length, length]
+        [
+            time, torque, torque, force, force, angle, angle, length, length,
+        ]
     }
 }
 
@@ -580,10 +584,7 @@ pub fn parse_log(text: &str, file: &Path, fmt: &LogFormat) -> Result<Vec<RawTria
                 expected: c.width,
             });
         }
-        let id = c
-            .trial
-            .map(|i| record[i].to_string())
-            .unwrap_or_default();
+        let id = c.trial.map(|i| record[i].to_string()).unwrap_or_default();
         if current_id.as_deref() != Some(id.as_str()) {
             current_id = Some(id);
             trials.push(RawTrial::default());
@@ -755,10 +756,8 @@ mod tests {
         assert_eq!(got[0].fx, t.fx);
         let text = "ms;m1;m4;fx;fy;a;b\n0;1;1;0;0;0;0\n2;2;2;0;0;180;4096\n";
         let fmt = LogFormat {
-            columns: LogFormat::parse_columns(
-                "time=ms,tau1=m1,tau4=m4,Fx=fx,Fy=fy,enc1=a,enc2=b",
-            )
-            .unwrap(),
+            columns: LogFormat::parse_columns("time=ms,tau1=m1,tau4=m4,Fx=fx,Fy=fy,enc1=a,enc2=b")
+                .unwrap(),
             time_unit: TimeUnit::Ms,
             angle_unit: AngleUnit::Deg,
             torque_side: TorqueSide::Motor,
@@ -780,11 +779,11 @@ mod tests {
     #[test]
     fn cells_are_named_by_line_and_column() {
         let f = Path::new("a.csv");
-        let text = "# c\ntime;tau1;tau4;Fx;Fy;enc1;enc2\r\n0;0;0;0;0;0;0\r\n1;0;0;\"12,5\";0;0;0\r\n";
+        let text =
+            "# c\ntime;tau1;tau4;Fx;Fy;enc1;enc2\r\n0;0;0;0;0;0;0\r\n1;0;0;\"12,5\";0;0;0\r\n";
         let e = parse_csv(text, f).unwrap_err().to_string();
         assert_eq!(
-            e,
-            "a.csv:4: column 4 \"Fx\": \"12,5\" is not a number",
+            e, "a.csv:4: column 4 \"Fx\": \"12,5\" is not a number",
             "{e}"
         );
     }

@@ -1,7 +1,7 @@
 //! Trials (simulated or a real robot's CSV logs) and everything between a raw
 //! trial and a batch of model inputs.
 
-#[cfg(feature = "full")]
+#[cfg(feature = "logs")]
 pub mod csv;
 pub mod dataset;
 pub mod features;

@@ -97,7 +97,9 @@ pub enum DataError {
     #[error("{path}: {message}")]
     Format { path: PathBuf, message: String },
     /// Labelled and unlabelled trials in one set.
-    #[error("trial {index} is {this}, trial 0 is {first}: a data set is all labelled or all unlabelled")]
+    #[error(
+        "trial {index} is {this}, trial 0 is {first}: a data set is all labelled or all unlabelled"
+    )]
     MixedLabels {
         index: usize,
         this: &'static str,
@@ -465,7 +467,10 @@ impl Layout {
             None | Some("true") => true,
             Some("false") => false,
             Some(other) => {
-                return Err(fmt(format!("labelled is {other:?}, expected \"true\" or \"false\"")).into())
+                return Err(fmt(format!(
+                    "labelled is {other:?}, expected \"true\" or \"false\""
+                ))
+                .into())
             }
         };
         let metas: Vec<TrialMeta> = serde_json::from_str(get("trials")?)

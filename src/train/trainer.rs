@@ -16,8 +16,8 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use crate::data::dataset::{self, batches, epoch_order, Tensors, TrialSource, OUTPUTS};
 use crate::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
-use crate::train::adam::Adam;
 use crate::runlock::RunLock;
+use crate::train::adam::Adam;
 use crate::train::checkpoint::{Checkpoint, CheckpointError, OptimState, TrainedModel};
 use crate::train::clip::{clip, ClipMethod};
 use crate::train::config::{ClipMode, Shuffle, TrainConfig};
