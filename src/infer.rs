@@ -382,16 +382,25 @@ pub fn predict_into(
             value: seqs.inputs[i],
         });
     }
+    // The head's side input: the relative encoder angles for the kinematic
+    // head (rad, not normalised), nothing for the direct one.
+    let sc = model.side_channels();
+    let side: Vec<f32> = if sc == 0 {
+        Vec::new()
+    } else {
+        seqs.dq.iter().map(|&v| v as f32).collect()
+    };
     let mut z: Vec<f32> = Vec::with_capacity(n * t * OUTPUTS);
     let mut start = 0;
     while start < n {
         let b = ws.b.min(n - start);
         let xb = &x[start * t * c..(start + b) * t * c];
+        let sb = &side[start * t * sc..(start + b) * t * sc];
         if b == ws.b {
-            z.extend_from_slice(model.forward(ws, xb, Mode::Eval));
+            z.extend_from_slice(model.forward_with_side(ws, xb, sb, Mode::Eval));
         } else {
             let mut tail = model.workspace(b, t);
-            z.extend_from_slice(model.forward(&mut tail, xb, Mode::Eval));
+            z.extend_from_slice(model.forward_with_side(&mut tail, xb, sb, Mode::Eval));
         }
         start += b;
     }

@@ -60,14 +60,16 @@ fn allocations_after_warm_up(name: &str, cfg: &ModelConfig) -> usize {
     let mut x = vec![0.0f32; b * t * cfg.c_in];
     let mut y = vec![0.0f32; b * t * cfg.out];
     let mut dout = vec![0.0f32; b * t * cfg.out];
+    let mut side = vec![0.0f32; b * t * cfg.side_channels()];
     fill(&mut x, 1);
     fill(&mut y, 2);
+    fill(&mut side, 3);
     let tensors = model.tensors();
     let method = ClipMethod::PerTensorL2 { threshold: 1.0 };
 
     let mut step = |model: &mut Model<f32>| -> (f32, f64) {
         model.zero_grad();
-        let pred = model.forward(&mut ws, &x, Mode::Train);
+        let pred = model.forward_with_side(&mut ws, &x, &side, Mode::Train);
         let loss = mse_forward(pred, &y);
         mse_backward(pred, &y, &mut dout);
         model.backward(&mut ws, &dout);
@@ -101,8 +103,8 @@ fn allocations_after_warm_up(name: &str, cfg: &ModelConfig) -> usize {
     after - before
 }
 
-/// The paper's model and every other model kind (the Table 3 presets, and
-/// conv blocks without recurrence).
+/// The paper's model and every other model kind (the Table 3 presets, conv
+/// blocks without recurrence, and the paper's network with the kinematic head).
 ///
 /// The steps run on a thread of rayon's pool, as a caller that must not
 /// allocate runs them: a `join` from outside the pool enqueues its job in
@@ -131,6 +133,14 @@ fn training_step_of_every_model_kind_allocates_nothing() {
         "cnn-none".into(),
         ModelConfig {
             recurrent: None,
+            ..ModelConfig::default()
+        },
+    ));
+    kinds.push((
+        "cnn-bilstm, kinematic head".into(),
+        ModelConfig {
+            head: fivebar::nn::HeadKind::Kinematic,
+            kinematic: Some(fivebar::nn::KinematicParams::default()),
             ..ModelConfig::default()
         },
     ));

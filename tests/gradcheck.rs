@@ -6,8 +6,8 @@
 
 use fivebar::nn::gradcheck::{self, CheckResult, Tolerance};
 use fivebar::nn::{
-    mse_backward, mse_forward, ConvBlock, HeadKind, Mode, Model, ModelConfig, Recurrent,
-    RecurrentKind, Store,
+    mse_backward, mse_forward, ConvBlock, HeadKind, KinematicParams, Mode, Model, ModelConfig,
+    Recurrent, RecurrentKind, Store,
 };
 use proptest::prelude::*;
 
@@ -97,6 +97,39 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    /// The kinematic head alone: pooling, IK and FK, starts in the workspace
+    /// (scale 1) and mostly beyond reach (scale 8, the smooth extension).
+    #[test]
+    fn kinematic_head_gradients(seed in any::<u64>(), b in 1usize..=4, t in 1usize..=40, outside in any::<bool>()) {
+        let scale = if outside { 8.0 } else { 1.0 };
+        assert_all(&gradcheck::check_kinematic_head(seed, b, t, scale, 64, Tolerance::default()));
+    }
+
+    /// A whole CNN-BiLSTM with the kinematic head: every parameter tensor and
+    /// the input, BatchNorm in training mode (eval for a third of the cases).
+    #[test]
+    fn kinematic_model_gradients(
+        seed in any::<u64>(),
+        b in 1usize..=3,
+        t in 1usize..=24,
+        s in sizes(),
+        eval in 0u8..3,
+    ) {
+        let cfg = ModelConfig {
+            out: 2,
+            head: HeadKind::Kinematic,
+            kinematic: Some(KinematicParams::default()),
+            ..describe(Kind::CnnBiLstm, &s)
+        };
+        let mode = if eval == 0 { Mode::Eval } else { Mode::Train };
+        let rows = gradcheck::check_model(seed, cfg, b, t, mode, 12, Tolerance::default()).unwrap();
+        assert_all(&rows);
+    }
+}
+
 /// The model kinds of issue 12 (see `Arch::preset`), each checked whole at
 /// random sizes.
 #[derive(Clone, Copy, Debug)]
@@ -178,6 +211,7 @@ fn describe(kind: Kind, s: &Sizes) -> ModelConfig {
         fc: s.fc.clone(),
         out: s.out,
         head: HeadKind::Direct,
+        kinematic: None,
     };
     match kind {
         Kind::CnnBiLstm => base,
@@ -359,8 +393,15 @@ fn train_step_bits(cfg: &ModelConfig, threads: usize) -> StepBits {
             .into_iter()
             .map(|v| v as f32)
             .collect();
+        let side: Vec<f32> = rng
+            .vec(b * t * m.side_channels(), 0.3)
+            .into_iter()
+            .map(|v| v as f32)
+            .collect();
         let mut ws = m.workspace(b, t);
-        let out = m.forward(&mut ws, &x, Mode::Train).to_vec();
+        let out = m
+            .forward_with_side(&mut ws, &x, &side, Mode::Train)
+            .to_vec();
         let mut d = vec![0.0f32; out.len()];
         assert!(mse_forward(&out, &y) > 0.0);
         mse_backward(&out, &y, &mut d);
@@ -384,7 +425,12 @@ fn training_step_bits_do_not_depend_on_thread_count() {
         out: 2,
         window: 9,
     };
-    for kind in [
+    let kinematic = |kind| ModelConfig {
+        head: HeadKind::Kinematic,
+        kinematic: Some(KinematicParams::default()),
+        ..describe(kind, &s)
+    };
+    for (kind, cfg) in [
         Kind::CnnBiLstm,
         Kind::CnnLstm,
         Kind::BiLstm,
@@ -393,8 +439,11 @@ fn training_step_bits_do_not_depend_on_thread_count() {
         Kind::Mlp,
         Kind::Gru,
         Kind::Rnn,
-    ] {
-        let cfg = describe(kind, &s);
+    ]
+    .map(|k| (k, describe(k, &s)))
+    .into_iter()
+    .chain([(Kind::CnnBiLstm, kinematic(Kind::CnnBiLstm))])
+    {
         let one = train_step_bits(&cfg, 1);
         let two = train_step_bits(&cfg, 2);
         assert!(one == two, "{kind:?}: 1 and 2 threads differ");

@@ -73,6 +73,14 @@ pub fn run(args: GradcheckArgs) -> anyhow::Result<()> {
         ),
         CheckResult::summary("MSE loss (n 40)", &gradcheck::check_mse(s, 40, tol)),
         CheckResult::summary(
+            "Kinematic head (B 3, T 17)",
+            &gradcheck::check_kinematic_head(s, 3, 17, 1.0, mc, tol),
+        ),
+        CheckResult::summary(
+            "Kinematic head, outside (B 3, T 17)",
+            &gradcheck::check_kinematic_head(s, 3, 17, 8.0, mc, tol),
+        ),
+        CheckResult::summary(
             "Model train (B 3, T 19)",
             &gradcheck::check_model(s, small.clone(), 3, 19, Mode::Train, mc, tol)?,
         ),
@@ -136,6 +144,14 @@ pub fn run(args: GradcheckArgs) -> anyhow::Result<()> {
             "CNN-RNN 2 layers (B 2, T 11)",
             ModelConfig {
                 recurrent: rec(Rnn, false, 2),
+                ..small.clone()
+            },
+        ),
+        (
+            "CNN-BiLSTM kinematic head (B 2, T 11)",
+            ModelConfig {
+                head: crate::nn::HeadKind::Kinematic,
+                kinematic: Some(crate::nn::KinematicParams::default()),
                 ..small.clone()
             },
         ),

@@ -72,6 +72,10 @@ pub struct Sequences {
     pub inputs: Vec<f64>,
     /// (N, T, 2): X, Y in mm.
     pub targets: Vec<f64>,
+    /// (N, T, 2): the relative encoder angles enc1(t) - enc1(0), enc2(t) -
+    /// enc2(0) at the link side, rad, resampled like the inputs: the
+    /// kinematic head's side input (present whatever the feature set).
+    pub dq: Vec<f64>,
     /// (N, T): the resampled time axis of each sequence, s.
     pub time: Vec<f64>,
     /// One per sequence, from its trial.
@@ -88,6 +92,7 @@ impl Sequences {
         let mut inputs = Vec::with_capacity(trials.len() * t * c);
         let mut targets = Vec::with_capacity(trials.len() * t * OUTPUTS);
         let mut time = Vec::with_capacity(trials.len() * t);
+        let mut dq = Vec::with_capacity(trials.len() * t * 2);
         for (index, trial) in trials.iter().enumerate() {
             featurise(
                 index,
@@ -95,6 +100,7 @@ impl Sequences {
                 pre,
                 &mut inputs,
                 &mut targets,
+                &mut dq,
                 Some(&mut time),
             )?;
         }
@@ -103,6 +109,7 @@ impl Sequences {
             features: pre.features,
             inputs,
             targets,
+            dq,
             time,
             meta: trials.iter().map(|tr| tr.meta.clone()).collect(),
         })
@@ -142,6 +149,7 @@ impl Sequences {
             c_in: self.c_in(),
             x: norm.inputs.apply(&self.inputs, "inputs")?,
             y: norm.outputs.apply(&self.targets, "targets")?,
+            side: self.dq.iter().map(|&v| v as f32).collect(),
         })
     }
 }
@@ -159,6 +167,9 @@ pub struct Tensors {
     pub x: Vec<f32>,
     /// (N, T, 2) z-scored targets.
     pub y: Vec<f32>,
+    /// (N, T, 2) relative encoder angles, rad (not normalised): the kinematic
+    /// head's side input.
+    pub side: Vec<f32>,
 }
 
 impl Tensors {
@@ -171,6 +182,14 @@ impl Tensors {
             y[b * sy..(b + 1) * sy].copy_from_slice(&self.y[i * sy..(i + 1) * sy]);
         }
     }
+
+    /// Copies the side inputs of the sequences `idx` into `side (B, T, 2)`.
+    pub fn gather_side(&self, idx: &[usize], side: &mut [f32]) {
+        let s = self.seq_len * 2;
+        for (b, &i) in idx.iter().enumerate() {
+            side[b * s..(b + 1) * s].copy_from_slice(&self.side[i * s..(i + 1) * s]);
+        }
+    }
 }
 
 /// Resamples trial `index` and appends its `(T, C)` inputs, `(T, 2)` targets
@@ -181,6 +200,7 @@ fn featurise(
     pre: &Preprocess,
     inputs: &mut Vec<f64>,
     targets: &mut Vec<f64>,
+    dq: &mut Vec<f64>,
     time: Option<&mut Vec<f64>>,
 ) -> Result<(), DatasetError> {
     let t = pre.seq_len;
@@ -198,6 +218,8 @@ fn featurise(
     for s in 0..t {
         targets.push(r.x[s]);
         targets.push(r.y[s]);
+        dq.push(r.enc1[s] - r.enc1[0]);
+        dq.push(r.enc2[s] - r.enc2[0]);
     }
     Ok(())
 }
@@ -213,6 +235,12 @@ pub trait TrialSource {
 
     /// The file the trials are read from, if any (named in errors).
     fn file(&self) -> Option<&Path> {
+        None
+    }
+
+    /// The simulator profile (TOML text) the trials were made with, if known
+    /// (the kinematic head takes its robot from it).
+    fn profile_toml(&self) -> Option<&str> {
         None
     }
 
@@ -284,15 +312,17 @@ fn in_file(file: &Option<PathBuf>) -> String {
 fn for_each_sequence<S: TrialSource + ?Sized>(
     source: &S,
     pre: &Preprocess,
-    mut f: impl FnMut(&[f64], &[f64]),
+    mut f: impl FnMut(&[f64], &[f64], &[f64]),
 ) -> Result<(), PrepareError> {
     let mut inputs = Vec::new();
     let mut targets = Vec::new();
+    let mut dq = Vec::new();
     source.for_each_trial(&mut |index, trial| {
         inputs.clear();
         targets.clear();
-        featurise(index, trial, pre, &mut inputs, &mut targets, None)?;
-        f(&inputs, &targets);
+        dq.clear();
+        featurise(index, trial, pre, &mut inputs, &mut targets, &mut dq, None)?;
+        f(&inputs, &targets, &dq);
         Ok(())
     })
 }
@@ -314,13 +344,13 @@ pub fn fit_normaliser<S: TrialSource + ?Sized>(
     }
     let mut x = StatsFit::new(pre.features.c_in());
     let mut y = StatsFit::new(OUTPUTS);
-    for_each_sequence(source, pre, |i, t| {
+    for_each_sequence(source, pre, |i, t, _| {
         x.add_to_mean(i);
         y.add_to_mean(t);
     })?;
     x.end_mean();
     y.end_mean();
-    for_each_sequence(source, pre, |i, t| {
+    for_each_sequence(source, pre, |i, t, _| {
         x.add_to_var(i);
         y.add_to_var(t);
     })?;
@@ -349,9 +379,11 @@ pub fn tensors<S: TrialSource + ?Sized>(
     norm.check(c, OUTPUTS).map_err(|e| named(e.into()))?;
     let mut x = Vec::with_capacity(n * t * c);
     let mut y = Vec::with_capacity(n * t * OUTPUTS);
-    for_each_sequence(source, pre, |i, tg| {
+    let mut side = Vec::with_capacity(n * t * 2);
+    for_each_sequence(source, pre, |i, tg, dq| {
         norm.inputs.apply_to(i, &mut x);
         norm.outputs.apply_to(tg, &mut y);
+        side.extend(dq.iter().map(|&v| v as f32));
     })?;
     Ok(Tensors {
         n,
@@ -359,6 +391,7 @@ pub fn tensors<S: TrialSource + ?Sized>(
         c_in: c,
         x,
         y,
+        side,
     })
 }
 

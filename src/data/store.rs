@@ -663,6 +663,10 @@ impl crate::data::dataset::TrialSource for DatasetReader {
         DatasetReader::profile_stamp(self)
     }
 
+    fn profile_toml(&self) -> Option<&str> {
+        DatasetReader::profile(self)
+    }
+
     fn for_each_trial(
         &self,
         f: &mut dyn FnMut(usize, &RawTrial) -> Result<(), crate::data::dataset::DatasetError>,

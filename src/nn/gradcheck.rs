@@ -559,12 +559,18 @@ pub fn check_model(
     let mut rng = SplitMix(splitmix64(seed ^ 0x5eed));
     let mut x = rng.vec(b * t * m.cfg.c_in, 1.0);
     let w = rng.vec(b * t * m.cfg.out, 1.0);
+    // The head's side input (the kinematic head's encoder angles, +-0.3 rad);
+    // drawn only when there is one, so the other models' draws are unchanged.
+    let side = match m.side_channels() {
+        0 => Vec::new(),
+        c => rng.vec(b * t * c, 0.3),
+    };
     let mut ws = m.workspace(b, t);
     let state0 = m.state.clone();
     let eval =
         |m: &mut Model<f64>, ws: &mut super::model::Workspace<f64>, x: &[f64]| -> (f64, u64) {
             m.state.copy_from_slice(&state0);
-            let out = m.forward(ws, x, mode);
+            let out = m.forward_with_side(ws, x, &side, mode);
             (dot2(out, &w), ws.relu_fingerprint())
         };
     let (_, mask) = eval(&mut m, &mut ws, &x);
@@ -600,4 +606,50 @@ pub fn check_model(
         r
     }));
     Ok(out)
+}
+
+/// The kinematic head alone over a batch `(b, t)`: the gradient at its input
+/// (the last FC's output, z-scored) through the pooling, IK and FK, with the
+/// paper robot. `scale` is the spread of the inputs in z units: 1 keeps the
+/// start estimates in the workspace (within about 110 mm, 45 mm of the grid
+/// centre), 8 puts most of them beyond reach, where the smooth extension of
+/// IK and FK ([`crate::robot::kinematics::SMOOTH_FLOOR`]) is what is checked.
+pub fn check_kinematic_head(
+    seed: u64,
+    b: usize,
+    t: usize,
+    scale: f64,
+    max_coords: usize,
+    tol: Tolerance,
+) -> Vec<CheckResult> {
+    use super::kinematic::{KinematicCache, KinematicHead, KinematicParams};
+    let mut rng = SplitMix(seed);
+    let head = KinematicHead {
+        params: KinematicParams::default(),
+    };
+    // One start per sequence plus a per-step scatter around it, as a trained
+    // network's per-step estimates are.
+    let mut y = vec![0.0; b * t * 2];
+    for e in 0..b {
+        let c = [scale * rng.uniform(), scale * rng.uniform()];
+        for s in 0..t {
+            let i = 2 * (e * t + s);
+            y[i] = c[0] + 0.1 * rng.uniform();
+            y[i + 1] = c[1] + 0.1 * rng.uniform();
+        }
+    }
+    let dq = rng.vec(b * t * 2, 0.3);
+    let w = rng.vec(b * t * 2, 1.0);
+    let mut out = vec![0.0; b * t * 2];
+    let mut cache = KinematicCache::<f64>::new(b, t);
+    head.forward(&y, &dq, &mut out, &mut cache, b, t);
+    let mut dy = vec![0.0; b * t * 2];
+    head.backward(&w, &cache, &mut dy, b, t);
+    let coords = pick(y.len(), max_coords, &mut rng);
+    vec![check_coords("input", &dy, &coords, tol, 0, &mut |i, d| {
+        y[i] += d;
+        head.forward(&y, &dq, &mut out, &mut cache, b, t);
+        y[i] -= d;
+        (dot2(&out, &w), 0)
+    })]
 }

@@ -13,6 +13,8 @@ pub mod gradcheck;
 pub mod gru;
 #[cfg(feature = "full")]
 pub mod init;
+#[allow(clippy::needless_range_loop)]
+pub mod kinematic;
 pub mod layout;
 pub mod linear;
 pub mod loss;
@@ -24,6 +26,7 @@ pub mod rnn;
 pub mod weights;
 pub mod window;
 
+pub use kinematic::KinematicParams;
 pub use layout::{Store, TensorInfo};
 pub use loss::{mse_backward, mse_forward};
 pub use model::{

@@ -42,6 +42,7 @@
 use super::batchnorm::BatchNorm1d;
 use super::conv1d::Conv1d;
 use super::gru::{Gru, GruCache};
+use super::kinematic::{KinematicCache, KinematicHead, KinematicParams};
 use super::layout::{LayoutBuilder, Store, TensorInfo};
 use super::linear::Linear;
 use super::lstm::{Lstm, LstmCache};
@@ -164,7 +165,7 @@ pub enum HeadKind {
     Direct,
     /// The FC output, pooled into a start estimate per sequence and carried
     /// along by the trial's relative encoder angles through the kinematics
-    /// (`src/nn/kinematic.rs`). Not built into this version yet.
+    /// (`src/nn/kinematic.rs`); needs [`ModelConfig::kinematic`].
     Kinematic,
 }
 
@@ -179,9 +180,9 @@ impl HeadKind {
         }
     }
 
-    /// Whether this build has the head.
+    /// Whether this build has the head (both heads are built in).
     pub fn available(self) -> bool {
-        matches!(self, HeadKind::Direct)
+        matches!(self, HeadKind::Direct | HeadKind::Kinematic)
     }
 
     /// The config name (`direct`, `kinematic`).
@@ -200,7 +201,7 @@ impl HeadKind {
 /// written before the description existed hold the paper-shaped form
 /// `{"c_in", "conv_layers", "filters", "kernel", "hidden", "fc", "out"}`, which
 /// still reads (as that CNN-BiLSTM).
-#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ModelConfig {
     /// Input channels (the paper's 12 features).
     pub c_in: usize,
@@ -217,6 +218,10 @@ pub struct ModelConfig {
     pub out: usize,
     /// The head.
     pub head: HeadKind,
+    /// The robot and target scale of the kinematic head (`None` for the
+    /// direct head; required by the kinematic one).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kinematic: Option<KinematicParams>,
 }
 
 impl Default for ModelConfig {
@@ -229,6 +234,7 @@ impl Default for ModelConfig {
             fc: vec![64],
             out: 2,
             head: HeadKind::Direct,
+            kinematic: None,
         }
     }
 }
@@ -246,6 +252,8 @@ struct ConfigRepr {
     out: usize,
     #[serde(default)]
     head: HeadKind,
+    #[serde(default)]
+    kinematic: Option<KinematicParams>,
 }
 
 fn one() -> usize {
@@ -279,6 +287,7 @@ impl<'de> Deserialize<'de> for ModelConfig {
                 fc: vec![l.fc],
                 out: l.out,
                 head: HeadKind::Direct,
+                kinematic: None,
             });
         }
         let r = ConfigRepr::deserialize(v).map_err(D::Error::custom)?;
@@ -290,6 +299,7 @@ impl<'de> Deserialize<'de> for ModelConfig {
             fc: r.fc,
             out: r.out,
             head: r.head,
+            kinematic: r.kinematic,
         })
     }
 }
@@ -309,6 +319,9 @@ pub enum ConfigError {
     /// The description names a head this build does not have.
     #[error("model config: {what} is not built into this version of fivebar")]
     Unavailable { what: String },
+    /// The kinematic head's description is missing, invalid or misplaced.
+    #[error("model config: {reason}")]
+    Kinematic { reason: String },
     /// The sizes overflow the address space.
     #[error("model config: the sizes describe more parameters than memory can address")]
     TooLarge,
@@ -361,6 +374,32 @@ impl ModelConfig {
             return Err(ConfigError::Unavailable {
                 what: format!("head {}", self.head.name()),
             });
+        }
+        match (self.head, &self.kinematic) {
+            (HeadKind::Kinematic, None) => {
+                return Err(ConfigError::Kinematic {
+                    reason: "the kinematic head needs its robot description (`kinematic`)".into(),
+                })
+            }
+            (HeadKind::Kinematic, Some(k)) => {
+                if self.out != 2 {
+                    return Err(ConfigError::Kinematic {
+                        reason: format!(
+                            "the kinematic head maps to (X, Y): out must be 2 (got {})",
+                            self.out
+                        ),
+                    });
+                }
+                k.validate()
+                    .map_err(|reason| ConfigError::Kinematic { reason })?;
+            }
+            (HeadKind::Direct, Some(_)) => {
+                return Err(ConfigError::Kinematic {
+                    reason: "a robot description (`kinematic`) is given but the head is direct"
+                        .into(),
+                })
+            }
+            (HeadKind::Direct, None) => {}
         }
         if self.num_values().is_none() {
             return Err(ConfigError::TooLarge);
@@ -573,6 +612,7 @@ impl RecLayer {
 #[derive(Clone, Debug)]
 enum Head {
     Direct,
+    Kinematic(KinematicHead),
 }
 
 /// What a head keeps between forward and backward, for one `(B, T)`.
@@ -580,12 +620,15 @@ enum Head {
 enum HeadCache<T> {
     /// The direct head keeps nothing.
     Direct(core::marker::PhantomData<T>),
+    /// Start estimates and the IK / FK Jacobians.
+    Kinematic(KinematicCache<T>),
 }
 
 impl Head {
-    fn cache<T: Real>(&self, _b: usize, _t: usize) -> HeadCache<T> {
+    fn cache<T: Real>(&self, b: usize, t: usize) -> HeadCache<T> {
         match self {
             Head::Direct => HeadCache::Direct(core::marker::PhantomData),
+            Head::Kinematic(_) => HeadCache::Kinematic(KinematicCache::new(b, t)),
         }
     }
 
@@ -593,14 +636,16 @@ impl Head {
     fn forward<T: Real>(
         &self,
         y: &[T],
-        _side: &[T],
+        side: &[T],
         out: &mut [T],
         cache: &mut HeadCache<T>,
-        _b: usize,
-        _t: usize,
+        b: usize,
+        t: usize,
     ) {
         match (self, cache) {
             (Head::Direct, HeadCache::Direct(_)) => out.copy_from_slice(y),
+            (Head::Kinematic(h), HeadCache::Kinematic(c)) => h.forward(y, side, out, c, b, t),
+            _ => unreachable!("a head's cache is made by its own `cache`"),
         }
     }
 
@@ -610,8 +655,8 @@ impl Head {
         dout: &[T],
         cache: &mut HeadCache<T>,
         dy: &mut [T],
-        _b: usize,
-        _t: usize,
+        b: usize,
+        t: usize,
     ) {
         match (self, cache) {
             (Head::Direct, HeadCache::Direct(_)) => {
@@ -619,6 +664,8 @@ impl Head {
                     *d += g;
                 }
             }
+            (Head::Kinematic(h), HeadCache::Kinematic(c)) => h.backward(dout, c, dy, b, t),
+            _ => unreachable!("a head's cache is made by its own `cache`"),
         }
     }
 }
@@ -733,6 +780,14 @@ impl<T> Workspace<T> {
     /// Output `(B, T, out)` of the last forward.
     pub fn out(&self) -> &[T] {
         &self.out
+    }
+    /// The kinematic head's start estimates of the last forward (`None` for
+    /// another head).
+    pub fn kinematic(&self) -> Option<&KinematicCache<T>> {
+        match &self.head {
+            HeadCache::Kinematic(c) => Some(c),
+            HeadCache::Direct(_) => None,
+        }
     }
 }
 
@@ -915,7 +970,11 @@ impl<T: Real> Model<T> {
             .collect();
         let head = match cfg.head {
             HeadKind::Direct => Head::Direct,
-            HeadKind::Kinematic => unreachable!("head kinematic is validated as unavailable"),
+            HeadKind::Kinematic => Head::Kinematic(KinematicHead {
+                params: cfg
+                    .kinematic
+                    .expect("validated: the kinematic head has its description"),
+            }),
         };
         let mut params = vec![T::ZERO; l.num_params()];
         let mut state = vec![T::ZERO; l.num_state()];

@@ -214,6 +214,7 @@ pub fn config_from_shapes(st: &SafeTensors, path: &Path) -> Result<ModelConfig, 
         fc: widths,
         out,
         head: HeadKind::Direct,
+        kinematic: None,
     })
 }
 

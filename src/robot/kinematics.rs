@@ -726,6 +726,132 @@ pub fn loop_accelerations(
     Ok((t2dd, t5dd, pdd))
 }
 
+/// Where the smooth (total) kinematics of [`leg_angle_smooth`] and
+/// [`forward_smooth`] leave the exact closed form: the discriminant of a leg's
+/// IK, D, and the numerator of the FK's h^2, N, are floored smoothly at this
+/// fraction of their largest possible value (4 a^2 b^2 for a leg of lengths a,
+/// b; 4 L2^2 L3^2 for the distal pair). Above the floor both functions are the
+/// exact ones (the same values as [`leg_angle`] and [`forward`], the
+/// derivatives [`inverse_jacobian`] and [`jacobian`]); the floor only acts
+/// within ~|sin| < 0.1 of a serial or parallel singularity or beyond the
+/// workspace, where the exact maps fail or their derivatives blow up. For the
+/// paper geometry the whole train grid is above it (its farthest corner has
+/// D / 4a^2b^2 = 0.34).
+pub const SMOOTH_FLOOR: f64 = 0.01;
+
+/// Added to squared distances that are divided by (the motor-to-joint distance
+/// of a leg, the distance of the distal circle centres), m^2: keeps the total
+/// maps finite at the exactly degenerate points and changes nothing measurable
+/// elsewhere (relative 1e-10 at 0.1 m).
+const DEGENERATE_M2: f64 = 1e-12;
+
+/// The smooth floor: `u` for `u >= u0`, `u0 exp(u/u0 - 1)` below (C1 at u0,
+/// positive everywhere). Returns the value and its derivative.
+fn smooth_floor(u: f64, u0: f64) -> (f64, f64) {
+    if u >= u0 {
+        (u, 1.0)
+    } else {
+        // exp of a very negative argument underflows to 0: floor that too, so
+        // that the square root and its derivative stay finite.
+        let e = (u / u0 - 1.0).exp().max(1e-300);
+        (u0 * e, e)
+    }
+}
+
+/// The proximal angle of one leg for platform position `p` (m), as
+/// [`leg_angle`] but total: defined with a finite gradient for every finite
+/// `p` (the discriminant is floored with [`SMOOTH_FLOOR`]). Returns the angle
+/// (not wrapped: continuous in `p`) and its gradient d t / d p (rad/m), which
+/// equals the leg's row of [`inverse_jacobian`] above the floor.
+///
+/// With (dx, dy) = Q - O, r2 = dx^2 + dy^2, C = r2 + a^2 - b^2 and
+/// D = ((a+b)^2 - r2)(r2 - (a-b)^2): t = atan2(dy, dx) + s atan2(S, C) with
+/// S = sqrt(floor(D)); dD/dr2 = 2(a^2 + b^2) - 2 r2, dC/dr2 = 1, dr2/dQ = 2(dx, dy),
+/// d atan2(S, C) = (C dS - S dC) / (S^2 + C^2).
+pub fn leg_angle_smooth(g: &Geometry, p: [f64; 2], leg: Leg, s: Sign) -> (f64, [f64; 2]) {
+    let (a, b) = g.leg_lengths(leg);
+    let o = match leg {
+        Leg::Left => g.motor_left(),
+        Leg::Right => g.motor_right(),
+    };
+    let q = platform_joint(g, p, leg);
+    let (dx, dy) = (q[0] - o[0], q[1] - o[1]);
+    let r2 = dx * dx + dy * dy;
+    let r2s = r2 + DEGENERATE_M2;
+    let cc = r2 + a * a - b * b;
+    let d = ((a + b) * (a + b) - r2) * (r2 - (a - b) * (a - b));
+    let (df, dfd) = smooth_floor(d, SMOOTH_FLOOR * 4.0 * a * a * b * b);
+    let sq = df.sqrt();
+    let phi = dy.atan2(dx);
+    let alpha = sq.atan2(cc);
+    // d/d r2 of alpha: dS/dr2 = floor'(D) dD/dr2 / (2 S), dC/dr2 = 1.
+    let dd_dr2 = 2.0 * (a * a + b * b) - 2.0 * r2;
+    let ds_dr2 = dfd * dd_dr2 / (2.0 * sq);
+    let dalpha_dr2 = (cc * ds_dr2 - sq) / (sq * sq + cc * cc);
+    let sv = s.value();
+    let grad = [
+        -dy / r2s + sv * dalpha_dr2 * 2.0 * dx,
+        dx / r2s + sv * dalpha_dr2 * 2.0 * dy,
+    ];
+    (phi + sv * alpha, grad)
+}
+
+/// Forward kinematics as [`forward`] but total: the end-effector position (m)
+/// for motor angles (t1, t4) and its Jacobian d P / d (t1, t4) (m/rad, rows x
+/// and y), defined and finite for all finite angles (the FK's h^2 numerator is
+/// floored with [`SMOOTH_FLOOR`]); above the floor they equal [`forward`]'s
+/// position and [`jacobian`].
+///
+/// With v = cR - cL, w = |v|^2: P = cL + k1(w) v + k2(w) perp(v), perp(v) =
+/// (-v_y, v_x), k1 = (L2^2 - L3^2)/(2w) + 1/2, k2 = s sqrt(floor(N(w)))/(2w),
+/// N(w) = ((L2+L3)^2 - w)(w - (L2-L3)^2). Differentiating, with dw = 2 v.dv:
+/// dP = dcL + k1 dv + k2 perp(dv) + (k1' v + k2' perp(v)) dw, where dcL/dt1 =
+/// L1 e_perp(t1), dcR/dt4 = L4 e_perp(t4).
+pub fn forward_smooth(
+    g: &Geometry,
+    t1: f64,
+    t4: f64,
+    mode: AssemblyMode,
+) -> ([f64; 2], [[f64; 2]; 2]) {
+    let (e1, e2) = elbows(g, t1, t4);
+    let cl = [e1[0] + 0.5 * g.l6, e1[1]];
+    let cr = [e2[0] - 0.5 * g.l6, e2[1]];
+    let v = [cr[0] - cl[0], cr[1] - cl[1]];
+    let w = v[0] * v[0] + v[1] * v[1] + DEGENERATE_M2;
+    let (l2, l3) = (g.l2, g.l3);
+    let (sum2, dif2) = ((l2 + l3) * (l2 + l3), (l2 - l3) * (l2 - l3));
+    let n = (sum2 - w) * (w - dif2);
+    let (nf, nfd) = smooth_floor(n, SMOOTH_FLOOR * 4.0 * l2 * l2 * l3 * l3);
+    let sq = nf.sqrt();
+    let sgn = mode.value();
+    let k1 = (l2 * l2 - l3 * l3) / (2.0 * w) + 0.5;
+    let k2 = sgn * sq / (2.0 * w);
+    let k1d = -(l2 * l2 - l3 * l3) / (2.0 * w * w);
+    let dn = sum2 + dif2 - 2.0 * w;
+    let k2d = sgn * (nfd * dn / (2.0 * sq) / (2.0 * w) - sq / (2.0 * w * w));
+    let perp = |u: [f64; 2]| [-u[1], u[0]];
+    let pv = perp(v);
+    let p = [
+        cl[0] + k1 * v[0] + k2 * pv[0],
+        cl[1] + k1 * v[1] + k2 * pv[1],
+    ];
+    // Column j: dv for a unit rate of motor j (t1 moves cL, so dv = -dcL).
+    let dcl = [-g.l1 * t1.sin(), g.l1 * t1.cos()];
+    let dcr = [-g.l4 * t4.sin(), g.l4 * t4.cos()];
+    let mut jac = [[0.0; 2]; 2];
+    for (j, (dc_l, dv)) in [(dcl, [-dcl[0], -dcl[1]]), ([0.0, 0.0], dcr)]
+        .into_iter()
+        .enumerate()
+    {
+        let dw = 2.0 * (v[0] * dv[0] + v[1] * dv[1]);
+        let pdv = perp(dv);
+        for r in 0..2 {
+            jac[r][j] = dc_l[r] + k1 * dv[r] + k2 * pdv[r] + (k1d * v[r] + k2d * pv[r]) * dw;
+        }
+    }
+    (p, jac)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -819,5 +945,86 @@ mod tests {
             AssemblyMode::Minus
         );
         assert_eq!(WorkingMode::ELBOWS_OUT.to_string(), "-+");
+    }
+
+    #[test]
+    fn smooth_maps_are_the_exact_ones_inside_and_finite_everywhere() {
+        let g = Geometry::paper();
+        let mode = WorkingMode::ELBOWS_OUT;
+        for &(x, y) in &[(0.0, -0.30), (0.18, -0.38), (-0.18, -0.24), (0.1, -0.35)] {
+            let p = [x, y];
+            let q = inverse(&g, p, mode).unwrap();
+            let (t1, g1) = leg_angle_smooth(&g, p, Leg::Left, mode.s1);
+            let (t4, g4) = leg_angle_smooth(&g, p, Leg::Right, mode.s2);
+            assert!(wrap_angle(t1 - q.t1).abs() < 1e-12 && wrap_angle(t4 - q.t4).abs() < 1e-12);
+            let ji = inverse_jacobian(&g, &q).unwrap();
+            for c in 0..2 {
+                assert!(
+                    (g1[c] - ji[0][c]).abs() < 1e-9 * ji[0][c].abs().max(1.0),
+                    "{g1:?} {ji:?}"
+                );
+                assert!(
+                    (g4[c] - ji[1][c]).abs() < 1e-9 * ji[1][c].abs().max(1.0),
+                    "{g4:?} {ji:?}"
+                );
+            }
+            let (pf, jf) = forward_smooth(&g, t1, t4, AssemblyMode::Minus);
+            assert!(
+                (pf[0] - x).abs() < 1e-12 && (pf[1] - y).abs() < 1e-12,
+                "{pf:?}"
+            );
+            let j = jacobian(&g, &q).unwrap();
+            for r in 0..2 {
+                for c in 0..2 {
+                    assert!((jf[r][c] - j[r][c]).abs() < 1e-10, "{jf:?} {j:?}");
+                }
+            }
+        }
+        // Far outside the workspace, on a motor axis and at a folded pose:
+        // finite values, derivatives matching central differences.
+        let h = 1e-7;
+        for &(x, y) in &[
+            (0.0, -0.9),
+            (2.0, 3.0),
+            (-0.03, 0.0),
+            (0.07, 0.0),
+            (0.0, -0.0001),
+        ] {
+            for (leg, s) in [(Leg::Left, mode.s1), (Leg::Right, mode.s2)] {
+                let (t, gr) = leg_angle_smooth(&g, [x, y], leg, s);
+                assert!(t.is_finite() && gr[0].is_finite() && gr[1].is_finite());
+                let fd = |dx: f64, dy: f64| {
+                    (leg_angle_smooth(&g, [x + dx, y + dy], leg, s).0
+                        - leg_angle_smooth(&g, [x - dx, y - dy], leg, s).0)
+                        / (2.0 * h)
+                };
+                let num = [fd(h, 0.0), fd(0.0, h)];
+                for c in 0..2 {
+                    assert!(
+                        (num[c] - gr[c]).abs() < 1e-4 * gr[c].abs().max(1.0),
+                        "{x} {y} {leg}: {num:?} vs {gr:?}"
+                    );
+                }
+            }
+        }
+        for &(t1, t4) in &[(0.0, PI), (-1.0, -2.0), (3.0, 0.2), (-PI / 2.0, -PI / 2.0)] {
+            for mode in [AssemblyMode::Minus, AssemblyMode::Plus] {
+                let (p, j) = forward_smooth(&g, t1, t4, mode);
+                assert!(p.iter().chain(j.iter().flatten()).all(|v| v.is_finite()));
+                for c in 0..2 {
+                    let d = if c == 0 { [h, 0.0] } else { [0.0, h] };
+                    let a = forward_smooth(&g, t1 + d[0], t4 + d[1], mode).0;
+                    let b = forward_smooth(&g, t1 - d[0], t4 - d[1], mode).0;
+                    for r in 0..2 {
+                        let num = (a[r] - b[r]) / (2.0 * h);
+                        assert!(
+                            (num - j[r][c]).abs() < 1e-5 * j[r][c].abs().max(1.0),
+                            "{t1} {t4}: {num} vs {}",
+                            j[r][c]
+                        );
+                    }
+                }
+            }
+        }
     }
 }

@@ -8,6 +8,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::data::dataset::{Preprocess, OUTPUTS};
+use crate::data::features::FeatureSet;
 use crate::nn::{ConvBlock, HeadKind, ModelConfig, Recurrent, RecurrentKind};
 
 /// Why a configuration could not be read.
@@ -238,6 +239,9 @@ impl Arch {
             fc: self.fc.clone(),
             out,
             head: self.head,
+            // The robot and the target scale: the paper's until the trainer
+            // sets the data's (see `trainer::model_config`).
+            kinematic: (self.head == HeadKind::Kinematic).then(crate::nn::KinematicParams::default),
         }
     }
 }
@@ -501,6 +505,14 @@ impl TrainConfig {
                 ),
             );
         }
+        if m.head == HeadKind::Kinematic && self.data.features == FeatureSet::Two {
+            return bad(
+                "model.head",
+                "`kinematic` carries the start along the relative encoder angles, but the \
+                 2-input feature set (Fx, Fy) has no encoders: use data.features = 4 or 12, \
+                 or head = \"direct\"",
+            );
+        }
         let described = m.describe(self.data.features.c_in(), OUTPUTS);
         if let Err(e) = described.validate() {
             let e = e.to_string();
@@ -611,7 +623,10 @@ mod tests {
             ("[model]\nrecurrent = \"tcn\"\n", "tcn"),
             ("[model]\npreset = \"resnet\"\n", "resnet"),
             ("[model]\nconv = []\nfilters = 3\n", "not both"),
-            ("[model]\nhead = \"kinematic\"\n", "model.head"),
+            (
+                "[data]\nfeatures = 2\n[model]\nhead = \"kinematic\"\n",
+                "no encoders",
+            ),
         ] {
             let e = crate::error_chain(&parse(text).unwrap_err());
             assert!(e.contains("m.toml") && e.contains(want), "{text}: {e}");

@@ -15,6 +15,7 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use crate::data::dataset::{self, batches, epoch_order, Tensors, TrialSource, OUTPUTS};
+use crate::data::normalise::Normaliser;
 use crate::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
 use crate::train::adam::Adam;
 use crate::train::checkpoint::{Checkpoint, CheckpointError, OptimState, TrainedModel};
@@ -53,6 +54,8 @@ pub enum TrainError {
     Prepare(#[from] dataset::PrepareError),
     #[error("the loss became non-finite at epoch {epoch}, step {step}: training stopped; the checkpoint of the last finished epoch is kept (lower the learning rate, or check the data)")]
     Diverged { epoch: usize, step: usize },
+    #[error("the kinematic head's robot: {0}")]
+    Robot(String),
     #[error("{path}: nothing to resume from (no checkpoint)")]
     NoCheckpoint { path: PathBuf },
     #[error("{path}: the checkpoint was made with a different config (only `epochs` may change on resume)")]
@@ -88,9 +91,34 @@ pub struct TrainRun {
     pub model_path: PathBuf,
 }
 
-/// The engine's model description for a config.
-pub fn model_config(cfg: &TrainConfig) -> ModelConfig {
-    cfg.model.describe(cfg.data.features.c_in(), OUTPUTS)
+/// The engine's model description for a config. A kinematic head takes the
+/// fitted target scale from `normaliser` and its robot (link lengths, working
+/// and assembly modes) from the data's simulator profile `profile_toml` (the
+/// paper profile's when the data carry none, e.g. imported logs).
+pub fn model_config(
+    cfg: &TrainConfig,
+    normaliser: Option<&Normaliser>,
+    profile_toml: Option<&str>,
+) -> Result<ModelConfig, TrainError> {
+    let mut m = cfg.model.describe(cfg.data.features.c_in(), OUTPUTS);
+    if let Some(k) = m.kinematic.as_mut() {
+        if let Some(n) = normaliser {
+            k.target_mean_mm = [n.outputs.mean[0], n.outputs.mean[1]];
+            k.target_std_mm = [n.outputs.std[0], n.outputs.std[1]];
+        }
+        if let Some(text) = profile_toml {
+            let p = crate::robot::profile::Profile::from_toml_str(text, "the data set's profile")
+                .map_err(|e| TrainError::Robot(e.to_string()))?;
+            k.geometry = p.kinematic_geometry();
+            k.working_mode = p
+                .working_mode()
+                .map_err(|e| TrainError::Robot(e.to_string()))?;
+            k.assembly_mode = p
+                .assembly_mode()
+                .map_err(|e| TrainError::Robot(e.to_string()))?;
+        }
+    }
+    Ok(m)
 }
 
 fn clip_method(cfg: &TrainConfig) -> ClipMethod {
@@ -128,6 +156,8 @@ struct Stepper {
     clip: ClipMethod,
     bx: Vec<f32>,
     by: Vec<f32>,
+    /// (B, T, side channels) the head's side input (empty for the direct head).
+    bside: Vec<f32>,
     dout: Vec<f32>,
 }
 
@@ -154,6 +184,7 @@ impl Stepper {
             clip: clip_method(cfg),
             bx: vec![0.0; b * t * c],
             by: vec![0.0; b * t * OUTPUTS],
+            bside: vec![0.0; b * t * model.side_channels()],
             dout: vec![0.0; b * t * OUTPUTS],
             model,
             adam,
@@ -163,7 +194,9 @@ impl Stepper {
     /// One optimisation step on the batch already in `bx`, `by`; returns the loss.
     fn step(&mut self, lr: f64) -> f32 {
         self.model.zero_grad();
-        let out = self.model.forward(&mut self.ws, &self.bx, Mode::Train);
+        let out = self
+            .model
+            .forward_with_side(&mut self.ws, &self.bx, &self.bside, Mode::Train);
         let loss = mse_forward(out, &self.by);
         mse_backward(out, &self.by, &mut self.dout);
         self.model.backward(&mut self.ws, &self.dout);
@@ -251,11 +284,11 @@ pub fn train<S: TrialSource + ?Sized>(
         trained.config = cfg.clone();
         (trained, Some(c.optim), c.next_epoch)
     } else {
+        let normaliser = dataset::fit_normaliser(train, &cfg.data)?;
         let model = Model::<f32>::try_new(
-            model_config(cfg),
+            model_config(cfg, Some(&normaliser), train.profile_toml())?,
             crate::seed::derive(cfg.seed, &[INIT_STREAM]),
         )?;
-        let normaliser = dataset::fit_normaliser(train, &cfg.data)?;
         (
             TrainedModel {
                 model,
@@ -295,6 +328,9 @@ pub fn train<S: TrialSource + ?Sized>(
         let mut count = 0usize;
         for (step, idx) in batches(&order, cfg.batch_size)?.enumerate() {
             tensors.gather(idx, &mut s.bx, &mut s.by);
+            if !s.bside.is_empty() {
+                tensors.gather_side(idx, &mut s.bside);
+            }
             let loss = s.step(lr);
             if !loss.is_finite() {
                 return Err(TrainError::Diverged {
@@ -361,7 +397,7 @@ pub fn train<S: TrialSource + ?Sized>(
 /// `cfg.data.seq_len` steps, measured on `steps` steps of synthetic data after
 /// one warm-up step (for the up-front estimate of a long run).
 pub fn time_per_step(cfg: &TrainConfig, steps: usize) -> Result<f64, TrainError> {
-    let model = Model::<f32>::try_new(model_config(cfg), 1)?;
+    let model = Model::<f32>::try_new(model_config(cfg, None, None)?, 1)?;
     let mut s = Stepper::new(model, cfg, None, cfg.data.seq_len);
     for (i, v) in s.bx.iter_mut().enumerate() {
         *v = ((i as f32) * 0.37).sin();
