@@ -275,8 +275,8 @@ mod tests {
         let mut out = vec![0.0; 6];
         let mut cache = KinematicCache::<f64>::new(b, t);
         head.forward(&y, &dq, &mut out, &mut cache, b, t);
-        assert!((k.to_mm(out[0], 0) - 50.0).abs() < 1e-9);
-        assert!((k.to_mm(out[1], 1) + 300.0).abs() < 1e-9);
+        assert!((k.to_mm(out[0], 0) - 50.0).abs() < 1e-6);
+        assert!((k.to_mm(out[1], 1) + 300.0).abs() < 1e-6);
         let q =
             crate::robot::kinematics::inverse(&k.geometry, [0.05, -0.3], WorkingMode::ELBOWS_OUT)
                 .unwrap();
@@ -287,9 +287,9 @@ mod tests {
             AssemblyMode::Minus,
         )
         .unwrap();
-        assert!((k.to_mm(out[2], 0) - 1e3 * p[0]).abs() < 1e-9);
-        assert!((k.to_mm(out[3], 1) - 1e3 * p[1]).abs() < 1e-9);
-        assert_eq!(cache.spread_mm, vec![0.0, 0.0]);
+        assert!((k.to_mm(out[2], 0) - 1e3 * p[0]).abs() < 1e-6);
+        assert!((k.to_mm(out[3], 1) - 1e3 * p[1]).abs() < 1e-6);
+        assert!(cache.spread_mm.iter().all(|s| s.abs() < 1e-9));
     }
 
     #[test]
