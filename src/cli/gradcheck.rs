@@ -148,7 +148,7 @@ pub fn run(args: GradcheckArgs) -> anyhow::Result<()> {
             },
         ),
         (
-            "CNN-BiLSTM kinematic head (B 2, T 11)",
+            "CNN-BiLSTM, kinematic (B 2, T 11)",
             ModelConfig {
                 head: crate::nn::HeadKind::Kinematic,
                 kinematic: Some(crate::nn::KinematicParams::default()),
