@@ -138,7 +138,7 @@ fn tiny_reproduction_has_every_table_and_figure() {
     assert_eq!(report.headline_row, "direct-12");
     assert_eq!(
         report.rows.iter().map(|r| r.inputs).collect::<Vec<_>>(),
-        vec![12, 4, 2]
+        vec![12, 4, 2, 12, 4]
     );
 
     // Every pooled RMSE is finite, positive and inside its interval, and the
@@ -257,6 +257,8 @@ fn tiny_reproduction_has_every_table_and_figure() {
         "| 12 | direct head |",
         "| 4 | direct head |",
         "| 2 | direct head |",
+        "| 12 | kinematic head |",
+        "| 4 | kinematic head |",
         "3 seeds: X",
         "| nominal grid point (ours, simulator) |",
         "- nominal grid point: holds the nominal start",
@@ -271,7 +273,7 @@ fn tiny_reproduction_has_every_table_and_figure() {
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("report.json")).unwrap()).unwrap();
     assert_eq!(json["paper_real_robot"]["pooled_rmse_mm"][1], 2.94);
-    assert_eq!(json["rows"].as_array().unwrap().len(), 3);
+    assert_eq!(json["rows"].as_array().unwrap().len(), 5);
     assert_eq!(json["rows"][0]["seeds"].as_array().unwrap().len(), 3);
     assert_eq!(json["run"]["bootstrap"]["replicates"], 10_000);
     for f in [

@@ -488,7 +488,30 @@ pub fn table2_rows(seeds_12: usize) -> Vec<RowSpec> {
         RowSpec::paper_model(FeatureSet::Twelve, seeds_12),
         RowSpec::paper_model(FeatureSet::Four, 1),
         RowSpec::paper_model(FeatureSet::Two, 1),
+        RowSpec::variant(
+            "kinematic-12",
+            "kinematic head",
+            FeatureSet::Twelve,
+            seeds_12,
+            &[ReportTable::Table2],
+            kinematic_head,
+        ),
+        RowSpec::variant(
+            "kinematic-4",
+            "kinematic head",
+            FeatureSet::Four,
+            1,
+            &[ReportTable::Table2],
+            kinematic_head,
+        ),
     ]
+}
+
+/// The variant of the kinematic-head rows (`src/nn/kinematic.rs`): the paper's
+/// network, its per-step outputs pooled into a start carried along by the
+/// encoders. It needs the encoders, so there is no 2-input row.
+pub fn kinematic_head(c: &mut TrainConfig) {
+    c.model.head = crate::nn::HeadKind::Kinematic;
 }
 
 /// What a reference hook is given.
@@ -1119,7 +1142,20 @@ mod tests {
         let full = Protocol::full();
         let quick = Protocol::quick();
         let keys = |p: &Protocol| p.rows.iter().map(|r| r.key.clone()).collect::<Vec<_>>();
-        assert_eq!(keys(&full), ["direct-12", "direct-4", "direct-2"]);
+        assert_eq!(
+            keys(&full),
+            [
+                "direct-12",
+                "direct-4",
+                "direct-2",
+                "kinematic-12",
+                "kinematic-4"
+            ]
+        );
+        // The kinematic rows train the kinematic head, on 3 seeds for 12 inputs.
+        let k12 = full.rows[3].config(&full.train, 0);
+        assert_eq!(k12.model.head, crate::nn::HeadKind::Kinematic);
+        assert_eq!(full.rows[3].seeds, FULL_SEEDS_12);
         assert_eq!(keys(&quick), keys(&full));
         assert_eq!(full.rows[0].seeds, FULL_SEEDS_12);
         assert!(quick.rows.iter().all(|r| r.seeds == QUICK_SEEDS));
