@@ -7,6 +7,7 @@ pub mod gradcheck;
 pub mod kinematics;
 pub mod parity;
 pub mod predict;
+pub mod rehome;
 pub mod reproduce;
 pub mod simulate;
 pub mod train;
@@ -35,6 +36,9 @@ pub enum Command {
     Ablate(ablate::AblateArgs),
     /// Predict X(t), Y(t) for every sequence of a data set or CSV log.
     Predict(predict::PredictArgs),
+    /// Restore the absolute encoder reference from one trial's log (start, theta1, theta4,
+    /// encoder offsets, spread).
+    Rehome(rehome::RehomeArgs),
     /// Simulate, train, evaluate, ablate and write the report (the paper end to end).
     Reproduce(reproduce::ReproduceArgs),
     /// Simulate the paper's experiment: train and test data sets (safetensors).
@@ -75,6 +79,7 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Evaluate(a) => evaluate::run(a),
         Command::Ablate(a) => ablate::run(a),
         Command::Predict(a) => predict::run(a),
+        Command::Rehome(a) => rehome::run(a),
         Command::Reproduce(a) => reproduce::run(a),
         Command::Simulate(a) => simulate::run(a),
         Command::ExportCsv(a) => simulate::run_export_csv(a),
