@@ -10,10 +10,10 @@ use fivebar::data::features::FeatureSet;
 use fivebar::data::trial::RawTrial;
 use fivebar::infer::Predictor;
 use fivebar::nn::HeadKind;
+use fivebar::robot::experiment::Grid;
 use fivebar::robot::experiment::{simulate_positions, simulate_trial};
 use fivebar::robot::kinematics::{self, wrap_angle, AssemblyMode, WorkingMode};
 use fivebar::robot::profile::Profile;
-use fivebar::robot::experiment::Grid;
 use fivebar::train::config::{Arch, TrainConfig};
 use fivebar::train::trainer::{train, TrainOptions};
 use std::path::Path;
@@ -91,13 +91,20 @@ fn rehoming_a_simulated_trial() {
     let path = dir.path().join("lost.csv");
     std::fs::write(&path, unlabelled_csv(&trial)).unwrap();
     let log = read_one_trial(&path).unwrap();
-    assert_eq!((log.enc1.clone(), log.fx.clone()), (trial.enc1.clone(), trial.fx.clone()));
+    assert_eq!(
+        (log.enc1.clone(), log.fx.clone()),
+        (trial.enc1.clone(), trial.fx.clone())
+    );
     assert!(log.x.iter().all(|&v| v == 0.0), "labels are absent");
 
     let g = profile.kinematic_geometry();
     let truth = [trial.meta.start_x_mm, trial.meta.start_y_mm];
-    let q_true = kinematics::inverse(&g, [truth[0] * 1e-3, truth[1] * 1e-3], WorkingMode::ELBOWS_OUT)
-        .unwrap();
+    let q_true = kinematics::inverse(
+        &g,
+        [truth[0] * 1e-3, truth[1] * 1e-3],
+        WorkingMode::ELBOWS_OUT,
+    )
+    .unwrap();
     for head in [HeadKind::Kinematic, HeadKind::Direct] {
         let mut p = model(dir.path(), head, &ds.trials);
         assert_eq!(p.model.cfg.head, head);
@@ -112,8 +119,8 @@ fn rehoming_a_simulated_trial() {
         .unwrap();
         assert!(wrap_angle(q.t1 - r.theta_rad[0]).abs() < 1e-9, "{r:?}");
         assert!(wrap_angle(q.t4 - r.theta_rad[1]).abs() < 1e-9, "{r:?}");
-        let (pf, _) = kinematics::forward(&g, r.theta_rad[0], r.theta_rad[1], AssemblyMode::Minus)
-            .unwrap();
+        let (pf, _) =
+            kinematics::forward(&g, r.theta_rad[0], r.theta_rad[1], AssemblyMode::Minus).unwrap();
         assert!((pf[0] * 1e3 - r.start_mm[0]).abs() < 1e-6);
         // Offsets restore the absolute angles from the readings.
         for c in 0..2 {
@@ -122,7 +129,10 @@ fn rehoming_a_simulated_trial() {
         }
         // A trained model lands near the true start: within 25 mm on a block
         // 80 x 20 mm wide (an untrained or broken one is off by the block).
-        let err = [(r.start_mm[0] - truth[0]).abs(), (r.start_mm[1] - truth[1]).abs()];
+        let err = [
+            (r.start_mm[0] - truth[0]).abs(),
+            (r.start_mm[1] - truth[1]).abs(),
+        ];
         let derr = [
             wrap_angle(r.theta_rad[0] - q_true.t1).abs(),
             wrap_angle(r.theta_rad[1] - q_true.t4).abs(),
@@ -133,8 +143,15 @@ fn rehoming_a_simulated_trial() {
             r.start_mm,
             r.uncertainty
         );
-        assert!(err[0] < 25.0 && err[1] < 25.0, "{head:?}: {r:?} vs {truth:?}");
-        assert!(r.uncertainty.start_mm.iter().all(|s| s.is_finite() && *s >= 0.0));
+        assert!(
+            err[0] < 25.0 && err[1] < 25.0,
+            "{head:?}: {r:?} vs {truth:?}"
+        );
+        assert!(r
+            .uncertainty
+            .start_mm
+            .iter()
+            .all(|s| s.is_finite() && *s >= 0.0));
     }
 }
 
@@ -149,8 +166,11 @@ fn logs_it_cannot_use_are_refused_with_a_reason() {
     .unwrap();
     let e = format!("{:#}", read_one_trial(&two).unwrap_err());
     assert!(e.contains("2 trials"), "{e}");
-    let e = parse_unlabelled("time,tau1,tau4,Fx,Fy,enc1\n0,0,0,0,0,0\n", Path::new("a.csv"))
-        .unwrap_err()
-        .to_string();
+    let e = parse_unlabelled(
+        "time,tau1,tau4,Fx,Fy,enc1\n0,0,0,0,0,0\n",
+        Path::new("a.csv"),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("a.csv:1") && e.contains("enc2"), "{e}");
 }

@@ -17,7 +17,9 @@
 //! the inverse Jacobian; the angles for the direct head, mapped to mm
 //! through the Jacobian), and so it measures how much the steps agree. That
 //! is not an error bar: a model that is consistently wrong has a small
-//! spread. The error to expect is the model's test RMSE (from `evaluate`),
+//! spread, and the kinematic head's loss sees only the mean of its per-step
+//! estimates, so they need not agree (on the simulated trial of
+//! `tests/rehome.rs` their spread in x was 41 mm with the mean 0.9 mm off). The error to expect is the model's test RMSE (from `evaluate`),
 //! which the model file does not carry.
 
 use std::path::{Path, PathBuf};
@@ -127,9 +129,11 @@ pub fn rehome(p: &mut Predictor, trial: &RawTrial) -> anyhow::Result<Rehome> {
                     start_mm: s,
                     theta_rad: [sq(0), sq(1)],
                     what: "RMS spread over time of the per-step start estimates before pooling \
-                           (mm), mapped to joint angles through the inverse Jacobian at the start; \
-                           it says how well the steps agree, not the error to expect (that is the \
-                           model's test RMSE from `fivebar evaluate`)"
+                           (mm), mapped to joint angles through the inverse Jacobian at the start. \
+                           The loss sees only their mean, so the steps need not agree and this \
+                           spread can be large while the mean is right: a consistency indicator, \
+                           not the error to expect (that is the model's test RMSE from \
+                           `fivebar evaluate`)"
                         .into(),
                 },
             )

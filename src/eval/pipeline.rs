@@ -602,8 +602,8 @@ impl Protocol {
         }
     }
 
-    /// The quick protocol: every position of both grids and every row, but
-    /// fewer trials per training position, fewer epochs and one training seed
+    /// The quick protocol: every position of both grids and every row but the
+    /// 4-input kinematic one, with fewer trials per training position, fewer epochs and one training seed
     /// per row (see [`QUICK_TRIALS`], [`QUICK_EPOCHS`], [`QUICK_SEEDS`]).
     pub fn quick() -> Protocol {
         let mut p = Protocol::full();
@@ -611,7 +611,12 @@ impl Protocol {
         p.trials_per_position = QUICK_TRIALS;
         p.train.epochs = QUICK_EPOCHS;
         p.train.optim.lr_drop_period = QUICK_DROP_PERIOD;
-        p.rows = table2_rows(QUICK_SEEDS);
+        // Both heads, but the 4-input kinematic row only in the full protocol:
+        // the quick run stays under 5 minutes.
+        p.rows = table2_rows(QUICK_SEEDS)
+            .into_iter()
+            .filter(|r| r.key != "kinematic-4")
+            .collect();
         p
     }
 
@@ -1156,7 +1161,7 @@ mod tests {
         let k12 = full.rows[3].config(&full.train, 0);
         assert_eq!(k12.model.head, crate::nn::HeadKind::Kinematic);
         assert_eq!(full.rows[3].seeds, FULL_SEEDS_12);
-        assert_eq!(keys(&quick), keys(&full));
+        assert_eq!(keys(&quick), keys(&full)[..4]);
         assert_eq!(full.rows[0].seeds, FULL_SEEDS_12);
         assert!(quick.rows.iter().all(|r| r.seeds == QUICK_SEEDS));
         assert_eq!(

@@ -86,7 +86,7 @@ impl KinematicParams {
             .map_err(|e: KinematicsError| e.to_string())?;
         for c in 0..2 {
             let (m, s) = (self.target_mean_mm[c], self.target_std_mm[c]);
-            if !m.is_finite() || !(s.is_finite() && s > 0.0) {
+            if !(m.is_finite() && s.is_finite() && s > 0.0) {
                 return Err(format!(
                     "kinematic head: target scale of output {c} must be finite with a positive std (mean {m} mm, std {s} mm)"
                 ));

@@ -952,6 +952,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::needless_range_loop)]
     fn smooth_maps_are_the_exact_ones_inside_and_finite_everywhere() {
         let g = Geometry::paper();
         let mode = WorkingMode::ELBOWS_OUT;
