@@ -93,7 +93,7 @@ pub fn sigmoid_f32(x: f32) -> f32 {
 ///
 /// `tanh a = m / (m + 2)` with `m = e^{2a} - 1` for `a = |x|` (clamped to 10,
 /// where tanh rounds to 1 in f32), then the sign of `x`. `m` comes from
-/// [`exp_parts`] as `2^n (e^r - 1) + (2^n - 1)` in one fused step: for `n = 0`
+/// `exp_parts` as `2^n (e^r - 1) + (2^n - 1)` in one fused step: for `n = 0`
 /// (`|x| < 0.17`) that is `e^r - 1` itself, accurate to the last bits as `x`
 /// goes to 0, and for `n >= 1` the subtraction loses at most a bit. One
 /// division, no branch.

@@ -42,7 +42,7 @@ const STRIP: usize = 4;
 const ROWS: usize = 6;
 
 /// Row stride, in f32, of a packed right operand with `n` columns: see
-/// [`crate::gemm::packed_ld`] (strips of [`STRIP`] vectors here too).
+/// [`crate::gemm::packed_ld`] (strips of `STRIP` vectors here too).
 pub fn packed_ld(n: usize) -> usize {
     crate::gemm::packed_ld(n)
 }

@@ -488,6 +488,22 @@ pub fn table2_rows(seeds_12: usize) -> Vec<RowSpec> {
         RowSpec::paper_model(FeatureSet::Twelve, seeds_12),
         RowSpec::paper_model(FeatureSet::Four, 1),
         RowSpec::paper_model(FeatureSet::Two, 1),
+        RowSpec::variant(
+            "kinematic-12",
+            "kinematic head",
+            FeatureSet::Twelve,
+            seeds_12,
+            &[ReportTable::Table2],
+            kinematic_head,
+        ),
+        RowSpec::variant(
+            "kinematic-4",
+            "kinematic head",
+            FeatureSet::Four,
+            1,
+            &[ReportTable::Table2],
+            kinematic_head,
+        ),
     ]
 }
 
@@ -545,6 +561,13 @@ pub fn table3_rows() -> Vec<RowSpec> {
         .filter(|&&n| n != "cnn-bilstm")
         .filter_map(|n| model_kind_row(n, FeatureSet::Twelve, 1))
         .collect()
+}
+
+/// The variant of the kinematic-head rows (`src/nn/kinematic.rs`): the paper's
+/// network, its per-step outputs pooled into a start carried along by the
+/// encoders. It needs the encoders, so there is no 2-input row.
+pub fn kinematic_head(c: &mut TrainConfig) {
+    c.model.head = crate::nn::HeadKind::Kinematic;
 }
 
 /// What a reference hook is given.
@@ -648,8 +671,8 @@ impl Protocol {
         }
     }
 
-    /// The quick protocol: every position of both grids and every row, but
-    /// fewer trials per training position, fewer epochs and one training seed
+    /// The quick protocol: every position of both grids and every row but the
+    /// 4-input kinematic one, with fewer trials per training position, fewer epochs and one training seed
     /// per row (see [`QUICK_TRIALS`], [`QUICK_EPOCHS`], [`QUICK_SEEDS`]).
     pub fn quick() -> Protocol {
         let mut p = Protocol::full();
@@ -657,7 +680,12 @@ impl Protocol {
         p.trials_per_position = QUICK_TRIALS;
         p.train.epochs = QUICK_EPOCHS;
         p.train.optim.lr_drop_period = QUICK_DROP_PERIOD;
-        p.rows = table2_rows(QUICK_SEEDS);
+        // Both heads, but the 4-input kinematic row only in the full protocol:
+        // the quick run stays under 5 minutes.
+        p.rows = table2_rows(QUICK_SEEDS)
+            .into_iter()
+            .filter(|r| r.key != "kinematic-4")
+            .collect();
         p
     }
 
@@ -1209,11 +1237,24 @@ mod tests {
         let full = Protocol::full();
         let quick = Protocol::quick();
         let keys = |p: &Protocol| p.rows.iter().map(|r| r.key.clone()).collect::<Vec<_>>();
-        assert_eq!(keys(&quick), ["direct-12", "direct-4", "direct-2"]);
-        assert_eq!(keys(&full)[..3], keys(&quick)[..]);
+        assert_eq!(
+            keys(&full)[..5],
+            [
+                "direct-12",
+                "direct-4",
+                "direct-2",
+                "kinematic-12",
+                "kinematic-4"
+            ]
+        );
+        // The kinematic rows train the kinematic head, on 3 seeds for 12 inputs.
+        let k12 = full.rows[3].config(&full.train, 0);
+        assert_eq!(k12.model.head, crate::nn::HeadKind::Kinematic);
+        assert_eq!(full.rows[3].seeds, FULL_SEEDS_12);
+        assert_eq!(keys(&quick), keys(&full)[..4]);
         // Table 3: every other model kind with 12 inputs, the paper's row shared.
         assert_eq!(
-            keys(&full)[3..],
+            keys(&full)[5..],
             [
                 "cnn-bigru-12",
                 "cnn-birnn-12",
@@ -1224,11 +1265,11 @@ mod tests {
             ]
         );
         assert!(full.rows[0].tables.contains(&ReportTable::Table3));
-        assert!(full.rows[1..3]
+        assert!(full.rows[1..5]
             .iter()
             .all(|r| !r.tables.contains(&ReportTable::Table3)));
         assert!(model_kind_row("transformer", FeatureSet::Twelve, 1).is_none());
-        let gru = full.rows[3].config(&full.train, 0);
+        let gru = full.rows[5].config(&full.train, 0);
         assert_eq!(
             gru.model,
             crate::train::config::Arch::preset("cnn-bigru").unwrap()
