@@ -31,6 +31,8 @@ pub mod cli;
 pub mod data;
 #[cfg(feature = "full")]
 pub mod eval;
+#[cfg(feature = "full")]
+pub mod floor;
 pub mod fsio;
 pub mod infer;
 pub mod nn;

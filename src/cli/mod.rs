@@ -3,6 +3,7 @@
 
 pub mod ablate;
 pub mod evaluate;
+pub mod floor;
 pub mod gradcheck;
 pub mod kinematics;
 pub mod parity;
@@ -54,6 +55,8 @@ pub enum Command {
     Parity(parity::ParityArgs),
     /// Finite-difference checks of every layer's backward and of the whole model.
     Gradcheck(gradcheck::GradcheckArgs),
+    /// The Cramér-Rao floor on the start position and its Gauss-Newton cross-check.
+    Floor(floor::FloorArgs),
 }
 
 /// Parses the command line, runs the command, prints any error with its causes,
@@ -84,5 +87,6 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Manipulability(a) => kinematics::run_manipulability(a),
         Command::Parity(a) => parity::run(a),
         Command::Gradcheck(a) => gradcheck::run(a),
+        Command::Floor(a) => floor::run(a),
     }
 }

@@ -514,12 +514,36 @@ pub struct ReferenceHook {
     pub run: ReferenceFn,
 }
 
-/// The reference rows every protocol runs. The physics baseline (per-trial
-/// estimates scored as `ReferenceValues::Sequences`) and the Cramér-Rao floor
-/// (`ReferenceValues::Bound` with its per-position map) are wired here when
-/// they exist; until then there are none and the report shows none.
+/// The reference rows every protocol runs: the physics baseline (per-trial
+/// Gauss-Newton estimates on every test draw, scored as
+/// `ReferenceValues::Sequences`) and the Cramér-Rao floor
+/// (`ReferenceValues::Bound` with its per-position map); see `crate::floor`.
 pub fn default_references() -> Vec<ReferenceHook> {
-    Vec::new()
+    vec![
+        ReferenceHook {
+            name: "physics baseline",
+            run: crate::floor::baseline::physics_baseline,
+        },
+        ReferenceHook {
+            name: "floor",
+            run: crate::floor::baseline::floor,
+        },
+    ]
+}
+
+/// The quick protocol's reference rows: the physics baseline on test draw 0
+/// only (its label says so), the floor as in [`default_references`].
+pub fn quick_references() -> Vec<ReferenceHook> {
+    vec![
+        ReferenceHook {
+            name: "physics baseline",
+            run: crate::floor::baseline::physics_baseline_draw0,
+        },
+        ReferenceHook {
+            name: "floor",
+            run: crate::floor::baseline::floor,
+        },
+    ]
 }
 
 /// The protocol of a `reproduce` run.
@@ -589,6 +613,7 @@ impl Protocol {
         p.train.epochs = QUICK_EPOCHS;
         p.train.optim.lr_drop_period = QUICK_DROP_PERIOD;
         p.rows = table2_rows(QUICK_SEEDS);
+        p.references = quick_references();
         p
     }
 

@@ -307,9 +307,14 @@ fn draw_map<DB: DrawingBackend>(
     range: (f64, f64, f64, f64, f64, f64),
 ) -> Result<(), PlotError> {
     let (x_lo, x_hi, y_lo, y_hi, vmax, half) = range;
+    // One decimal for maps in mm; more for small values (the floor's map).
+    let dec = (1.0 - vmax.log10()).ceil().clamp(1.0, 6.0) as usize;
     let (top, body) = root.split_vertically(40);
     top.draw(&Text::new(
-        format!("{title} (colour scale 0 to {vmax:.2} mm)"),
+        format!(
+            "{title} (colour scale 0 to {vmax:.prec$} mm)",
+            prec = dec + 1
+        ),
         (20, 10),
         font(20),
     ))
@@ -358,7 +363,7 @@ fn draw_map<DB: DrawingBackend>(
                     let v = if axis == 0 { c.rmse_x_mm } else { c.rmse_y_mm };
                     let color: &'static RGBColor = if v / vmax > 0.6 { &BLACK } else { &WHITE };
                     Text::new(
-                        format!("{v:.1}"),
+                        format!("{v:.dec$}"),
                         (c.grid_x_mm - half * 0.6, c.grid_y_mm + half * 0.3),
                         font(11).color(color),
                     )

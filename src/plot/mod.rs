@@ -5,8 +5,10 @@
 //! - [`robot`]: the paper's Figure 4 (manipulability ellipses, the w map).
 //! - [`trials`]: a few simulated trials (signals and paths).
 //! - [`eval`]: loss curves, Figures 6-8, the error map over the test grid.
+//! - [`floor`]: the information floor's per-position map.
 
 pub mod eval;
+pub mod floor;
 pub mod robot;
 pub mod trials;
 

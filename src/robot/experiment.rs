@@ -160,44 +160,94 @@ pub fn watchdog_ok(profile: &Profile, j: &Joints) -> bool {
         && j.kappa_serial() >= profile.watchdog.min_serial_sin
 }
 
-/// Simulates trial `trial_index` at grid position `position_index` (nominal point
-/// `grid_mm`) of the data set with seed `dataset_seed`.
-pub fn simulate_trial(
+/// How the recorded signals are read from the simulated state at a sample
+/// instant: with the sensors' noise and quantisation ([`NoisyReadout`], what
+/// [`simulate_trial`] records) or noise-free ([`MeanReadout`], the mean signal
+/// the information floor differentiates). Both run the same trial loop
+/// ([`record_trial`]).
+pub trait Readout {
+    /// The force reading (N) from the anti-alias filter output `filtered` (N).
+    fn force(&mut self, filtered: [f64; 2]) -> [f64; 2];
+    /// The relative encoder reading (rad, link side) at link angle `theta` for a
+    /// counter zeroed at `theta0`.
+    fn encoder(&self, theta: f64, theta0: f64) -> f64;
+}
+
+/// The sensors as recorded: force Q(y + n + b), quantised relative encoders.
+pub struct NoisyReadout<'a, R: Rng> {
+    pub sensor: ForceSensor,
+    pub encoder: Encoder,
+    pub rng: &'a mut R,
+}
+
+impl<R: Rng> Readout for NoisyReadout<'_, R> {
+    #[inline]
+    fn force(&mut self, filtered: [f64; 2]) -> [f64; 2] {
+        self.sensor.sample(filtered, self.rng)
+    }
+    #[inline]
+    fn encoder(&self, theta: f64, theta0: f64) -> f64 {
+        self.encoder.reading(theta, theta0)
+    }
+}
+
+/// The noise-free mean of the sensors: force y + b (no noise, no quantiser),
+/// encoders theta - theta0 (no counting). Quantisation is not in this mean; the
+/// information floor adds it as variance step^2 / 12 per reading.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MeanReadout {
+    /// The force bias per axis, N.
+    pub force_bias: [f64; 2],
+}
+
+impl Readout for MeanReadout {
+    #[inline]
+    fn force(&mut self, filtered: [f64; 2]) -> [f64; 2] {
+        [
+            filtered[0] + self.force_bias[0],
+            filtered[1] + self.force_bias[1],
+        ]
+    }
+    #[inline]
+    fn encoder(&self, theta: f64, theta0: f64) -> f64 {
+        theta - theta0
+    }
+}
+
+/// Why a trial could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    #[error(transparent)]
+    Profile(#[from] ProfileError),
+    /// The start cannot be reached (or is singular).
+    #[error(transparent)]
+    Kinematics(#[from] KinematicsError),
+    /// The inverse kinematics lands in the other assembly mode.
+    #[error("the start is not in the profile's assembly mode")]
+    Assembly,
+}
+
+/// Runs one trial from the true start `start_mm` (mm) with the nuisances of
+/// `draws` (its `start_error_mm` is not used: the start is given) and reads
+/// the sensors with `readout`. The returned trial's meta has only
+/// `start_x_mm`, `start_y_mm` and `stopped` set. This is the one trial loop of
+/// the simulator: [`simulate_trial`] calls it with [`NoisyReadout`], the
+/// information floor with [`MeanReadout`].
+pub fn record_trial<O: Readout>(
     profile: &Profile,
-    position_index: usize,
-    trial_index: usize,
-    grid_mm: (f64, f64),
-    dataset_seed: u64,
-) -> Result<RawTrial, SimError> {
-    let seed = crate::seed::derive(dataset_seed, &[position_index as u64, trial_index as u64]);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let draws = TrialDraws::draw(profile, &mut rng);
-    let plant = trial_plant(profile, &draws)?;
+    start_mm: (f64, f64),
+    draws: &TrialDraws,
+    readout: &mut O,
+) -> Result<RawTrial, StartError> {
+    let plant = trial_plant(profile, draws)?;
     let g = plant.mechanism.geometry;
-    let start_mm = (
-        grid_mm.0 + draws.start_error_mm[0],
-        grid_mm.1 + draws.start_error_mm[1],
-    );
-    let start_err = |source| SimError::Start {
-        position_index,
-        trial_index,
-        x_mm: start_mm.0,
-        y_mm: start_mm.1,
-        source,
-    };
     let p0 = [start_mm.0 * 1e-3, start_mm.1 * 1e-3];
-    let joints0 = kinematics::inverse(&g, p0, profile.working_mode()?).map_err(start_err)?;
+    let joints0 = kinematics::inverse(&g, p0, profile.working_mode()?)?;
     if kinematics::AssemblyMode::of(&joints0) != plant.mechanism.assembly {
-        return Err(SimError::AssemblyMismatch {
-            position_index,
-            x_mm: start_mm.0,
-            y_mm: start_mm.1,
-        });
+        return Err(StartError::Assembly);
     }
     let q0 = joints0.actuated();
     let mut x: State = Plant::rest_state(q0, p0);
-    let sensor = ForceSensor::from_profile(profile, draws.force_bias);
-    let encoder = Encoder::from_profile(profile);
     let n = profile.samples_per_trial();
     let steps = profile.steps_per_sample();
     let substeps = profile.trial.substeps as usize;
@@ -206,14 +256,9 @@ pub fn simulate_trial(
     let t_cmd = profile.drive.command_torque_nm;
     let mut trial = RawTrial {
         meta: TrialMeta {
-            position_index,
-            trial_index,
-            grid_x_mm: grid_mm.0,
-            grid_y_mm: grid_mm.1,
             start_x_mm: start_mm.0,
             start_y_mm: start_mm.1,
-            seed,
-            stopped: false,
+            ..Default::default()
         },
         ..Default::default()
     };
@@ -223,14 +268,14 @@ pub fn simulate_trial(
         if stopped {
             break;
         }
-        let f = sensor.sample([x[8], x[9]], &mut rng);
+        let f = readout.force([x[8], x[9]]);
         trial.time.push(k as f64 / profile.trial.record_rate_hz);
         trial.tau1.push(-t_cmd);
         trial.tau4.push(t_cmd);
         trial.fx.push(f[0]);
         trial.fy.push(f[1]);
-        trial.enc1.push(encoder.reading(x[0], q0[0]));
-        trial.enc2.push(encoder.reading(x[1], q0[1]));
+        trial.enc1.push(readout.encoder(x[0], q0[0]));
+        trial.enc2.push(readout.encoder(x[1], q0[1]));
         trial.x.push(pose.0[0] * 1e3);
         trial.y.push(pose.0[1] * 1e3);
         if k + 1 == n {
@@ -258,6 +303,64 @@ pub fn simulate_trial(
         }
     }
     trial.meta.stopped = stopped;
+    Ok(trial)
+}
+
+/// The noise-free mean trial from the true start `start_mm` with the nuisances
+/// of `draws` (force bias included, no noise, no quantisation).
+pub fn mean_trial(
+    profile: &Profile,
+    start_mm: (f64, f64),
+    draws: &TrialDraws,
+) -> Result<RawTrial, StartError> {
+    let mut readout = MeanReadout {
+        force_bias: draws.force_bias,
+    };
+    record_trial(profile, start_mm, draws, &mut readout)
+}
+
+/// Simulates trial `trial_index` at grid position `position_index` (nominal point
+/// `grid_mm`) of the data set with seed `dataset_seed`.
+pub fn simulate_trial(
+    profile: &Profile,
+    position_index: usize,
+    trial_index: usize,
+    grid_mm: (f64, f64),
+    dataset_seed: u64,
+) -> Result<RawTrial, SimError> {
+    let seed = crate::seed::derive(dataset_seed, &[position_index as u64, trial_index as u64]);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let draws = TrialDraws::draw(profile, &mut rng);
+    let start_mm = (
+        grid_mm.0 + draws.start_error_mm[0],
+        grid_mm.1 + draws.start_error_mm[1],
+    );
+    let mut readout = NoisyReadout {
+        sensor: ForceSensor::from_profile(profile, draws.force_bias),
+        encoder: Encoder::from_profile(profile),
+        rng: &mut rng,
+    };
+    let mut trial =
+        record_trial(profile, start_mm, &draws, &mut readout).map_err(|e| match e {
+            StartError::Profile(p) => SimError::Profile(p),
+            StartError::Kinematics(source) => SimError::Start {
+                position_index,
+                trial_index,
+                x_mm: start_mm.0,
+                y_mm: start_mm.1,
+                source,
+            },
+            StartError::Assembly => SimError::AssemblyMismatch {
+                position_index,
+                x_mm: start_mm.0,
+                y_mm: start_mm.1,
+            },
+        })?;
+    trial.meta.position_index = position_index;
+    trial.meta.trial_index = trial_index;
+    trial.meta.grid_x_mm = grid_mm.0;
+    trial.meta.grid_y_mm = grid_mm.1;
+    trial.meta.seed = seed;
     Ok(trial)
 }
 

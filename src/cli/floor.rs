@@ -1,0 +1,165 @@
+//! `fivebar floor`: the Cramér-Rao floor on the start position over the test
+//! grid, its per-position map, and the cross-check with the Gauss-Newton
+//! physics baseline (see `crate::floor`).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+
+use crate::floor::fit::FitOptions;
+use crate::floor::{cross_check, pooled_floor, CrossCheckRow, FloorOptions, FloorReport};
+use crate::floor::CROSS_CHECK_POSITIONS_MM;
+use crate::robot::profile::Profile;
+
+/// Noise draws per cross-check position (full / quick).
+pub const CROSS_CHECK_DRAWS: usize = 50;
+pub const CROSS_CHECK_DRAWS_QUICK: usize = 10;
+
+/// Arguments of `fivebar floor`.
+#[derive(clap::Args, Debug)]
+#[command(
+    after_help = "Examples:\n  fivebar floor --out floor                 # paper profile, test grid, cross-check 5 x 50 draws\n  fivebar floor --quick --json              # cross-check 5 x 10 draws, JSON on stdout\n  fivebar floor --profile my.toml --out f\n\n\
+Bounds the start position (x0, y0) of one trial from its Fx, Fy, enc1, enc2 with every\n\
+per-trial nuisance of the profile unknown (profile priors) and no prior on the start.\n\
+Writes DIR/floor.json and DIR/floor_map.{png,svg}."
+)]
+pub struct FloorArgs {
+    /// Simulator profile (TOML); default: the built-in paper profile.
+    #[arg(long)]
+    pub profile: Option<PathBuf>,
+    /// Output folder for floor.json and the map (default: floor).
+    #[arg(long, default_value = "floor")]
+    pub out: PathBuf,
+    /// Cross-check with 10 noise draws per position instead of 50.
+    #[arg(long)]
+    pub quick: bool,
+    /// Print floor.json to stdout instead of the tables.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(serde::Serialize)]
+struct FloorFile<'a> {
+    floor: &'a FloorReport,
+    cross_check: &'a [CrossCheckRow],
+    cross_check_draws: usize,
+    cross_check_seed: u64,
+    start_guess: &'static str,
+    seconds: f64,
+    minutes: f64,
+    threads: usize,
+    load_average: Option<String>,
+}
+
+fn load_average() -> Option<String> {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+}
+
+/// Runs `fivebar floor`.
+pub fn run(args: FloorArgs) -> anyhow::Result<()> {
+    let profile = match &args.profile {
+        Some(p) => Profile::from_toml_file(p).context("reading the simulator profile")?,
+        None => Profile::paper(),
+    };
+    let t0 = Instant::now();
+    let report = pooled_floor(&profile, &FloorOptions::default())?;
+    let t_floor = t0.elapsed().as_secs_f64();
+    let draws = if args.quick {
+        CROSS_CHECK_DRAWS_QUICK
+    } else {
+        CROSS_CHECK_DRAWS
+    };
+    let rows = cross_check(
+        &profile,
+        &CROSS_CHECK_POSITIONS_MM,
+        draws,
+        &FitOptions::default(),
+        report.rel_steps[0],
+    )?;
+    let seconds = t0.elapsed().as_secs_f64();
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    crate::plot::floor::floor_map(
+        &args.out.join("floor_map"),
+        &report,
+        crate::eval::pipeline::GRID_STEP_MM,
+    )?;
+    let file = FloorFile {
+        floor: &report,
+        cross_check: &rows,
+        cross_check_draws: draws,
+        cross_check_seed: crate::floor::CROSS_CHECK_SEED,
+        start_guess: "best of the 152 training-grid points (nuisances at prior means), then Gauss-Newton",
+        seconds,
+        minutes: seconds / 60.0,
+        threads: rayon::current_num_threads(),
+        load_average: load_average(),
+    };
+    let json = serde_json::to_string_pretty(&file)?;
+    crate::fsio::write_atomic(&args.out.join("floor.json"), json.as_bytes())?;
+    if args.json {
+        println!("{json}");
+        return Ok(());
+    }
+    println!(
+        "Cramér-Rao floor on the start (x0, y0), one trial, profile {} rev {}, {} positions:",
+        report.profile,
+        report.profile_revision,
+        report.positions.len()
+    );
+    println!(
+        "  pooled floor  X {:.5} mm  Y {:.5} mm   (step {:e}; step {:e}: X {:.5} Y {:.5}; largest variance disagreement {:.2e})",
+        report.pooled_mm[0],
+        report.pooled_mm[1],
+        report.rel_steps[0],
+        report.rel_steps[1],
+        report.pooled_alt_mm[0],
+        report.pooled_alt_mm[1],
+        report.max_step_disagreement
+    );
+    let (lo, hi) = report.positions.iter().fold(
+        ([f64::INFINITY; 2], [0.0f64; 2]),
+        |(lo, hi), p| {
+            (
+                [lo[0].min(p.sigma_mm[0]), lo[1].min(p.sigma_mm[1])],
+                [hi[0].max(p.sigma_mm[0]), hi[1].max(p.sigma_mm[1])],
+            )
+        },
+    );
+    println!(
+        "  per position  X {:.5}-{:.5} mm  Y {:.5}-{:.5} mm; {} position(s) stopped by the watchdog; {:.1} s",
+        lo[0], hi[0], lo[1], hi[1], report.stopped_positions, t_floor
+    );
+    println!("Cross-check: Gauss-Newton physics baseline, {draws} noise draws per position:");
+    println!("| position (mm) | fits (failed) | RMSE X | bound X | ratio X | RMSE Y | bound Y | ratio Y | mean err X, Y | converged |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for r in &rows {
+        println!(
+            "| ({:.0}, {:.0}) | {} ({}) | {:.5} | {:.5} | {:.2} | {:.5} | {:.5} | {:.2} | {:+.5}, {:+.5} | {} |",
+            r.x_mm,
+            r.y_mm,
+            r.draws,
+            r.failed,
+            r.rmse_mm[0],
+            r.bound_mm[0],
+            r.ratio[0],
+            r.rmse_mm[1],
+            r.bound_mm[1],
+            r.ratio[1],
+            r.mean_error_mm[0],
+            r.mean_error_mm[1],
+            r.converged
+        );
+    }
+    println!(
+        "{:.2} min on {} threads (load average {}); wrote {}/floor.json, floor_map.png, floor_map.svg",
+        seconds / 60.0,
+        rayon::current_num_threads(),
+        file.load_average.as_deref().unwrap_or("?"),
+        args.out.display()
+    );
+    Ok(())
+}

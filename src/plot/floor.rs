@@ -1,0 +1,35 @@
+//! The information floor's figure: the per-position Cramér-Rao bound on the
+//! start over the test grid, X and Y panels on a shared colour scale (the
+//! same drawing as the models' error map, `plot::eval::error_map`, so the two
+//! can be set side by side).
+
+use std::path::{Path, PathBuf};
+
+use crate::eval::metrics::MapCell;
+use crate::floor::FloorReport;
+use crate::plot::eval::{error_map, PlotError};
+
+/// Draws `stem.svg` and `stem.png`: the bound sqrt(var) per position, mm.
+/// `cell_mm` is the grid spacing (20 mm for the paper's grids).
+pub fn floor_map(
+    stem: &Path,
+    report: &FloorReport,
+    cell_mm: f64,
+) -> Result<Vec<PathBuf>, PlotError> {
+    let cells: Vec<MapCell> = report
+        .positions
+        .iter()
+        .map(|p| MapCell {
+            grid_x_mm: p.x_mm,
+            grid_y_mm: p.y_mm,
+            rmse_x_mm: p.sigma_mm[0],
+            rmse_y_mm: p.sigma_mm[1],
+            sequences: 1,
+        })
+        .collect();
+    let title = format!(
+        "Cramér-Rao floor on the start (x0, y0), one trial, profile {} rev {} (ours, simulator): pooled X {:.4} mm, Y {:.4} mm",
+        report.profile, report.profile_revision, report.pooled_mm[0], report.pooled_mm[1]
+    );
+    error_map(stem, &title, &cells, cell_mm)
+}
