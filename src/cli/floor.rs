@@ -8,7 +8,9 @@ use std::time::Instant;
 use anyhow::Context;
 
 use crate::floor::fit::FitOptions;
-use crate::floor::{cross_check, pooled_floor, CrossCheckRow, FloorOptions, FloorReport};
+use crate::floor::{
+    cross_check, pooled_floor, CrossCheckRow, Estimator, FloorOptions, FloorReport,
+};
 use crate::floor::CROSS_CHECK_POSITIONS_MM;
 use crate::robot::profile::Profile;
 
@@ -34,6 +36,9 @@ pub struct FloorArgs {
     /// Cross-check with 10 noise draws per position instead of 50.
     #[arg(long)]
     pub quick: bool,
+    /// Noise draws per cross-check position (overrides --quick's 10 and the default 50).
+    #[arg(long)]
+    pub draws: Option<usize>,
     /// Print floor.json to stdout instead of the tables.
     #[arg(long)]
     pub json: bool,
@@ -42,7 +47,10 @@ pub struct FloorArgs {
 #[derive(serde::Serialize)]
 struct FloorFile<'a> {
     floor: &'a FloorReport,
+    /// The physics baseline (search from the training grid, no test-grid knowledge).
     cross_check: &'a [CrossCheckRow],
+    /// Gauss-Newton from the grid point (knows the grid; attainability of the bound).
+    cross_check_local: &'a [CrossCheckRow],
     cross_check_draws: usize,
     cross_check_seed: u64,
     start_guess: &'static str,
@@ -67,17 +75,28 @@ pub fn run(args: FloorArgs) -> anyhow::Result<()> {
     let t0 = Instant::now();
     let report = pooled_floor(&profile, &FloorOptions::default())?;
     let t_floor = t0.elapsed().as_secs_f64();
-    let draws = if args.quick {
+    let draws = args.draws.unwrap_or(if args.quick {
         CROSS_CHECK_DRAWS_QUICK
     } else {
         CROSS_CHECK_DRAWS
-    };
+    });
+    let t1 = Instant::now();
     let rows = cross_check(
         &profile,
         &CROSS_CHECK_POSITIONS_MM,
         draws,
         &FitOptions::default(),
         report.rel_steps[0],
+        Estimator::Baseline,
+    )?;
+    let t_baseline = t1.elapsed().as_secs_f64();
+    let local = cross_check(
+        &profile,
+        &CROSS_CHECK_POSITIONS_MM,
+        draws,
+        &FitOptions::default(),
+        report.rel_steps[0],
+        Estimator::Local,
     )?;
     let seconds = t0.elapsed().as_secs_f64();
     std::fs::create_dir_all(&args.out)
@@ -90,6 +109,7 @@ pub fn run(args: FloorArgs) -> anyhow::Result<()> {
     let file = FloorFile {
         floor: &report,
         cross_check: &rows,
+        cross_check_local: &local,
         cross_check_draws: draws,
         cross_check_seed: crate::floor::CROSS_CHECK_SEED,
         start_guess: "best of the 152 training-grid points (nuisances at prior means), then Gauss-Newton",
@@ -133,10 +153,26 @@ pub fn run(args: FloorArgs) -> anyhow::Result<()> {
         "  per position  X {:.5}-{:.5} mm  Y {:.5}-{:.5} mm; {} position(s) stopped by the watchdog; {:.1} s",
         lo[0], hi[0], lo[1], hi[1], report.stopped_positions, t_floor
     );
-    println!("Cross-check: Gauss-Newton physics baseline, {draws} noise draws per position:");
+    println!(
+        "Cross-check 1, the physics baseline (training-grid search, ripple aliases, Gauss-Newton), {draws} noise draws per position, {t_baseline:.0} s:"
+    );
+    print_rows(&rows);
+    println!("Cross-check 2, Gauss-Newton from the grid point (knows the grid: is the bound attainable?):");
+    print_rows(&local);
+    println!(
+        "{:.2} min on {} threads (load average {}); wrote {}/floor.json, floor_map.png, floor_map.svg",
+        seconds / 60.0,
+        rayon::current_num_threads(),
+        file.load_average.as_deref().unwrap_or("?"),
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn print_rows(rows: &[CrossCheckRow]) {
     println!("| position (mm) | fits (failed) | RMSE X | bound X | ratio X | RMSE Y | bound Y | ratio Y | mean err X, Y | converged |");
     println!("|---|---|---|---|---|---|---|---|---|---|");
-    for r in &rows {
+    for r in rows {
         println!(
             "| ({:.0}, {:.0}) | {} ({}) | {:.5} | {:.5} | {:.2} | {:.5} | {:.5} | {:.2} | {:+.5}, {:+.5} | {} |",
             r.x_mm,
@@ -154,12 +190,4 @@ pub fn run(args: FloorArgs) -> anyhow::Result<()> {
             r.converged
         );
     }
-    println!(
-        "{:.2} min on {} threads (load average {}); wrote {}/floor.json, floor_map.png, floor_map.svg",
-        seconds / 60.0,
-        rayon::current_num_threads(),
-        file.load_average.as_deref().unwrap_or("?"),
-        args.out.display()
-    );
-    Ok(())
 }

@@ -26,15 +26,21 @@ pub struct FitOptions {
     pub rel_step: f64,
     /// Stop when the start moves less than this, mm.
     pub tolerance_mm: f64,
+    /// Ripple aliases the full Gauss-Newton starts from (the best by cost).
+    pub alias_starts: usize,
+    /// Alias search half-width in quarter ripple periods per joint.
+    pub alias_range: usize,
 }
 
 impl Default for FitOptions {
     fn default() -> Self {
         FitOptions {
             candidates: crate::robot::experiment::Grid::Train.positions_mm(),
-            max_iterations: 25,
+            max_iterations: 15,
             rel_step: 1e-2,
-            tolerance_mm: 1e-6,
+            tolerance_mm: 1e-5,
+            alias_starts: 2,
+            alias_range: 4,
         }
     }
 }
@@ -89,29 +95,23 @@ pub fn measured_vector(trial: &RawTrial) -> Vec<f64> {
     signal_vector(&trial.fx, &trial.fy, &trial.enc1, &trial.enc2, [0.0; 2])
 }
 
-/// Fits one trial.
-pub fn fit_trial(model: &TrialModel, trial: &RawTrial, opts: &FitOptions) -> Result<Fit, FitError> {
-    if trial.len() < 2 {
-        return Err(FitError::TooShort);
-    }
-    let y = measured_vector(trial);
-    let var = model.noise_var(y.len());
+/// Gauss-Newton with Levenberg damping from `theta`: (theta, cost, iterations,
+/// converged).
+fn gauss_newton(
+    model: &TrialModel,
+    y: &[f64],
+    var: &[f64],
+    mut theta: Vec<f64>,
+    opts: &FitOptions,
+    max_iterations: usize,
+) -> (Vec<f64>, f64, usize, bool) {
     let eval = |theta: &[f64]| -> f64 {
         match model.mean(theta) {
-            Ok(mu) => cost(model, &y, &var, theta, &mu),
+            Ok(mu) => cost(model, y, var, theta, &mu),
             Err(_) => f64::INFINITY,
         }
     };
-    // Coarse search.
-    let mut best: Option<(f64, (f64, f64))> = None;
-    for &c in &opts.candidates {
-        let v = eval(&model.nominal(c));
-        if v.is_finite() && best.is_none_or(|(b, _)| v < b) {
-            best = Some((v, c));
-        }
-    }
-    let (mut c_now, guess) = best.ok_or(FitError::NoStart)?;
-    let mut theta = model.nominal(guess);
+    let mut c_now = eval(&theta);
     let nominal = model.nominal((0.0, 0.0));
     let prior = model.prior_var();
     let steps = model.steps(opts.rel_step);
@@ -119,7 +119,7 @@ pub fn fit_trial(model: &TrialModel, trial: &RawTrial, opts: &FitOptions) -> Res
     let mut lambda = 1e-3;
     let mut converged = false;
     let mut iterations = 0;
-    while iterations < opts.max_iterations {
+    while iterations < max_iterations && c_now.is_finite() {
         iterations += 1;
         let Ok(sens) = model.sensitivities(&theta, &steps) else {
             break;
@@ -181,13 +181,143 @@ pub fn fit_trial(model: &TrialModel, trial: &RawTrial, opts: &FitOptions) -> Res
             break;
         }
     }
+    (theta, c_now, iterations, converged)
+}
+
+/// The local fit: Gauss-Newton on the full model from `start_mm` with the
+/// nuisances at their prior means (no search). Started at the grid point, it
+/// knows the grid: it checks whether the bound is attainable near the truth,
+/// it is not the baseline.
+pub fn fit_local(
+    model: &TrialModel,
+    trial: &RawTrial,
+    start_mm: (f64, f64),
+    opts: &FitOptions,
+) -> Result<Fit, FitError> {
+    if trial.len() < 2 {
+        return Err(FitError::TooShort);
+    }
+    let y = measured_vector(trial);
+    let var = model.noise_var(y.len());
+    let (theta, cost, iterations, converged) = gauss_newton(
+        model,
+        &y,
+        &var,
+        model.nominal(start_mm),
+        opts,
+        opts.max_iterations,
+    );
+    if !cost.is_finite() {
+        return Err(FitError::NoStart);
+    }
     Ok(Fit {
         theta,
-        start_guess_mm: guess,
+        start_guess_mm: start_mm,
         iterations,
         converged,
-        cost: c_now,
+        cost,
     })
+}
+
+/// Fits one trial, in three stages. The torque ripple (a function of the
+/// absolute joint angles, 80 periods per link revolution, ~14 mm apart at the
+/// end-effector) makes the likelihood periodic in the start: a start one ripple
+/// period off in a joint fits almost as well, and Gauss-Newton from 10 mm away
+/// lands in the wrong period. So: (1) coarse search and Gauss-Newton on the
+/// profile without ripple (a smooth cost; its minimum is near the truth);
+/// (2) from that start, the aliases q0 + (i, j) P/4, |i|, |j| <= `alias_range` (P the ripple
+/// period in each joint angle) scored with the full model; (3) Gauss-Newton on
+/// the full model from the best `alias_starts`, the lowest cost wins.
+pub fn fit_trial(model: &TrialModel, trial: &RawTrial, opts: &FitOptions) -> Result<Fit, FitError> {
+    if trial.len() < 2 {
+        return Err(FitError::TooShort);
+    }
+    let y = measured_vector(trial);
+    let var = model.noise_var(y.len());
+    // The smooth model: no ripple, nuisances held at their prior means (free,
+    // they would wander: the ripple's misfit swamps their priors).
+    let mut smooth_profile = model.profile.clone();
+    smooth_profile.drive.ripple_fraction = 0.0;
+    smooth_profile.drive.torque_gain_sigma = 0.0;
+    smooth_profile.friction.coulomb_sigma = 0.0;
+    smooth_profile.force_sensor.bias_sigma_n = 0.0;
+    let smooth = TrialModel::new(&smooth_profile);
+    let eval = |m: &TrialModel, theta: &[f64]| -> f64 {
+        match m.mean(theta) {
+            Ok(mu) => cost(m, &y, &var, theta, &mu),
+            Err(_) => f64::INFINITY,
+        }
+    };
+    // (1) Coarse search and the smooth fit.
+    let mut best: Option<(f64, (f64, f64))> = None;
+    for &c in &opts.candidates {
+        let v = eval(&smooth, &smooth.nominal(c));
+        if v.is_finite() && best.is_none_or(|(b, _)| v < b) {
+            best = Some((v, c));
+        }
+    }
+    let (_, guess) = best.ok_or(FitError::NoStart)?;
+    let (theta_smooth, _, it_s, _) = gauss_newton(
+        &smooth,
+        &y,
+        &var,
+        smooth.nominal(guess),
+        opts,
+        opts.max_iterations,
+    );
+    let theta_s = model.nominal((theta_smooth[0], theta_smooth[1]));
+    let has_ripple =
+        model.profile.drive.ripple_fraction != 0.0 && model.profile.drive.rated_motor_torque_nm != 0.0;
+    // (2) The ripple aliases around the smooth fit.
+    let mut starts: Vec<(f64, Vec<f64>)> = vec![(eval(model, &theta_s), theta_s.clone())];
+    let g = model.profile.kinematic_geometry();
+    let wave = model.profile.drive.ripple_periods_per_rev * model.profile.drive.gear_ratio;
+    if let (true, Ok(wm), Ok(am)) = (
+        has_ripple && wave > 0.0,
+        model.profile.working_mode(),
+        model.profile.assembly_mode(),
+    ) {
+        if let Ok(j0) = kinematics::inverse(&g, [theta_s[0] * 1e-3, theta_s[1] * 1e-3], wm) {
+            let q0 = j0.actuated();
+            let period = 2.0 * std::f64::consts::PI / wave;
+            let r = opts.alias_range as i32;
+            for i in -r..=r {
+                for k in -r..=r {
+                    if i == 0 && k == 0 {
+                        continue;
+                    }
+                    let q = [
+                        q0[0] + i as f64 * period / 4.0,
+                        q0[1] + k as f64 * period / 4.0,
+                    ];
+                    if let Ok((p, _)) = kinematics::forward(&g, q[0], q[1], am) {
+                        let mut t = theta_s.clone();
+                        t[0] = p[0] * 1e3;
+                        t[1] = p[1] * 1e3;
+                        starts.push((eval(model, &t), t));
+                    }
+                }
+            }
+        }
+    }
+    starts.retain(|s| s.0.is_finite());
+    starts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // (3) The full fit from the best three.
+    let mut out: Option<Fit> = None;
+    for (_, t) in starts.into_iter().take(opts.alias_starts) {
+        let (theta, c, it, conv) =
+            gauss_newton(model, &y, &var, t, opts, opts.max_iterations);
+        if out.as_ref().is_none_or(|f| c < f.cost) {
+            out = Some(Fit {
+                theta,
+                start_guess_mm: guess,
+                iterations: it_s + it,
+                converged: conv,
+                cost: c,
+            });
+        }
+    }
+    out.ok_or(FitError::NoStart)
 }
 
 /// The baseline's trajectory estimate X(t), Y(t) in mm at the trial's samples:

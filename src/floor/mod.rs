@@ -23,7 +23,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::floor::crlb::{bound_variances, information, MeanModel};
-use crate::floor::fit::{fit_trial, FitOptions};
+use crate::floor::fit::{fit_local, fit_trial, FitOptions};
 use crate::floor::model::TrialModel;
 use crate::robot::experiment::{simulate_trial, Grid, StartError};
 use crate::robot::profile::{Profile, ProfileError};
@@ -223,14 +223,25 @@ pub const CROSS_CHECK_POSITIONS_MM: [(f64, f64); 5] = [
 /// is `simulate_trial(profile, i, t, position, CROSS_CHECK_SEED)`).
 pub const CROSS_CHECK_SEED: u64 = 0x666c_6f6f_72;
 
+/// Which estimator a cross-check runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Estimator {
+    /// The physics baseline, [`fit_trial`] (search, no grid knowledge).
+    Baseline,
+    /// [`fit_local`] from the grid point (knows the grid: checks attainability).
+    Local,
+}
+
 /// Runs the cross-check: `draws` simulated trials at each of `positions`,
-/// each fitted by [`fit_trial`] (parallel over trials).
+/// each fitted by `estimator` (parallel over trials).
 pub fn cross_check(
     profile: &Profile,
     positions: &[(f64, f64)],
     draws: usize,
     fit: &FitOptions,
     rel_step: f64,
+    estimator: Estimator,
 ) -> Result<Vec<CrossCheckRow>, FloorError> {
     profile.validate()?;
     let model = TrialModel::new(profile);
@@ -241,7 +252,11 @@ pub fn cross_check(
         .par_iter()
         .map(|&(i, t)| {
             let tr = simulate_trial(profile, i, t, positions[i], CROSS_CHECK_SEED)?;
-            Ok(fit_trial(&model, &tr, fit).ok().map(|f| {
+            let f = match estimator {
+                Estimator::Baseline => fit_trial(&model, &tr, fit),
+                Estimator::Local => fit_local(&model, &tr, positions[i], fit),
+            };
+            Ok(f.ok().map(|f| {
                 (
                     [
                         f.theta[0] - tr.meta.start_x_mm,
