@@ -8,10 +8,10 @@ use std::time::Instant;
 use anyhow::Context;
 
 use crate::floor::fit::FitOptions;
+use crate::floor::CROSS_CHECK_POSITIONS_MM;
 use crate::floor::{
     cross_check, pooled_floor, CrossCheckRow, Estimator, FloorOptions, FloorReport,
 };
-use crate::floor::CROSS_CHECK_POSITIONS_MM;
 use crate::robot::profile::Profile;
 
 /// Noise draws per cross-check position (full / quick).
@@ -112,7 +112,8 @@ pub fn run(args: FloorArgs) -> anyhow::Result<()> {
         cross_check_local: &local,
         cross_check_draws: draws,
         cross_check_seed: crate::floor::CROSS_CHECK_SEED,
-        start_guess: "best of the 152 training-grid points (nuisances at prior means), then Gauss-Newton",
+        start_guess:
+            "best of the 152 training-grid points (nuisances at prior means), then Gauss-Newton",
         seconds,
         minutes: seconds / 60.0,
         threads: rayon::current_num_threads(),
@@ -140,15 +141,16 @@ pub fn run(args: FloorArgs) -> anyhow::Result<()> {
         report.pooled_alt_mm[1],
         report.max_step_disagreement
     );
-    let (lo, hi) = report.positions.iter().fold(
-        ([f64::INFINITY; 2], [0.0f64; 2]),
-        |(lo, hi), p| {
-            (
-                [lo[0].min(p.sigma_mm[0]), lo[1].min(p.sigma_mm[1])],
-                [hi[0].max(p.sigma_mm[0]), hi[1].max(p.sigma_mm[1])],
-            )
-        },
-    );
+    let (lo, hi) =
+        report
+            .positions
+            .iter()
+            .fold(([f64::INFINITY; 2], [0.0f64; 2]), |(lo, hi), p| {
+                (
+                    [lo[0].min(p.sigma_mm[0]), lo[1].min(p.sigma_mm[1])],
+                    [hi[0].max(p.sigma_mm[0]), hi[1].max(p.sigma_mm[1])],
+                )
+            });
     println!(
         "  per position  X {:.5}-{:.5} mm  Y {:.5}-{:.5} mm; {} position(s) stopped by the watchdog; {:.1} s",
         lo[0], hi[0], lo[1], hi[1], report.stopped_positions, t_floor

@@ -531,8 +531,9 @@ pub fn default_references() -> Vec<ReferenceHook> {
     ]
 }
 
-/// The quick protocol's reference rows: the physics baseline on test draw 0
-/// only (its label says so), the floor as in [`default_references`].
+/// The quick protocol's reference rows: the physics baseline on every 6th
+/// sequence of test draw 0 only (its label says so), the floor as in
+/// [`default_references`].
 pub fn quick_references() -> Vec<ReferenceHook> {
     vec![
         ReferenceHook {

@@ -59,8 +59,14 @@ pub fn score_trial(
     ))
 }
 
-/// The baseline row over the first `draws` test draws (all if None).
-pub fn baseline_rows(input: &ReferenceInput<'_>, draws: Option<usize>) -> HookResult {
+/// The baseline row over the first `draws` test draws (all if None), every
+/// `stride`-th sequence of each (1: all).
+pub fn baseline_rows(
+    input: &ReferenceInput<'_>,
+    draws: Option<usize>,
+    stride: usize,
+) -> HookResult {
+    let stride = stride.max(1);
     let model = TrialModel::new(input.profile);
     let fit = FitOptions::default();
     let k = draws
@@ -69,16 +75,19 @@ pub fn baseline_rows(input: &ReferenceInput<'_>, draws: Option<usize>) -> HookRe
     let jobs: Vec<(usize, &RawTrial)> = input.test_draws[..k]
         .iter()
         .enumerate()
-        .flat_map(|(d, ds)| ds.trials.iter().map(move |t| (d, t)))
+        .flat_map(|(d, ds)| ds.trials.iter().step_by(stride).map(move |t| (d, t)))
         .collect();
+    let total: usize = input.test_draws.iter().map(|d| d.trials.len()).sum();
     let errors: Vec<SequenceError> = jobs
         .par_iter()
         .map(|&(d, t)| score_trial(&model, t, d, input.seq_len, &fit))
         .collect::<Result<_, BaselineError>>()?;
-    let label = if k < input.test_draws.len() {
+    let label = if jobs.len() < total {
         format!(
-            "physics baseline (Gauss-Newton fit on the simulator), test draw 0 only of {}",
-            input.test_draws.len()
+            "physics baseline (Gauss-Newton fit on the simulator), quick: {} of the {} test sequences (draw 0, every {}th)",
+            jobs.len(),
+            total,
+            stride
         )
     } else {
         "physics baseline (Gauss-Newton fit on the simulator)".to_string()
@@ -98,12 +107,16 @@ pub fn baseline_rows(input: &ReferenceInput<'_>, draws: Option<usize>) -> HookRe
 
 /// Reference hook: the baseline on every test draw.
 pub fn physics_baseline(input: &ReferenceInput<'_>) -> HookResult {
-    baseline_rows(input, None)
+    baseline_rows(input, None, 1)
 }
 
-/// Reference hook: the baseline on test draw 0 only (the quick protocol).
+/// Sequences of test draw 0 the quick protocol's baseline skips between fits.
+pub const QUICK_STRIDE: usize = 6;
+
+/// Reference hook: the baseline on every [`QUICK_STRIDE`]-th sequence of test
+/// draw 0 only (the quick protocol's time budget; its label says so).
 pub fn physics_baseline_draw0(input: &ReferenceInput<'_>) -> HookResult {
-    baseline_rows(input, Some(1))
+    baseline_rows(input, Some(1), QUICK_STRIDE)
 }
 
 /// Reference hook: the Cramér-Rao floor on the start over the test positions.

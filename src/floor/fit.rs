@@ -266,8 +266,8 @@ pub fn fit_trial(model: &TrialModel, trial: &RawTrial, opts: &FitOptions) -> Res
         opts.max_iterations,
     );
     let theta_s = model.nominal((theta_smooth[0], theta_smooth[1]));
-    let has_ripple =
-        model.profile.drive.ripple_fraction != 0.0 && model.profile.drive.rated_motor_torque_nm != 0.0;
+    let has_ripple = model.profile.drive.ripple_fraction != 0.0
+        && model.profile.drive.rated_motor_torque_nm != 0.0;
     // (2) The ripple aliases around the smooth fit.
     let mut starts: Vec<(f64, Vec<f64>)> = vec![(eval(model, &theta_s), theta_s.clone())];
     let g = model.profile.kinematic_geometry();
@@ -305,8 +305,7 @@ pub fn fit_trial(model: &TrialModel, trial: &RawTrial, opts: &FitOptions) -> Res
     // (3) The full fit from the best three.
     let mut out: Option<Fit> = None;
     for (_, t) in starts.into_iter().take(opts.alias_starts) {
-        let (theta, c, it, conv) =
-            gauss_newton(model, &y, &var, t, opts, opts.max_iterations);
+        let (theta, c, it, conv) = gauss_newton(model, &y, &var, t, opts, opts.max_iterations);
         if out.as_ref().is_none_or(|f| c < f.cost) {
             out = Some(Fit {
                 theta,

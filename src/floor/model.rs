@@ -210,13 +210,7 @@ pub fn sample_of(r: usize) -> usize {
 }
 
 /// The signal vector of a trial's readings plus encoder offsets `o`.
-pub fn signal_vector(
-    fx: &[f64],
-    fy: &[f64],
-    enc1: &[f64],
-    enc2: &[f64],
-    o: [f64; 2],
-) -> Vec<f64> {
+pub fn signal_vector(fx: &[f64], fy: &[f64], enc1: &[f64], enc2: &[f64], o: [f64; 2]) -> Vec<f64> {
     let n = fx.len().min(fy.len()).min(enc1.len()).min(enc2.len());
     let mut v = Vec::with_capacity(4 * n);
     for k in 0..n {

@@ -340,22 +340,21 @@ pub fn simulate_trial(
         encoder: Encoder::from_profile(profile),
         rng: &mut rng,
     };
-    let mut trial =
-        record_trial(profile, start_mm, &draws, &mut readout).map_err(|e| match e {
-            StartError::Profile(p) => SimError::Profile(p),
-            StartError::Kinematics(source) => SimError::Start {
-                position_index,
-                trial_index,
-                x_mm: start_mm.0,
-                y_mm: start_mm.1,
-                source,
-            },
-            StartError::Assembly => SimError::AssemblyMismatch {
-                position_index,
-                x_mm: start_mm.0,
-                y_mm: start_mm.1,
-            },
-        })?;
+    let mut trial = record_trial(profile, start_mm, &draws, &mut readout).map_err(|e| match e {
+        StartError::Profile(p) => SimError::Profile(p),
+        StartError::Kinematics(source) => SimError::Start {
+            position_index,
+            trial_index,
+            x_mm: start_mm.0,
+            y_mm: start_mm.1,
+            source,
+        },
+        StartError::Assembly => SimError::AssemblyMismatch {
+            position_index,
+            x_mm: start_mm.0,
+            y_mm: start_mm.1,
+        },
+    })?;
     trial.meta.position_index = position_index;
     trial.meta.trial_index = trial_index;
     trial.meta.grid_x_mm = grid_mm.0;
