@@ -29,7 +29,9 @@ impl MeanModel for Linear {
 #[test]
 fn on_a_linear_gaussian_toy_the_bound_is_the_closed_form() {
     // 7 readings, 3 parameters: the first two without prior, the third with one.
-    let a = DMatrix::from_fn(7, 3, |r, c| ((r * 3 + c) as f64 * 0.7).sin() + 0.1 * c as f64);
+    let a = DMatrix::from_fn(7, 3, |r, c| {
+        ((r * 3 + c) as f64 * 0.7).sin() + 0.1 * c as f64
+    });
     let var: Vec<f64> = (0..7).map(|r| 0.5 + 0.1 * r as f64).collect();
     let prior = vec![None, None, Some(0.3)];
     let toy = Linear { a: a.clone() };
@@ -77,7 +79,12 @@ fn the_bound_falls_when_the_force_noise_falls() {
     coarse_quiet.encoder.bits_per_motor_rev = 12;
     let (loud, soft) = (bound(&coarse), bound(&coarse_quiet));
     for i in 0..2 {
-        assert!(soft[i] < 0.9 * loud[i], "12-bit axis {i}: {} vs {}", soft[i], loud[i]);
+        assert!(
+            soft[i] < 0.9 * loud[i],
+            "12-bit axis {i}: {} vs {}",
+            soft[i],
+            loud[i]
+        );
     }
 }
 
@@ -97,9 +104,18 @@ fn the_bound_is_mirror_symmetric_in_x_for_a_symmetric_robot() {
     let (a, b) = (&r.positions[0], &r.positions[1]);
     for i in 0..2 {
         let rel = (a.sigma_mm[i] - b.sigma_mm[i]).abs() / a.sigma_mm[i];
-        assert!(rel < 1e-3, "axis {i}: {} vs {}", a.sigma_mm[i], b.sigma_mm[i]);
+        assert!(
+            rel < 1e-3,
+            "axis {i}: {} vs {}",
+            a.sigma_mm[i],
+            b.sigma_mm[i]
+        );
     }
-    assert!(r.max_step_disagreement < 1e-2, "{}", r.max_step_disagreement);
+    assert!(
+        r.max_step_disagreement < 1e-2,
+        "{}",
+        r.max_step_disagreement
+    );
 }
 
 #[test]
@@ -108,7 +124,10 @@ fn stopped_trials_give_a_bound_or_a_typed_error_never_a_panic() {
     let mut p = Profile::paper();
     p.drive.command_torque_nm = 30.0;
     let (v, readings, stopped) = position_bound(&TrialModel::new(&p), (0.0, -300.0), 1e-2).unwrap();
-    assert!(stopped && v.iter().all(|v| v.is_finite() && *v > 0.0), "{v:?}");
+    assert!(
+        stopped && v.iter().all(|v| v.is_finite() && *v > 0.0),
+        "{v:?}"
+    );
     assert!(readings < 2 + 4 * (p.samples_per_trial() - 1));
     // Stopped at once (no samples): nothing identifies the start.
     let mut p = Profile::paper();
