@@ -221,7 +221,7 @@ pub const CROSS_CHECK_POSITIONS_MM: [(f64, f64); 5] = [
 
 /// Seed of the cross-check's noise draws (trial t at cross-check position i
 /// is `simulate_trial(profile, i, t, position, CROSS_CHECK_SEED)`).
-pub const CROSS_CHECK_SEED: u64 = 0x666c_6f6f_72;
+pub const CROSS_CHECK_SEED: u64 = 0x0066_6c6f_6f72;
 
 /// Which estimator a cross-check runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
