@@ -37,6 +37,8 @@ fn tiny(payloads: Vec<f64>, torques: Vec<f64>) -> SweepSpec {
     s.train = t;
     s.progress = false;
     s.bootstrap.replicates = 200;
+    // The floor is tested in tests/floor.rs; here a stub stands in for it.
+    s.floor = None;
     s
 }
 

@@ -3,6 +3,7 @@
 
 pub mod ablate;
 pub mod evaluate;
+pub mod floor;
 pub mod gradcheck;
 pub mod kinematics;
 pub mod logs;
@@ -63,6 +64,8 @@ pub enum Command {
     /// Payload x torque robustness study: each condition simulated, the default-trained,
     /// the condition's own and a mixed model scored, and the floor; shardable, resumable.
     Sweep(sweep::SweepArgs),
+    /// The Cramér-Rao floor on the start position and its Gauss-Newton cross-check.
+    Floor(floor::FloorArgs),
 }
 
 /// Parses the command line, runs the command, prints any error with its causes,
@@ -95,5 +98,6 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Parity(a) => parity::run(a),
         Command::Gradcheck(a) => gradcheck::run(a),
         Command::Sweep(a) => sweep::run(a),
+        Command::Floor(a) => floor::run(a),
     }
 }

@@ -593,12 +593,37 @@ pub struct ReferenceHook {
     pub run: ReferenceFn,
 }
 
-/// The reference rows every protocol runs. The physics baseline (per-trial
-/// estimates scored as `ReferenceValues::Sequences`) and the Cramér-Rao floor
-/// (`ReferenceValues::Bound` with its per-position map) are wired here when
-/// they exist; until then there are none and the report shows none.
+/// The reference rows every protocol runs: the physics baseline (per-trial
+/// Gauss-Newton estimates on every test draw, scored as
+/// `ReferenceValues::Sequences`) and the Cramér-Rao floor
+/// (`ReferenceValues::Bound` with its per-position map); see `crate::floor`.
 pub fn default_references() -> Vec<ReferenceHook> {
-    Vec::new()
+    vec![
+        ReferenceHook {
+            name: "physics baseline",
+            run: crate::floor::baseline::physics_baseline,
+        },
+        ReferenceHook {
+            name: "floor",
+            run: crate::floor::baseline::floor,
+        },
+    ]
+}
+
+/// The quick protocol's reference rows: the physics baseline on every 6th
+/// sequence of test draw 0 only (its label says so), the floor as in
+/// [`default_references`].
+pub fn quick_references() -> Vec<ReferenceHook> {
+    vec![
+        ReferenceHook {
+            name: "physics baseline",
+            run: crate::floor::baseline::physics_baseline_draw0,
+        },
+        ReferenceHook {
+            name: "floor",
+            run: crate::floor::baseline::floor,
+        },
+    ]
 }
 
 /// The full protocol's rows: Table 2, then Table 3's other model kinds (the
@@ -686,6 +711,7 @@ impl Protocol {
             .into_iter()
             .filter(|r| r.key != "kinematic-4")
             .collect();
+        p.references = quick_references();
         p
     }
 

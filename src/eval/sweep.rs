@@ -15,7 +15,8 @@
 //! - the **mixed model**, trained once on a training set that takes each trial
 //!   (position p, trial i) from condition `(p * trials + i) mod conditions`, as
 //!   large as one condition's: one model for every payload and torque;
-//! - the condition's **floor**, when the build has one ([`FloorFn`]).
+//! - the condition's **floor**: the pooled Cramér-Rao bound on the start
+//!   position over the test grid ([`default_floor`], `fivebar floor`).
 //!
 //! Jobs and shards: the conditions in order (payload-major) and then the mixed
 //! model are the jobs; `--shard i/N` runs jobs `j` with `j mod N == i`. A job
@@ -253,9 +254,12 @@ impl SweepSpec {
     }
 }
 
-/// The floors this build computes (none until a floor module provides one).
+/// The floor of a condition: the pooled Cramér-Rao bound on the start
+/// position over the paper's test grid (`crate::floor::pooled_floor`).
 pub fn default_floor() -> Option<FloorFn> {
-    None
+    Some(|p| {
+        Ok(crate::floor::pooled_floor(p, &crate::floor::FloorOptions::default())?.pooled_mm)
+    })
 }
 
 /// A model's score on one condition.
