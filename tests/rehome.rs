@@ -4,8 +4,8 @@
 //! labels.
 
 use fivebar::cli::rehome::{read_one_trial, rehome};
-use fivebar::data::csv::LogFormat;
 use fivebar::data::csv::trial_to_csv;
+use fivebar::data::csv::LogFormat;
 use fivebar::data::dataset::Preprocess;
 use fivebar::data::features::FeatureSet;
 use fivebar::data::trial::RawTrial;
@@ -165,10 +165,16 @@ fn logs_it_cannot_use_are_refused_with_a_reason() {
         "trial,time,tau1,tau4,Fx,Fy,enc1,enc2\n0,0,0,0,0,0,0,0\n0,1,0,0,0,0,0,0\n1,0,0,0,0,0,0,0\n",
     )
     .unwrap();
-    let e = format!("{:#}", read_one_trial(&two, &LogFormat::default()).unwrap_err());
+    let e = format!(
+        "{:#}",
+        read_one_trial(&two, &LogFormat::default()).unwrap_err()
+    );
     assert!(e.contains("2 trials"), "{e}");
     let short = dir.path().join("a.csv");
     std::fs::write(&short, "time,tau1,tau4,Fx,Fy,enc1\n0,0,0,0,0,0\n").unwrap();
-    let e = format!("{:#}", read_one_trial(&short, &LogFormat::default()).unwrap_err());
+    let e = format!(
+        "{:#}",
+        read_one_trial(&short, &LogFormat::default()).unwrap_err()
+    );
     assert!(e.contains("a.csv") && e.contains("enc2"), "{e}");
 }

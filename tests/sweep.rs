@@ -129,7 +129,7 @@ fn shards_resume_and_merge() {
     let r3 = sweep::merge(&with_floor, out).unwrap();
     assert_eq!(r3.conditions[1].floor_mm, Some([3.2, 2.0]));
     assert_eq!(r3.conditions[1].own_model, r.conditions[1].own_model);
-    assert!(read(&out.join("sweep.md")).contains("| 3.200 | 2.000 |"));
+    assert!(read(&out.join("sweep.md")).contains("| 3.20000 | 2.00000 |"));
 }
 
 #[test]

@@ -26,7 +26,9 @@
 //! job's result and writes `sweep.md`, `sweep.json` and the heat maps; it
 //! refuses while a job's result is missing, naming it. Every job simulates
 //! what it needs itself (deterministic), so shards need no shared files but
-//! their results.
+//! their results. Every condition job needs the default model: a shard
+//! trains it (or reuses it) in `default/model/`; shards sharing one folder
+//! find its run-folder lock held and wait for the shard that trains it.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -257,9 +259,7 @@ impl SweepSpec {
 /// The floor of a condition: the pooled Cramér-Rao bound on the start
 /// position over the paper's test grid (`crate::floor::pooled_floor`).
 pub fn default_floor() -> Option<FloorFn> {
-    Some(|p| {
-        Ok(crate::floor::pooled_floor(p, &crate::floor::FloorOptions::default())?.pooled_mm)
-    })
+    Some(|p| Ok(crate::floor::pooled_floor(p, &crate::floor::FloorOptions::default())?.pooled_mm))
 }
 
 /// A model's score on one condition.
@@ -440,14 +440,32 @@ fn evaluate(
 fn default_model(spec: &SweepSpec, out: &Path) -> Result<(TrainedModel, Option<f64>), SweepError> {
     let dir = out.join("default");
     let (train, _) = condition_data(spec, &spec.base, &dir, "default model")?;
-    pipeline::train_or_reuse(
-        &train,
-        &spec.train,
-        &dir.join("model"),
-        spec.progress,
-        "sweep: default model",
-    )
-    .map_err(pipe("default model"))
+    let mut told = false;
+    loop {
+        match pipeline::train_or_reuse(
+            &train,
+            &spec.train,
+            &dir.join("model"),
+            spec.progress,
+            "sweep: default model",
+        ) {
+            // Shards sharing one output folder: another shard trains the
+            // default model; wait for it and reuse (or resume) its model.
+            Err(PipelineError::Train { source, .. })
+                if matches!(
+                    *source,
+                    crate::train::trainer::TrainError::Lock(crate::runlock::LockError::Held { .. })
+                ) =>
+            {
+                if !told {
+                    eprintln!("sweep: {source}; waiting for it");
+                    told = true;
+                }
+                std::thread::sleep(std::time::Duration::from_secs(10));
+            }
+            r => return r.map_err(pipe("default model")),
+        }
+    }
 }
 
 /// Runs one condition job (or skips it when its result is there).
@@ -839,7 +857,7 @@ pub fn markdown(r: &SweepReport) -> String {
         "| payload (kg) | torque (N m) | default model X | default model Y | own model X | own model Y | mixed model X | mixed model Y | floor X | floor Y | stopped trials |\n|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for (c, (_, m)) in r.conditions.iter().zip(&r.mixed.scores) {
-        let floor = |a: usize| c.floor_mm.map_or("-".into(), |f| format!("{:.3}", f[a]));
+        let floor = |a: usize| c.floor_mm.map_or("-".into(), |f| format!("{:.5}", f[a]));
         let own = |a: usize| {
             if c.own_is_default {
                 format!("{} (= default)", ci(&c.own_model, a))

@@ -466,7 +466,14 @@ fn draw_heat_maps<DB: DrawingBackend>(
     for ((t, values), area) in panels.iter().zip(areas.iter()) {
         let scale = vmax(t.chars().last().unwrap_or('X'));
         let mut chart = ChartBuilder::on(area)
-            .caption(format!("{t} (0-{scale:.2} mm)"), font(14))
+            .caption(
+                if scale < 0.01 {
+                    format!("{t} (0-{scale:.1e} mm)")
+                } else {
+                    format!("{t} (0-{scale:.2} mm)")
+                },
+                font(14),
+            )
             .margin(8)
             .x_label_area_size(35)
             .y_label_area_size(45)
@@ -498,6 +505,7 @@ fn draw_heat_maps<DB: DrawingBackend>(
             .draw_series(values.iter().enumerate().map(|(k, v)| {
                 let (x, y) = at(k);
                 let (text, dark) = match v {
+                    Some(v) if v.abs() < 0.01 => (format!("{v:.1e}"), v / scale > 0.6),
                     Some(v) => (format!("{v:.2}"), v / scale > 0.6),
                     None => ("n/a".to_string(), true),
                 };
