@@ -72,8 +72,10 @@ pub enum SweepError {
     #[error("{job}")]
     Pipeline {
         job: String,
+        // Boxed: the pipeline's errors are large and every result carries
+        // the size of the largest variant.
         #[source]
-        source: PipelineError,
+        source: Box<PipelineError>,
     },
     #[error("condition {condition}: the floor")]
     Floor {
@@ -244,14 +246,14 @@ impl SweepSpec {
     fn key(&self) -> String {
         let cfg = serde_json::to_string(&self.train).unwrap_or_default();
         format!(
-            "{}|{}|{}|{}|{}|{}|{}",
+            "{}|{}|{}|{}|{}|{}|{:016x}",
             self.base.stamp(),
             self.data_seed,
             self.trials_per_position,
             self.test_draws,
             self.train_positions.len(),
             self.test_positions.len(),
-            format!("{:016x}", crate::provenance::fnv1a64(cfg.as_bytes()))
+            crate::provenance::fnv1a64(cfg.as_bytes())
         )
     }
 }
@@ -368,7 +370,7 @@ fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<(), SweepError> {
 fn pipe(job: &str) -> impl Fn(PipelineError) -> SweepError + '_ {
     move |source| SweepError::Pipeline {
         job: job.to_string(),
-        source,
+        source: Box::new(source),
     }
 }
 
@@ -415,10 +417,10 @@ fn condition_data(
         .map_err(pipe(job))?;
         let ds = reader.read_all().map_err(|source| SweepError::Pipeline {
             job: job.to_string(),
-            source: PipelineError::Data {
+            source: Box::new(PipelineError::Data {
                 context: format!("reading {}", path.display()),
                 source,
-            },
+            }),
         })?;
         draws.push(ds.trials);
     }
