@@ -22,8 +22,8 @@
 //! B = 10,000: the Monte-Carlo error of a 2.5 % quantile is about
 //! sqrt(0.025 * 0.975 / B) / phi(1.96) = 0.027 bootstrap standard deviations,
 //! 1.4 % of the interval's half width, about the 0.01 mm the report prints.
-//! Measured on `fixtures/reference-full/model_12.safetensors` scored on five
-//! test draws of its profile (revision 1, `friction-dominated.toml`; 630
+//! Measured on `fixtures/reference-full-r1/model_12.safetensors` (profile revision 1) scored on five
+//! test draws of its profile (`friction-dominated.toml`; 630
 //! sequences), with a numpy replica of this resampling: the end points vary
 //! by 0.012 mm between generator seeds at a half width of 0.86 mm (B = 2,000:
 //! 0.024-0.032 mm). On the same model the interval matches the draw-to-draw

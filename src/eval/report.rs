@@ -357,7 +357,12 @@ fn pct(v: &[f64], ci: Option<&[[f64; 2]]>) -> String {
 
 /// "12.95 [11.80, 14.20]".
 fn with_ci(v: f64, ci: [f64; 2]) -> String {
-    format!("{v:.2} [{:.2}, {:.2}]", ci[0], ci[1])
+    // Millimetres to 2 decimals; a bound of micrometres (the floor) to 5.
+    if v != 0.0 && v.abs() < 0.01 {
+        format!("{v:.5} [{:.5}, {:.5}]", ci[0], ci[1])
+    } else {
+        format!("{v:.2} [{:.2}, {:.2}]", ci[0], ci[1])
+    }
 }
 
 fn seeds_cell(r: &RowResult) -> String {
