@@ -365,6 +365,21 @@ fn with_ci(v: f64, ci: [f64; 2]) -> String {
     }
 }
 
+/// One row of Table 3 (the report's and `fivebar ablate --models`'s).
+fn table3_row(r: &RowResult) -> String {
+    format!(
+        "| {} | {} | {} | {} | {} | {} | {} |",
+        r.inputs,
+        r.model,
+        with_ci(r.rmse_mm[0], r.rmse_ci95_mm[0]),
+        with_ci(r.rmse_mm[1], r.rmse_ci95_mm[1]),
+        r.parameters,
+        r.seconds_per_epoch()
+            .map_or("-".into(), |t| format!("{t:.1}")),
+        seeds_cell(r)
+    )
+}
+
 fn seeds_cell(r: &RowResult) -> String {
     match r.seed_range_mm {
         Some(g) => format!(
@@ -602,18 +617,7 @@ impl Report {
         let _ = writeln!(s, "## Table 3: model kind x inputs\n");
         let _ = writeln!(s, "| inputs | model | X ours (simulator) | Y ours (simulator) | parameters | s / epoch | training seeds |\n|---|---|---|---|---|---|---|");
         for r in rows {
-            let _ = writeln!(
-                s,
-                "| {} | {} | {} | {} | {} | {} | {} |",
-                r.inputs,
-                r.model,
-                with_ci(r.rmse_mm[0], r.rmse_ci95_mm[0]),
-                with_ci(r.rmse_mm[1], r.rmse_ci95_mm[1]),
-                r.parameters,
-                r.seconds_per_epoch()
-                    .map_or("-".into(), |t| format!("{t:.1}")),
-                seeds_cell(r)
-            );
+            let _ = writeln!(s, "{}", table3_row(r));
         }
         self.reference_rows(s, 7);
         let _ = writeln!(s);
@@ -828,18 +832,7 @@ pub fn table3_markdown(rows: &[RowResult], test_sequences: usize, boot: &Bootstr
     );
     s.push_str("| inputs | model | X ours | Y ours | parameters | s / epoch | training seeds |\n|---|---|---|---|---|---|---|\n");
     for r in rows {
-        let _ = writeln!(
-            s,
-            "| {} | {} | {} | {} | {} | {} | {} |",
-            r.inputs,
-            r.model,
-            with_ci(r.rmse_mm[0], r.rmse_ci95_mm[0]),
-            with_ci(r.rmse_mm[1], r.rmse_ci95_mm[1]),
-            r.parameters,
-            r.seconds_per_epoch()
-                .map_or("-".into(), |t| format!("{t:.1}")),
-            seeds_cell(r)
-        );
+        let _ = writeln!(s, "{}", table3_row(r));
     }
     s
 }

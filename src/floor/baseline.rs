@@ -8,7 +8,7 @@ use rayon::prelude::*;
 
 use crate::data::resample::resample_trial;
 use crate::data::trial::RawTrial;
-use crate::eval::metrics::{MapCell, SequenceError};
+use crate::eval::metrics::SequenceError;
 use crate::eval::pipeline::ReferenceInput;
 use crate::eval::report::{ReferenceRow, ReferenceValues};
 use crate::floor::fit::{fit_trial, trajectory, FitOptions};
@@ -142,17 +142,7 @@ pub fn floor(input: &ReferenceInput<'_>) -> HookResult {
         r.pooled_mm[0].max(r.pooled_alt_mm[0]),
         r.pooled_mm[1].max(r.pooled_alt_mm[1]),
     ];
-    let map = r
-        .positions
-        .iter()
-        .map(|p| MapCell {
-            grid_x_mm: p.x_mm,
-            grid_y_mm: p.y_mm,
-            rmse_x_mm: p.sigma_mm[0],
-            rmse_y_mm: p.sigma_mm[1],
-            sequences: 1,
-        })
-        .collect();
+    let map = r.map_cells();
     Ok(vec![ReferenceRow {
         key: "floor".into(),
         label: "Cramér-Rao floor on the start (x0, y0)".into(),

@@ -104,6 +104,23 @@ pub struct FloorReport {
     pub stopped_positions: usize,
 }
 
+impl FloorReport {
+    /// The per-position bounds as map cells (sigma per axis, mm), for the
+    /// floor map and the report's reference row.
+    pub fn map_cells(&self) -> Vec<crate::eval::metrics::MapCell> {
+        self.positions
+            .iter()
+            .map(|p| crate::eval::metrics::MapCell {
+                grid_x_mm: p.x_mm,
+                grid_y_mm: p.y_mm,
+                rmse_x_mm: p.sigma_mm[0],
+                rmse_y_mm: p.sigma_mm[1],
+                sequences: 1,
+            })
+            .collect()
+    }
+}
+
 /// The bound at one position: variances of (x0, y0) at relative step `rel`
 /// and the readings used.
 pub fn position_bound(

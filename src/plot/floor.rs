@@ -16,17 +16,7 @@ pub fn floor_map(
     report: &FloorReport,
     cell_mm: f64,
 ) -> Result<Vec<PathBuf>, PlotError> {
-    let cells: Vec<MapCell> = report
-        .positions
-        .iter()
-        .map(|p| MapCell {
-            grid_x_mm: p.x_mm,
-            grid_y_mm: p.y_mm,
-            rmse_x_mm: p.sigma_mm[0],
-            rmse_y_mm: p.sigma_mm[1],
-            sequences: 1,
-        })
-        .collect();
+    let cells: Vec<MapCell> = report.map_cells();
     let title = format!(
         "Cramér-Rao floor on the start (x0, y0), one trial, profile {} rev {} (ours, simulator): pooled X {:.4} mm, Y {:.4} mm",
         report.profile, report.profile_revision, report.pooled_mm[0], report.pooled_mm[1]
