@@ -270,9 +270,8 @@ fn check_kind(kind: Kind, s: &Sizes, seed: u64, b: usize, t: usize, eval: bool) 
 
 macro_rules! kind_properties {
     ($($name:ident => $kind:expr),* $(,)?) => {
-    // A fixed generator seed: CI sees the same cases every run. With a random
-    // seed one clean-clone run drew a case that failed (see the closing note
-    // of 2026-12-19: CNN-GRU, B 2, T 1, training mode, conv1.weight rel 5.3e-6).
+    // A fixed generator seed: CI sees the same cases every run. A random one
+    // drew the case of `batchnorm_over_two_values_is_judged_at_a_finer_step`.
         proptest! {
             #![proptest_config(ProptestConfig { cases: 16, rng_seed: proptest::test_runner::RngSeed::Fixed(2026), ..ProptestConfig::default() })]
             $(
@@ -456,4 +455,34 @@ fn training_step_bits_do_not_depend_on_thread_count() {
             "{kind:?}: no input gradient"
         );
     }
+}
+
+/// The case that failed on a clean clone with a random proptest seed (a
+/// CNN-GRU, B = 2, T = 1 in training mode, so BatchNorm normalises two values):
+/// conv1.weight missed by 3.4e-8 at the step 1e-4 (rel 5.3e-6) and by 2.8e-10
+/// at 3e-5, 2.2e-12 at 1e-5: truncation, not a wrong gradient. The checker now
+/// judges a miss again at a tenth of the step; this case must pass with the
+/// default tolerance, and a wrong gradient still fails (`the_check_can_fail`).
+#[test]
+fn batchnorm_over_two_values_is_judged_at_a_finer_step() {
+    let s = Sizes {
+        c_in: 6,
+        conv: vec![
+            ConvBlock {
+                filters: 2,
+                kernel: 7,
+            },
+            ConvBlock {
+                filters: 5,
+                kernel: 1,
+            },
+        ],
+        hidden: 1,
+        layers: 2,
+        bidirectional: true,
+        fc: vec![1, 7],
+        out: 1,
+        window: 9,
+    };
+    check_kind(Kind::Gru, &s, 58_959_136_870_433_791, 2, 1, false);
 }

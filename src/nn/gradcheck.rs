@@ -121,6 +121,9 @@ pub fn pick(len: usize, max: usize, rng: &mut SplitMix) -> Vec<usize> {
 /// Compares `analytic[i]` with extrapolated central differences at `coords`.
 /// `eval(i, delta)` returns the loss with coordinate `i` shifted by `delta` (and
 /// restores it) and a fingerprint of the ReLU masks (0 where there are none).
+/// A coordinate that misses at the step is judged again at a tenth of it
+/// (see the body: truncation error shrinks 10^4-fold there, a wrong gradient
+/// does not).
 pub fn check_coords(
     name: &str,
     analytic: &[f64],
@@ -143,14 +146,28 @@ pub fn check_coords(
         // parameter's step 300x).
         let fd = [tol.step, tol.step / 10.0, tol.step / 100.0]
             .into_iter()
-            .find_map(|h| difference(&mut *eval, i, h, base_mask));
-        let Some(fd) = fd else {
+            .find_map(|h| Some((h, difference(&mut *eval, i, h, base_mask)?)));
+        let Some((h, fd)) = fd else {
             r.skipped += 1;
             continue;
         };
         let a = analytic[i];
-        let err = (a - fd).abs();
-        let scale = a.abs().max(fd.abs());
+        let (mut err, mut scale) = ((a - fd).abs(), a.abs().max(fd.abs()));
+        // A miss at h can be the extrapolation's O(h^4) truncation where the
+        // loss bends sharply: BatchNorm over two values (B = 2, T = 1) gives
+        // d / sqrt(d^2 + eps), whose derivatives grow like 1/d^k near d = 0.
+        // At h/10 that error is 10^4 times smaller, while a wrong analytic
+        // gradient misses by the same amount, so the coordinate is judged
+        // there (observed: one CNN-GRU case, abs error 3.4e-8 at h = 1e-4,
+        // 2.8e-10 at 3e-5, 2.2e-12 at 1e-5).
+        if err > tol.rel * scale + tol.abs {
+            if let Some(fine) = difference(&mut *eval, i, h / 10.0, base_mask) {
+                let e = (a - fine).abs();
+                if e < err {
+                    (err, scale) = (e, a.abs().max(fine.abs()));
+                }
+            }
+        }
         r.checked += 1;
         r.max_abs = r.max_abs.max(err);
         if scale > tol.abs {
