@@ -103,7 +103,7 @@ fn forward_f32_avx2(
 /// Each loop runs over contiguous slices with no calls or branches, so LLVM
 /// emits SIMD code for whichever target features the caller enables.
 #[inline(always)]
-fn forward_f32_body(
+pub(crate) fn forward_f32_body(
     gates: &mut [f32],
     c_prev: &[f32],
     c: &mut [f32],

@@ -1,6 +1,6 @@
 //! The serial part of one LSTM direction, every time step in one call: forward
 //! (recurrent product, then the cell) and backward (cell backward, then the
-//! recurrent product), f32 on AVX-512 CPUs.
+//! recurrent product), f32 on x86-64 CPUs with AVX-512F, or AVX2 and FMA.
 //!
 //! These loops are the critical path of the model: 2 x 256 dependent steps per
 //! pass, each a `(B, H) x (H, 4H)` product (`(B, 4H) x (4H, H)` backward) of a
@@ -11,11 +11,12 @@
 //!   load touches two cache lines, and `W_hh^T` in a `Vec` is 16-byte aligned,
 //!   so every load of the old per-step product split (0.66 -> 0.42 us per
 //!   B = 1 step from alignment alone, `benches/README.md`).
-//! - Swept in strips of 4 vectors (64 columns), and in alternating order on
-//!   successive sweeps ("boustrophedon"): `W_hh^T` is 64 KiB for H = 64, more
-//!   than L1 (48 KiB), so a sweep in the same order every step streams all of
-//!   it from L2, while the reversed sweep starts with the ~40 KiB the previous
-//!   one left in L1. Rows are padded to an odd number of cache lines
+//! - Swept in strips of 4 vectors (64 columns; with AVX2, 16 ymm registers:
+//!   strips of 16 to 64 columns, fewer the more rows), and in alternating order
+//!   on successive sweeps ("boustrophedon"): `W_hh^T` is 64 KiB for H = 64,
+//!   more than L1 (48 KiB on the AVX-512 machine, 32 KiB on a Zen 3), so a
+//!   sweep in the same order every step streams all of it from L2, while the
+//!   reversed sweep starts with what the previous one left in L1. Rows are padded to an odd number of cache lines
 //!   ([`packed_ld`]): with 16 lines (1 KiB) per row the 64 rows of one strip
 //!   would fall into 4 of L1's 64 sets and evict each other.
 //!
@@ -91,20 +92,37 @@ impl Shape {
 }
 
 /// Whether [`forward`] and [`backward`] run on this CPU for `T` (they need
-/// AVX-512F and f32).
+/// f32 and AVX-512F, or AVX2 and FMA).
 pub fn available<T: Real>() -> bool {
-    core::any::TypeId::of::<T>() == core::any::TypeId::of::<f32>() && has_avx512()
+    core::any::TypeId::of::<T>() == core::any::TypeId::of::<f32>() && best_isa().is_some()
 }
 
-fn has_avx512() -> bool {
+/// The vector instruction sets the loops are written for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Isa {
+    Avx512,
+    Avx2,
+}
+
+/// The widest of them this CPU has.
+fn best_isa() -> Option<Isa> {
+    supported().first().copied()
+}
+
+/// Every one this CPU has, widest first (the tests run each).
+fn supported() -> Vec<Isa> {
+    #[allow(unused_mut)]
+    let mut v = Vec::new();
     #[cfg(target_arch = "x86_64")]
     {
-        std::is_x86_feature_detected!("avx512f")
+        if std::is_x86_feature_detected!("avx512f") {
+            v.push(Isa::Avx512);
+        }
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            v.push(Isa::Avx2);
+        }
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    v
 }
 
 /// The 64-byte aligned start of `buf` (in elements).
@@ -131,9 +149,24 @@ pub fn forward<T: Real>(
     tanh_c: &mut [T],
     s: Shape,
 ) -> bool {
-    if !available::<T>() {
+    forward_on(best_isa(), w_hh, pack, gates, c, h, tanh_c, s)
+}
+
+/// [`forward`] with the instruction set `isa` (one this CPU has), or `false`.
+#[allow(clippy::too_many_arguments)]
+fn forward_on<T: Real>(
+    isa: Option<Isa>,
+    w_hh: &[T],
+    pack: &mut [T],
+    gates: &mut [T],
+    c: &mut [T],
+    h: &mut [T],
+    tanh_c: &mut [T],
+    s: Shape,
+) -> bool {
+    let Some(isa) = isa else {
         return false;
-    }
+    };
     let (Some(w_hh), Some(pack), Some(gates), Some(c), Some(h), Some(tanh_c)) = (
         as_f32(w_hh),
         as_f32_mut(pack),
@@ -167,12 +200,17 @@ pub fn forward<T: Real>(
     }
     crate::gemm::transpose(w_hh, hd, (g4, hd), wt, ld);
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: AVX-512F is available (checked above), the only requirement of the
-    // target_feature function; the sizes asserted above are the ones it indexes
-    // with, and the buffers are distinct borrows.
+    // SAFETY: `isa` is one this CPU has (`supported`), the only requirement of
+    // the target_feature functions; the sizes asserted above are the ones they
+    // index with, and the buffers are distinct borrows.
     unsafe {
-        avx512::forward(wt, ld, gates, c, h, tanh_c, s)
+        match isa {
+            Isa::Avx512 => avx512::forward(wt, ld, gates, c, h, tanh_c, s),
+            Isa::Avx2 => avx2::forward(wt, ld, gates, c, h, tanh_c, s),
+        }
     };
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = isa;
     true
 }
 
@@ -193,6 +231,29 @@ pub fn backward<T: Real>(
     c: &[T],
     tanh_c: &[T],
     dy: &[T],
+    dy_at: (usize, usize),
+    dh: &mut [T],
+    dh_rec: &mut [T],
+    dc: &mut [T],
+    d_pre: &mut [T],
+    s: Shape,
+) -> bool {
+    let isa = best_isa();
+    backward_on(
+        isa, w_hh, pack, gates, c, tanh_c, dy, dy_at, dh, dh_rec, dc, d_pre, s,
+    )
+}
+
+/// [`backward`] with the instruction set `isa` (one this CPU has), or `false`.
+#[allow(clippy::too_many_arguments)]
+fn backward_on<T: Real>(
+    isa: Option<Isa>,
+    w_hh: &[T],
+    pack: &mut [T],
+    gates: &[T],
+    c: &[T],
+    tanh_c: &[T],
+    dy: &[T],
     (dy_ld, dy_col): (usize, usize),
     dh: &mut [T],
     dh_rec: &mut [T],
@@ -200,9 +261,9 @@ pub fn backward<T: Real>(
     d_pre: &mut [T],
     s: Shape,
 ) -> bool {
-    if !available::<T>() {
+    let Some(isa) = isa else {
         return false;
-    }
+    };
     let (
         Some(w_hh),
         Some(pack),
@@ -255,25 +316,22 @@ pub fn backward<T: Real>(
         row[..hd].copy_from_slice(src);
         row[hd..].fill(0.0);
     }
+    let dy_at = (dy_ld, dy_col);
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: AVX-512F is available (checked above); the sizes asserted above
-    // are the ones it indexes with, and the buffers are distinct borrows.
+    // SAFETY: `isa` is one this CPU has (`supported`); the sizes asserted above
+    // are the ones they index with, and the buffers are distinct borrows.
     unsafe {
-        avx512::backward(
-            w,
-            ld,
-            gates,
-            c,
-            tanh_c,
-            dy,
-            (dy_ld, dy_col),
-            dh,
-            dh_rec,
-            dc,
-            d_pre,
-            s,
-        )
+        match isa {
+            Isa::Avx512 => {
+                avx512::backward(w, ld, gates, c, tanh_c, dy, dy_at, dh, dh_rec, dc, d_pre, s)
+            }
+            Isa::Avx2 => {
+                avx2::backward(w, ld, gates, c, tanh_c, dy, dy_at, dh, dh_rec, dc, d_pre, s)
+            }
+        }
     };
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (isa, dy_at);
     true
 }
 
@@ -554,6 +612,301 @@ mod avx512 {
     }
 }
 
+/// The same loops with 8-lane AVX2 registers, for x86-64 CPUs without AVX-512
+/// (AMD before Zen 4, most Intel client parts): 16 ymm registers hold up to
+/// 12 accumulators, so the strips narrow as the rows grow (1 row: 8 vectors,
+/// 6 rows: 2), the tiles of [`crate::small_gemm`]'s AVX2 path. Bits as above:
+/// the same fused chain per element, the same cell formulas
+/// ([`crate::lstm_cell`]'s body, compiled here for AVX2 and FMA).
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{Shape, ROWS};
+    use core::arch::x86_64::*;
+    use core::slice::{from_raw_parts, from_raw_parts_mut};
+
+    /// See [`super::forward`]; `wt` is the aligned `(H, ld)` packed `W_hh^T`.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn forward(
+        wt: &[f32],
+        ld: usize,
+        gates: &mut [f32],
+        c: &mut [f32],
+        h: &mut [f32],
+        tanh_c: &mut [f32],
+        s: Shape,
+    ) {
+        let (b, t, hd) = (s.b, s.t, s.hidden);
+        let g4 = 4 * hd;
+        let (gp, cp, hp, tp) = (
+            gates.as_mut_ptr(),
+            c.as_mut_ptr(),
+            h.as_mut_ptr(),
+            tanh_c.as_mut_ptr(),
+        );
+        let mut reversed = false;
+        for step in 0..t {
+            let ti = s.time(step);
+            let (prev, cur) = (s.prev(ti), s.cur(ti));
+            // pre_t += h_prev W_hh^T; skipped on the first step (h_prev = 0).
+            if step > 0 {
+                let mut i0 = 0;
+                while i0 < b {
+                    let mr = (b - i0).min(ROWS);
+                    // SAFETY: rows i0..i0+mr of the gates at time ti (row stride
+                    // T 4H) and of h at slot prev (row stride (T+1) H), inside
+                    // the asserted lengths; wt is (H, ld) with ld >= 4H.
+                    unsafe {
+                        product(
+                            gp.add((i0 * t + ti) * g4),
+                            t * g4,
+                            true,
+                            hp.add((i0 * (t + 1) + prev) * hd),
+                            (t + 1) * hd,
+                            1,
+                            wt.as_ptr(),
+                            ld,
+                            (mr, hd, g4),
+                            reversed,
+                        )
+                    };
+                    reversed = !reversed;
+                    i0 += mr;
+                }
+            }
+            for bi in 0..b {
+                let row = bi * (t + 1) * hd;
+                // SAFETY: one gates row (4H), the prev and cur slots (H each,
+                // distinct since prev != cur) of c, and H of tanh_c and h: five
+                // disjoint ranges inside the asserted lengths, no other borrow
+                // of them alive.
+                unsafe {
+                    crate::lstm_cell::forward_f32_body(
+                        from_raw_parts_mut(gp.add((bi * t + ti) * g4), g4),
+                        from_raw_parts(cp.add(row + prev * hd), hd),
+                        from_raw_parts_mut(cp.add(row + cur * hd), hd),
+                        from_raw_parts_mut(tp.add((bi * t + ti) * hd), hd),
+                        from_raw_parts_mut(hp.add(row + cur * hd), hd),
+                    )
+                };
+            }
+        }
+    }
+
+    /// See [`super::backward`]; `w` is the aligned `(4H, ld)` copy of `W_hh`.
+    #[allow(clippy::too_many_arguments)]
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn backward(
+        w: &[f32],
+        ld: usize,
+        gates: &[f32],
+        c: &[f32],
+        tanh_c: &[f32],
+        dy: &[f32],
+        (dy_ld, dy_col): (usize, usize),
+        dh: &mut [f32],
+        dh_rec: &mut [f32],
+        dc: &mut [f32],
+        d_pre: &mut [f32],
+        s: Shape,
+    ) {
+        let (b, t, hd) = (s.b, s.t, s.hidden);
+        let g4 = 4 * hd;
+        dc.fill(0.0);
+        dh_rec.fill(0.0);
+        let mut reversed = false;
+        for step in (0..t).rev() {
+            let ti = s.time(step);
+            let prev = s.prev(ti);
+            for bi in 0..b {
+                let dhr = &mut dh[bi * hd..(bi + 1) * hd];
+                let yo = (bi * t + ti) * dy_ld + dy_col;
+                for ((d, &a), &r) in dhr
+                    .iter_mut()
+                    .zip(&dy[yo..yo + hd])
+                    .zip(&dh_rec[bi * hd..(bi + 1) * hd])
+                {
+                    *d = a + r;
+                }
+                let gi = (bi * t + ti) * g4;
+                let si = (bi * t + ti) * hd;
+                let ci = (bi * (t + 1) + prev) * hd;
+                crate::lstm_cell::backward_f32_body(
+                    &gates[gi..gi + g4],
+                    &c[ci..ci + hd],
+                    &tanh_c[si..si + hd],
+                    dhr,
+                    &mut dc[bi * hd..(bi + 1) * hd],
+                    &mut d_pre[gi..gi + g4],
+                );
+            }
+            // dh_prev = d_pre_t W_hh; not needed after the first forward step.
+            if step > 0 {
+                let mut i0 = 0;
+                while i0 < b {
+                    let mr = (b - i0).min(ROWS);
+                    // SAFETY: rows i0..i0+mr of dh_rec (B, H) and of d_pre at
+                    // time ti (row stride T 4H); w is (4H, ld) with ld >= H.
+                    unsafe {
+                        product(
+                            dh_rec.as_mut_ptr().add(i0 * hd),
+                            hd,
+                            false,
+                            d_pre.as_ptr().add((i0 * t + ti) * g4),
+                            t * g4,
+                            1,
+                            w.as_ptr(),
+                            ld,
+                            (mr, g4, hd),
+                            reversed,
+                        )
+                    };
+                    reversed = !reversed;
+                    i0 += mr;
+                }
+            }
+        }
+    }
+
+    /// `C (m x n) (+)= A (m x k) W (k x n)` for `m <= ROWS` rows, `W` aligned
+    /// with row stride `ldw` (a multiple of 16, zero-padded past `n`), swept in
+    /// strips of up to `NV` vectors (`m x NV <= 12` accumulators), last strip
+    /// first when `reversed`. `A`'s element `(i, p)` is at `a + i lda + p cs`.
+    ///
+    /// # Safety
+    /// Every index named above must be inside its buffer.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn product(
+        c: *mut f32,
+        ldc: usize,
+        acc: bool,
+        a: *const f32,
+        lda: usize,
+        cs: usize,
+        w: *const f32,
+        ldw: usize,
+        mkn: (usize, usize, usize),
+        reversed: bool,
+    ) {
+        let args = (c, ldc, acc, a, lda, cs, w, ldw);
+        // SAFETY: the caller's contract, passed on.
+        unsafe {
+            match mkn.0 {
+                6 => sweep::<6, 2>(args, mkn, reversed),
+                5 => sweep::<5, 2>(args, mkn, reversed),
+                4 => sweep::<4, 3>(args, mkn, reversed),
+                3 => sweep::<3, 4>(args, mkn, reversed),
+                2 => sweep::<2, 6>(args, mkn, reversed),
+                _ => sweep::<1, 8>(args, mkn, reversed),
+            }
+        }
+    }
+
+    type Args = (
+        *mut f32,
+        usize,
+        bool,
+        *const f32,
+        usize,
+        usize,
+        *const f32,
+        usize,
+    );
+
+    /// [`product`] for `M` rows in strips of `NV` vectors; the last strip has
+    /// the vectors left, its last vector masked to the columns left.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn sweep<const M: usize, const NV: usize>(
+        args: Args,
+        (_, k, n): (usize, usize, usize),
+        reversed: bool,
+    ) {
+        let vectors = n.div_ceil(8);
+        let strips = vectors.div_ceil(NV);
+        let tail = n - 8 * (vectors - 1);
+        for q in 0..strips {
+            let sidx = if reversed { strips - 1 - q } else { q };
+            let v0 = sidx * NV;
+            let nv = (vectors - v0).min(NV);
+            let lanes = if v0 + nv == vectors { tail } else { 8 };
+            let at = (k, v0, lanes);
+            // SAFETY: strip columns 8 v0 .. 8 (v0 + nv) of rows 0..M, the last
+            // vector masked to n; the caller's contract covers the rest.
+            unsafe {
+                match nv {
+                    8 => strip::<M, 8>(args, at),
+                    7 => strip::<M, 7>(args, at),
+                    6 => strip::<M, 6>(args, at),
+                    5 => strip::<M, 5>(args, at),
+                    4 => strip::<M, 4>(args, at),
+                    3 => strip::<M, 3>(args, at),
+                    2 => strip::<M, 2>(args, at),
+                    _ => strip::<M, 1>(args, at),
+                }
+            }
+        }
+    }
+
+    /// Columns `8 v0 .. 8 (v0 + NV)` of rows `0..M`: one fused chain over
+    /// `p = 0..k` per element, then added to (or stored into) `C`, the last
+    /// vector only in its first `lanes` lanes.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn strip<const M: usize, const NV: usize>(
+        (c, ldc, acc, a, lda, cs, w, ldw): Args,
+        (k, v0, lanes): (usize, usize, usize),
+    ) {
+        let mask = _mm256_cmpgt_epi32(
+            _mm256_set1_epi32(lanes as i32),
+            _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
+        );
+        let mut sum = [[_mm256_setzero_ps(); NV]; M];
+        for p in 0..k {
+            // SAFETY: row p < k of W, columns inside its padded row (aligned:
+            // ldw and 8 v0 are multiples of 8 and W starts 64-byte aligned);
+            // A's rows < M at column p.
+            unsafe {
+                let row = w.add(p * ldw + 8 * v0);
+                let mut wv = [_mm256_setzero_ps(); NV];
+                for (v, x) in wv.iter_mut().enumerate() {
+                    *x = _mm256_load_ps(row.add(8 * v));
+                }
+                for (i, s) in sum.iter_mut().enumerate() {
+                    let ai = _mm256_set1_ps(*a.add(i * lda + p * cs));
+                    for (sv, &x) in s.iter_mut().zip(&wv) {
+                        *sv = _mm256_fmadd_ps(ai, x, *sv);
+                    }
+                }
+            }
+        }
+        for (i, s) in sum.iter().enumerate() {
+            for (v, &x) in s.iter().enumerate() {
+                // SAFETY: row i < M, columns < n of C (the last vector masked).
+                unsafe {
+                    let out = c.add(i * ldc + 8 * (v0 + v));
+                    if v + 1 == NV && lanes < 8 {
+                        let x = if acc {
+                            _mm256_add_ps(_mm256_maskload_ps(out, mask), x)
+                        } else {
+                            x
+                        };
+                        _mm256_maskstore_ps(out, mask, x);
+                    } else {
+                        let x = if acc {
+                            _mm256_add_ps(_mm256_loadu_ps(out), x)
+                        } else {
+                            x
+                        };
+                        _mm256_storeu_ps(out, x);
+                    }
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -700,75 +1053,79 @@ mod tests {
             (2, 3, 20),
             (13, 3, 33),
         ];
-        for &(b, t, hd) in &shapes {
-            for reverse in [false, true] {
-                let s = Shape {
-                    b,
-                    t,
-                    hidden: hd,
-                    reverse,
-                };
-                let (w, mut want) = inputs(s);
-                let (_, mut got) = inputs(s);
-                reference_forward(&w, &mut want, s);
-                // An odd offset into the scratch, so the kernel has to align it.
-                let mut pack = vec![0.0; forward_pack_len(hd) + 1];
-                assert!(forward(
-                    &w,
-                    &mut pack[1..],
-                    &mut got.gates,
-                    &mut got.c,
-                    &mut got.h,
-                    &mut got.tanh_c,
-                    s
-                ));
-                let what = format!("B {b} T {t} H {hd} reverse {reverse}");
-                assert!(same(&got.gates, &want.gates), "gates, {what}");
-                assert!(same(&got.c, &want.c), "c, {what}");
-                assert!(same(&got.h, &want.h), "h, {what}");
-                assert!(same(&got.tanh_c, &want.tanh_c), "tanh c, {what}");
+        for isa in supported() {
+            for &(b, t, hd) in &shapes {
+                for reverse in [false, true] {
+                    let s = Shape {
+                        b,
+                        t,
+                        hidden: hd,
+                        reverse,
+                    };
+                    let (w, mut want) = inputs(s);
+                    let (_, mut got) = inputs(s);
+                    reference_forward(&w, &mut want, s);
+                    // An odd offset into the scratch, so the kernel has to align it.
+                    let mut pack = vec![0.0; forward_pack_len(hd) + 1];
+                    assert!(forward_on(
+                        Some(isa),
+                        &w,
+                        &mut pack[1..],
+                        &mut got.gates,
+                        &mut got.c,
+                        &mut got.h,
+                        &mut got.tanh_c,
+                        s
+                    ));
+                    let what = format!("{isa:?}, B {b} T {t} H {hd} reverse {reverse}");
+                    assert!(same(&got.gates, &want.gates), "gates, {what}");
+                    assert!(same(&got.c, &want.c), "c, {what}");
+                    assert!(same(&got.h, &want.h), "h, {what}");
+                    assert!(same(&got.tanh_c, &want.tanh_c), "tanh c, {what}");
 
-                let (dy_ld, col) = (2 * hd + 3, if reverse { hd } else { 0 });
-                let dy = data(b * t * dy_ld, 5, 0.8);
-                let run = |fused: bool| {
-                    let mut d_pre = vec![0.0; b * t * 4 * hd];
-                    let (mut dh, mut dh_rec, mut dc) =
-                        (vec![0.0; b * hd], vec![0.5; b * hd], vec![0.5; b * hd]);
-                    if fused {
-                        let mut pack = vec![0.0; backward_pack_len(hd) + 3];
-                        assert!(backward(
-                            &w,
-                            &mut pack[3..],
-                            &got.gates,
-                            &got.c,
-                            &got.tanh_c,
-                            &dy,
-                            (dy_ld, col),
-                            &mut dh,
-                            &mut dh_rec,
-                            &mut dc,
-                            &mut d_pre,
-                            s,
-                        ));
-                    } else {
-                        reference_backward(
-                            &w,
-                            &want,
-                            &dy,
-                            (dy_ld, col),
-                            &mut dh,
-                            &mut dh_rec,
-                            &mut dc,
-                            &mut d_pre,
-                            s,
-                        );
-                    }
-                    (d_pre, dc)
-                };
-                let (got_d, got_dc) = run(true);
-                let (want_d, want_dc) = run(false);
-                assert!(same(&got_d, &want_d), "d_pre, {what}");
-                assert!(same(&got_dc, &want_dc), "dc, {what}");
+                    let (dy_ld, col) = (2 * hd + 3, if reverse { hd } else { 0 });
+                    let dy = data(b * t * dy_ld, 5, 0.8);
+                    let run = |fused: bool| {
+                        let mut d_pre = vec![0.0; b * t * 4 * hd];
+                        let (mut dh, mut dh_rec, mut dc) =
+                            (vec![0.0; b * hd], vec![0.5; b * hd], vec![0.5; b * hd]);
+                        if fused {
+                            let mut pack = vec![0.0; backward_pack_len(hd) + 3];
+                            assert!(backward_on(
+                                Some(isa),
+                                &w,
+                                &mut pack[3..],
+                                &got.gates,
+                                &got.c,
+                                &got.tanh_c,
+                                &dy,
+                                (dy_ld, col),
+                                &mut dh,
+                                &mut dh_rec,
+                                &mut dc,
+                                &mut d_pre,
+                                s,
+                            ));
+                        } else {
+                            reference_backward(
+                                &w,
+                                &want,
+                                &dy,
+                                (dy_ld, col),
+                                &mut dh,
+                                &mut dh_rec,
+                                &mut dc,
+                                &mut d_pre,
+                                s,
+                            );
+                        }
+                        (d_pre, dc)
+                    };
+                    let (got_d, got_dc) = run(true);
+                    let (want_d, want_dc) = run(false);
+                    assert!(same(&got_d, &want_d), "d_pre, {what}");
+                    assert!(same(&got_dc, &want_dc), "dc, {what}");
+                }
             }
         }
     }
