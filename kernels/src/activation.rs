@@ -163,13 +163,13 @@ fn map_f32<F: Fn(f32) -> f32 + Copy>(x: &mut [f32], f: F) {
             body(x, f)
         }
         let fma = std::is_x86_feature_detected!("fma");
-        if fma && std::is_x86_feature_detected!("avx512f") {
+        if fma && crate::cpu::avx512f() {
             // SAFETY: the CPU has AVX-512F and FMA, the function's only
             // requirement.
             unsafe { avx512(x, f) };
             return;
         }
-        if fma && std::is_x86_feature_detected!("avx2") {
+        if fma && crate::cpu::avx2() {
             // SAFETY: the CPU has AVX2 and FMA, the function's only requirement.
             unsafe { avx2(x, f) };
             return;

@@ -79,7 +79,7 @@ fn forward_f32(
     h: &mut [f32],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx512f") {
+    if crate::cpu::avx512f() {
         // SAFETY: the CPU supports AVX-512F (checked just above), the only
         // requirement of the target_feature function; it takes the same
         // borrows as the portable path, so aliasing is unchanged.
@@ -87,7 +87,7 @@ fn forward_f32(
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
+    if crate::cpu::avx2() {
         // SAFETY: as above, with AVX2.
         unsafe { forward_f32_avx2(gates, hg, b_hn, h_prev, hn, h) };
         return;
@@ -211,7 +211,7 @@ fn backward_f32(
     d_rec: &mut [f32],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx512f") {
+    if crate::cpu::avx512f() {
         // SAFETY: the CPU supports AVX-512F (checked just above), the only
         // requirement of the target_feature function; same borrows as the
         // portable path.
@@ -219,7 +219,7 @@ fn backward_f32(
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
+    if crate::cpu::avx2() {
         // SAFETY: as above, with AVX2.
         unsafe { backward_f32_avx2(gates, hn, h_prev, dy, dh, d_in, d_rec) };
         return;

@@ -11,12 +11,14 @@
 //! - [`lstm_cell`]: the fused point-wise part of one LSTM time step.
 //! - [`gru_cell`], [`rnn_cell`]: the same for the GRU and the Elman RNN.
 //! - [`lstm_seq`]: the serial recurrence of one LSTM direction, all steps in one
-//!   call (AVX-512), bit-identical to the per-step path.
+//!   call (AVX-512 or AVX2), bit-identical to the per-step path.
+//! - [`cpu`]: which instruction sets the kernels use (capped by `FIVEBAR_ISA`).
 //! - [`reduce`]: per-channel sums (BatchNorm) and norms (gradient clipping).
 //! - [`aligned`]: 64-byte aligned buffers for operands the kernels stream.
 
 pub mod activation;
 pub mod aligned;
+pub mod cpu;
 pub mod gemm;
 pub mod gru_cell;
 pub mod lstm_cell;

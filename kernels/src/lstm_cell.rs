@@ -60,7 +60,7 @@ fn forward_f32(
     h: &mut [f32],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx512f") {
+    if crate::cpu::avx512f() {
         // SAFETY: the CPU supports AVX-512F (checked just above), the only
         // requirement of the target_feature function; the lengths were checked
         // by `forward` (4H gates, H per state) and the slices are distinct
@@ -78,7 +78,7 @@ fn forward_f32(
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+    if crate::cpu::avx2_fma() {
         // SAFETY: the CPU supports AVX2 and FMA (checked just above), the only
         // requirement of the target_feature function; it takes the same
         // borrows as the portable path, so aliasing is unchanged.

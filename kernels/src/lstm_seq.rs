@@ -104,12 +104,17 @@ enum Isa {
     Avx2,
 }
 
-/// The widest of them this CPU has.
+/// The widest of them this CPU has and [`crate::cpu`] allows.
 fn best_isa() -> Option<Isa> {
-    supported().first().copied()
+    match crate::cpu::level() {
+        crate::cpu::Level::Avx512 => Some(Isa::Avx512),
+        crate::cpu::Level::Avx2 => Some(Isa::Avx2),
+        crate::cpu::Level::Portable => None,
+    }
 }
 
-/// Every one this CPU has, widest first (the tests run each).
+/// Every one this CPU has, widest first (the tests run each, whatever the cap).
+#[cfg(test)]
 fn supported() -> Vec<Isa> {
     #[allow(unused_mut)]
     let mut v = Vec::new();

@@ -24,7 +24,7 @@ pub fn forward<T: Real>(pre: &[T], h: &mut [T]) {
 
 fn forward_f32(pre: &[f32], h: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx512f") {
+    if crate::cpu::avx512f() {
         // SAFETY: the CPU supports AVX-512F (checked just above), the only
         // requirement of the target_feature function; it takes the same
         // borrows as the portable path, so aliasing is unchanged.
@@ -32,7 +32,7 @@ fn forward_f32(pre: &[f32], h: &mut [f32]) {
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
+    if crate::cpu::avx2() {
         // SAFETY: as above, with AVX2.
         unsafe { forward_f32_avx2(pre, h) };
         return;
@@ -82,7 +82,7 @@ pub fn backward<T: Real>(h: &[T], dy: &[T], dh: &[T], d_pre: &mut [T]) {
 
 fn backward_f32(h: &[f32], dy: &[f32], dh: &[f32], d_pre: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx512f") {
+    if crate::cpu::avx512f() {
         // SAFETY: the CPU supports AVX-512F (checked just above), the only
         // requirement of the target_feature function; same borrows as the
         // portable path.
@@ -90,7 +90,7 @@ fn backward_f32(h: &[f32], dy: &[f32], dh: &[f32], d_pre: &mut [f32]) {
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
+    if crate::cpu::avx2() {
         // SAFETY: as above, with AVX2.
         unsafe { backward_f32_avx2(h, dy, dh, d_pre) };
         return;

@@ -57,10 +57,10 @@ enum Path {
 fn fma_path() -> Option<Path> {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::is_x86_feature_detected!("avx512f") {
+        if crate::cpu::avx512f() {
             return Some(Path::Avx512);
         }
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        if crate::cpu::avx2_fma() {
             return Some(Path::Avx2);
         }
         if !cfg!(target_feature = "fma") {
