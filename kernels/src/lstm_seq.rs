@@ -340,9 +340,198 @@ fn backward_on<T: Real>(
     true
 }
 
+/// `C (m x n) (+)= A (m x k) W (k x n)` for `m <= ROWS` rows: `(c, ldc, acc,
+/// a, lda, cs, w, ldw, (m, k, n), reversed)` as each ISA's `product` takes them.
+#[cfg(target_arch = "x86_64")]
+type ProductArgs = (
+    *mut f32,
+    usize,
+    bool,
+    *const f32,
+    usize,
+    usize,
+    *const f32,
+    usize,
+    (usize, usize, usize),
+    bool,
+);
+
+/// The forward loop both ISAs run, with their `product` and `cell` (gates,
+/// c_prev, c, tanh_c, h of one row, H units) inlined into the caller's
+/// `target_feature` function.
+///
+/// # Safety
+/// The buffers have the sizes [`forward_on`] asserts for `s`, `wt` is the
+/// aligned `(H, ld)` packed `W_hh^T`, and `product` and `cell` may run here.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn forward_steps(
+    wt: &[f32],
+    ld: usize,
+    gates: &mut [f32],
+    c: &mut [f32],
+    h: &mut [f32],
+    tanh_c: &mut [f32],
+    s: Shape,
+    product: impl Fn(ProductArgs),
+    cell: impl Fn(*mut f32, *const f32, *mut f32, *mut f32, *mut f32, usize),
+) {
+    let (b, t, hd) = (s.b, s.t, s.hidden);
+    let g4 = 4 * hd;
+    let (gp, cp, hp, tp) = (
+        gates.as_mut_ptr(),
+        c.as_mut_ptr(),
+        h.as_mut_ptr(),
+        tanh_c.as_mut_ptr(),
+    );
+    let mut reversed = false;
+    for step in 0..t {
+        let ti = s.time(step);
+        let (prev, cur) = (s.prev(ti), s.cur(ti));
+        // pre_t += h_prev W_hh^T; skipped on the first step (h_prev = 0).
+        if step > 0 {
+            let mut i0 = 0;
+            while i0 < b {
+                let mr = (b - i0).min(ROWS);
+                // Rows i0..i0+mr of the gates at time ti (row stride T 4H) and
+                // of h at slot prev (row stride (T+1) H), inside the asserted
+                // lengths; wt is (H, ld) with ld >= 4H.
+                // SAFETY: pointer offsets inside those buffers (the caller's contract).
+                let (g, hprev) = unsafe {
+                    (
+                        gp.add((i0 * t + ti) * g4),
+                        hp.add((i0 * (t + 1) + prev) * hd),
+                    )
+                };
+                product((
+                    g,
+                    t * g4,
+                    true,
+                    hprev,
+                    (t + 1) * hd,
+                    1,
+                    wt.as_ptr(),
+                    ld,
+                    (mr, hd, g4),
+                    reversed,
+                ));
+                reversed = !reversed;
+                i0 += mr;
+            }
+        }
+        for bi in 0..b {
+            let row = bi * (t + 1) * hd;
+            // One gates row (4H), the prev and cur slots (H each, distinct
+            // since prev != cur) of c, and H of tanh_c and h.
+            // SAFETY: offsets inside the asserted lengths (the caller's contract).
+            unsafe {
+                cell(
+                    gp.add((bi * t + ti) * g4),
+                    cp.add(row + prev * hd),
+                    cp.add(row + cur * hd),
+                    tp.add((bi * t + ti) * hd),
+                    hp.add(row + cur * hd),
+                    hd,
+                )
+            };
+        }
+    }
+}
+
+/// The backward loop both ISAs run, with their `product` inlined into the
+/// caller's `target_feature` function (the cell backward is
+/// [`crate::lstm_cell`]'s body, compiled there).
+///
+/// # Safety
+/// The buffers have the sizes [`backward_on`] asserts for `s`, `w` is the
+/// aligned `(4H, ld)` copy of `W_hh`, and `product` may run here.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn backward_steps(
+    w: &[f32],
+    ld: usize,
+    gates: &[f32],
+    c: &[f32],
+    tanh_c: &[f32],
+    dy: &[f32],
+    (dy_ld, dy_col): (usize, usize),
+    dh: &mut [f32],
+    dh_rec: &mut [f32],
+    dc: &mut [f32],
+    d_pre: &mut [f32],
+    s: Shape,
+    product: impl Fn(ProductArgs),
+) {
+    let (b, t, hd) = (s.b, s.t, s.hidden);
+    let g4 = 4 * hd;
+    // dc carries dL/dc_t from the later step (zero after the last one);
+    // dh_rec the recurrent part of dL/dh_t, d_pre_{next} W_hh.
+    dc.fill(0.0);
+    dh_rec.fill(0.0);
+    let mut reversed = false;
+    for step in (0..t).rev() {
+        let ti = s.time(step);
+        let prev = s.prev(ti);
+        for bi in 0..b {
+            let dhr = &mut dh[bi * hd..(bi + 1) * hd];
+            let yo = (bi * t + ti) * dy_ld + dy_col;
+            for ((d, &a), &r) in dhr
+                .iter_mut()
+                .zip(&dy[yo..yo + hd])
+                .zip(&dh_rec[bi * hd..(bi + 1) * hd])
+            {
+                *d = a + r;
+            }
+            let gi = (bi * t + ti) * g4;
+            let si = (bi * t + ti) * hd;
+            let ci = (bi * (t + 1) + prev) * hd;
+            crate::lstm_cell::backward_f32_body(
+                &gates[gi..gi + g4],
+                &c[ci..ci + hd],
+                &tanh_c[si..si + hd],
+                dhr,
+                &mut dc[bi * hd..(bi + 1) * hd],
+                &mut d_pre[gi..gi + g4],
+            );
+        }
+        // dh_prev = d_pre_t W_hh; not needed after the first forward step.
+        if step > 0 {
+            let mut i0 = 0;
+            while i0 < b {
+                let mr = (b - i0).min(ROWS);
+                // Rows i0..i0+mr of dh_rec (B, H) and of d_pre at time ti (row
+                // stride T 4H); w is (4H, ld) with ld >= H.
+                // SAFETY: offsets inside the asserted lengths (the caller's contract).
+                let (out, dp) = unsafe {
+                    (
+                        dh_rec.as_mut_ptr().add(i0 * hd),
+                        d_pre.as_ptr().add((i0 * t + ti) * g4),
+                    )
+                };
+                product((
+                    out,
+                    hd,
+                    false,
+                    dp,
+                    t * g4,
+                    1,
+                    w.as_ptr(),
+                    ld,
+                    (mr, g4, hd),
+                    reversed,
+                ));
+                reversed = !reversed;
+                i0 += mr;
+            }
+        }
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::{Shape, ROWS, STRIP};
+    use super::{Shape, STRIP};
     use core::arch::x86_64::*;
 
     /// See [`super::forward`]; `wt` is the aligned `(H, ld)` packed `W_hh^T`.
@@ -356,59 +545,23 @@ mod avx512 {
         tanh_c: &mut [f32],
         s: Shape,
     ) {
-        let (b, t, hd) = (s.b, s.t, s.hidden);
-        let g4 = 4 * hd;
-        let (gp, cp, hp, tp) = (
-            gates.as_mut_ptr(),
-            c.as_mut_ptr(),
-            h.as_mut_ptr(),
-            tanh_c.as_mut_ptr(),
-        );
-        let mut reversed = false;
-        for step in 0..t {
-            let ti = s.time(step);
-            let (prev, cur) = (s.prev(ti), s.cur(ti));
-            // pre_t += h_prev W_hh^T; skipped on the first step (h_prev = 0).
-            if step > 0 {
-                let mut i0 = 0;
-                while i0 < b {
-                    let mr = (b - i0).min(ROWS);
-                    // SAFETY: rows i0..i0+mr of the gates at time ti (row stride
-                    // T 4H) and of h at slot prev (row stride (T+1) H), inside
-                    // the asserted lengths; wt is (H, ld) with ld >= 4H.
-                    unsafe {
-                        product(
-                            gp.add((i0 * t + ti) * g4),
-                            t * g4,
-                            true,
-                            hp.add((i0 * (t + 1) + prev) * hd),
-                            (t + 1) * hd,
-                            1,
-                            wt.as_ptr(),
-                            ld,
-                            (mr, hd, g4),
-                            reversed,
-                        )
-                    };
-                    reversed = !reversed;
-                    i0 += mr;
-                }
-            }
-            for bi in 0..b {
-                let row = bi * (t + 1) * hd;
-                // SAFETY: one gates row (4H), the prev and cur slots (H each,
-                // distinct since prev != cur) of c, and H of tanh_c and h.
-                unsafe {
-                    crate::simd::cell_forward(
-                        gp.add((bi * t + ti) * g4),
-                        cp.add(row + prev * hd),
-                        cp.add(row + cur * hd),
-                        tp.add((bi * t + ti) * hd),
-                        hp.add(row + cur * hd),
-                        hd,
-                    )
-                };
-            }
+        // SAFETY: the caller's contract (`forward_on`'s asserts) is
+        // `forward_steps`' and `product`'s; the cell gets one row's disjoint
+        // ranges of those buffers.
+        unsafe {
+            super::forward_steps(
+                wt,
+                ld,
+                gates,
+                c,
+                h,
+                tanh_c,
+                s,
+                |(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)| {
+                    product(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)
+                },
+                |g, cp, cn, tc, h, hd| crate::simd::cell_forward(g, cp, cn, tc, h, hd),
+            )
         }
     }
 
@@ -422,70 +575,33 @@ mod avx512 {
         c: &[f32],
         tanh_c: &[f32],
         dy: &[f32],
-        (dy_ld, dy_col): (usize, usize),
+        dy_at: (usize, usize),
         dh: &mut [f32],
         dh_rec: &mut [f32],
         dc: &mut [f32],
         d_pre: &mut [f32],
         s: Shape,
     ) {
-        let (b, t, hd) = (s.b, s.t, s.hidden);
-        let g4 = 4 * hd;
-        // dc carries dL/dc_t from the later step (zero after the last one);
-        // dh_rec the recurrent part of dL/dh_t, d_pre_{next} W_hh.
-        dc.fill(0.0);
-        dh_rec.fill(0.0);
-        let mut reversed = false;
-        for step in (0..t).rev() {
-            let ti = s.time(step);
-            let prev = s.prev(ti);
-            for bi in 0..b {
-                let dhr = &mut dh[bi * hd..(bi + 1) * hd];
-                let yo = (bi * t + ti) * dy_ld + dy_col;
-                for ((d, &a), &r) in dhr
-                    .iter_mut()
-                    .zip(&dy[yo..yo + hd])
-                    .zip(&dh_rec[bi * hd..(bi + 1) * hd])
-                {
-                    *d = a + r;
-                }
-                let gi = (bi * t + ti) * g4;
-                let si = (bi * t + ti) * hd;
-                let ci = (bi * (t + 1) + prev) * hd;
-                crate::lstm_cell::backward_f32_body(
-                    &gates[gi..gi + g4],
-                    &c[ci..ci + hd],
-                    &tanh_c[si..si + hd],
-                    dhr,
-                    &mut dc[bi * hd..(bi + 1) * hd],
-                    &mut d_pre[gi..gi + g4],
-                );
-            }
-            // dh_prev = d_pre_t W_hh; not needed after the first forward step.
-            if step > 0 {
-                let mut i0 = 0;
-                while i0 < b {
-                    let mr = (b - i0).min(ROWS);
-                    // SAFETY: rows i0..i0+mr of dh_rec (B, H) and of d_pre at
-                    // time ti (row stride T 4H); w is (4H, ld) with ld >= H.
-                    unsafe {
-                        product(
-                            dh_rec.as_mut_ptr().add(i0 * hd),
-                            hd,
-                            false,
-                            d_pre.as_ptr().add((i0 * t + ti) * g4),
-                            t * g4,
-                            1,
-                            w.as_ptr(),
-                            ld,
-                            (mr, g4, hd),
-                            reversed,
-                        )
-                    };
-                    reversed = !reversed;
-                    i0 += mr;
-                }
-            }
+        // SAFETY: the caller's contract (`backward_on`'s asserts) is
+        // `backward_steps`' and `product`'s.
+        unsafe {
+            super::backward_steps(
+                w,
+                ld,
+                gates,
+                c,
+                tanh_c,
+                dy,
+                dy_at,
+                dh,
+                dh_rec,
+                dc,
+                d_pre,
+                s,
+                |(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)| {
+                    product(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)
+                },
+            )
         }
     }
 
@@ -625,7 +741,7 @@ mod avx512 {
 /// ([`crate::lstm_cell`]'s body, compiled here for AVX2 and FMA).
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{Shape, ROWS};
+    use super::Shape;
     use core::arch::x86_64::*;
     use core::slice::{from_raw_parts, from_raw_parts_mut};
 
@@ -640,60 +756,31 @@ mod avx2 {
         tanh_c: &mut [f32],
         s: Shape,
     ) {
-        let (b, t, hd) = (s.b, s.t, s.hidden);
-        let g4 = 4 * hd;
-        let (gp, cp, hp, tp) = (
-            gates.as_mut_ptr(),
-            c.as_mut_ptr(),
-            h.as_mut_ptr(),
-            tanh_c.as_mut_ptr(),
-        );
-        let mut reversed = false;
-        for step in 0..t {
-            let ti = s.time(step);
-            let (prev, cur) = (s.prev(ti), s.cur(ti));
-            // pre_t += h_prev W_hh^T; skipped on the first step (h_prev = 0).
-            if step > 0 {
-                let mut i0 = 0;
-                while i0 < b {
-                    let mr = (b - i0).min(ROWS);
-                    // SAFETY: rows i0..i0+mr of the gates at time ti (row stride
-                    // T 4H) and of h at slot prev (row stride (T+1) H), inside
-                    // the asserted lengths; wt is (H, ld) with ld >= 4H.
-                    unsafe {
-                        product(
-                            gp.add((i0 * t + ti) * g4),
-                            t * g4,
-                            true,
-                            hp.add((i0 * (t + 1) + prev) * hd),
-                            (t + 1) * hd,
-                            1,
-                            wt.as_ptr(),
-                            ld,
-                            (mr, hd, g4),
-                            reversed,
-                        )
-                    };
-                    reversed = !reversed;
-                    i0 += mr;
-                }
-            }
-            for bi in 0..b {
-                let row = bi * (t + 1) * hd;
-                // SAFETY: one gates row (4H), the prev and cur slots (H each,
-                // distinct since prev != cur) of c, and H of tanh_c and h: five
-                // disjoint ranges inside the asserted lengths, no other borrow
-                // of them alive.
-                unsafe {
+        // SAFETY: the caller's contract (`forward_on`'s asserts) is
+        // `forward_steps`' and `product`'s; the cell gets one row's disjoint
+        // ranges of those buffers.
+        unsafe {
+            super::forward_steps(
+                wt,
+                ld,
+                gates,
+                c,
+                h,
+                tanh_c,
+                s,
+                |(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)| {
+                    product(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)
+                },
+                |g, cp, cn, tc, h, hd| {
                     crate::lstm_cell::forward_f32_body(
-                        from_raw_parts_mut(gp.add((bi * t + ti) * g4), g4),
-                        from_raw_parts(cp.add(row + prev * hd), hd),
-                        from_raw_parts_mut(cp.add(row + cur * hd), hd),
-                        from_raw_parts_mut(tp.add((bi * t + ti) * hd), hd),
-                        from_raw_parts_mut(hp.add(row + cur * hd), hd),
+                        from_raw_parts_mut(g, 4 * hd),
+                        from_raw_parts(cp, hd),
+                        from_raw_parts_mut(cn, hd),
+                        from_raw_parts_mut(tc, hd),
+                        from_raw_parts_mut(h, hd),
                     )
-                };
-            }
+                },
+            )
         }
     }
 
@@ -707,68 +794,33 @@ mod avx2 {
         c: &[f32],
         tanh_c: &[f32],
         dy: &[f32],
-        (dy_ld, dy_col): (usize, usize),
+        dy_at: (usize, usize),
         dh: &mut [f32],
         dh_rec: &mut [f32],
         dc: &mut [f32],
         d_pre: &mut [f32],
         s: Shape,
     ) {
-        let (b, t, hd) = (s.b, s.t, s.hidden);
-        let g4 = 4 * hd;
-        dc.fill(0.0);
-        dh_rec.fill(0.0);
-        let mut reversed = false;
-        for step in (0..t).rev() {
-            let ti = s.time(step);
-            let prev = s.prev(ti);
-            for bi in 0..b {
-                let dhr = &mut dh[bi * hd..(bi + 1) * hd];
-                let yo = (bi * t + ti) * dy_ld + dy_col;
-                for ((d, &a), &r) in dhr
-                    .iter_mut()
-                    .zip(&dy[yo..yo + hd])
-                    .zip(&dh_rec[bi * hd..(bi + 1) * hd])
-                {
-                    *d = a + r;
-                }
-                let gi = (bi * t + ti) * g4;
-                let si = (bi * t + ti) * hd;
-                let ci = (bi * (t + 1) + prev) * hd;
-                crate::lstm_cell::backward_f32_body(
-                    &gates[gi..gi + g4],
-                    &c[ci..ci + hd],
-                    &tanh_c[si..si + hd],
-                    dhr,
-                    &mut dc[bi * hd..(bi + 1) * hd],
-                    &mut d_pre[gi..gi + g4],
-                );
-            }
-            // dh_prev = d_pre_t W_hh; not needed after the first forward step.
-            if step > 0 {
-                let mut i0 = 0;
-                while i0 < b {
-                    let mr = (b - i0).min(ROWS);
-                    // SAFETY: rows i0..i0+mr of dh_rec (B, H) and of d_pre at
-                    // time ti (row stride T 4H); w is (4H, ld) with ld >= H.
-                    unsafe {
-                        product(
-                            dh_rec.as_mut_ptr().add(i0 * hd),
-                            hd,
-                            false,
-                            d_pre.as_ptr().add((i0 * t + ti) * g4),
-                            t * g4,
-                            1,
-                            w.as_ptr(),
-                            ld,
-                            (mr, g4, hd),
-                            reversed,
-                        )
-                    };
-                    reversed = !reversed;
-                    i0 += mr;
-                }
-            }
+        // SAFETY: the caller's contract (`backward_on`'s asserts) is
+        // `backward_steps`' and `product`'s.
+        unsafe {
+            super::backward_steps(
+                w,
+                ld,
+                gates,
+                c,
+                tanh_c,
+                dy,
+                dy_at,
+                dh,
+                dh_rec,
+                dc,
+                d_pre,
+                s,
+                |(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)| {
+                    product(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)
+                },
+            )
         }
     }
 
