@@ -24,18 +24,23 @@ fn scratch(name: &str) -> PathBuf {
     d
 }
 
-fn fivebar(cap: &str, args: &[&str]) {
+/// Runs `fivebar args` with the kernels capped to `cap` on `threads` threads.
+fn fivebar_on(cap: &str, threads: &str, args: &[&str]) {
     let out = Command::new(env!("CARGO_BIN_EXE_fivebar"))
         .args(args)
         .env("FIVEBAR_ISA", cap)
-        .env("RAYON_NUM_THREADS", "2")
+        .env("RAYON_NUM_THREADS", threads)
         .output()
         .unwrap();
     assert!(
         out.status.success(),
-        "FIVEBAR_ISA={cap} fivebar {args:?}: {}",
+        "FIVEBAR_ISA={cap} RAYON_NUM_THREADS={threads} fivebar {args:?}: {}",
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+fn fivebar(cap: &str, args: &[&str]) {
+    fivebar_on(cap, "2", args)
 }
 
 fn data(dir: &Path) -> PathBuf {
@@ -56,21 +61,14 @@ fn data(dir: &Path) -> PathBuf {
 }
 
 fn train(cap: &str, threads: &str, data: &Path, config: &Path, run: &Path) -> (Vec<u8>, f64) {
-    let out = Command::new(env!("CARGO_BIN_EXE_fivebar"))
-        .args(["train", "--epochs", "1", "--data"])
-        .arg(data)
-        .arg("--config")
-        .arg(config)
-        .arg("--out")
-        .arg(run)
-        .env("FIVEBAR_ISA", cap)
-        .env("RAYON_NUM_THREADS", threads)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "FIVEBAR_ISA={cap} RAYON_NUM_THREADS={threads} fivebar train: {}",
-        String::from_utf8_lossy(&out.stderr)
+    let path = |p: &Path| p.to_str().unwrap().to_string();
+    let (data, config, run_s) = (path(data), path(config), path(run));
+    fivebar_on(
+        cap,
+        threads,
+        &[
+            "train", "--epochs", "1", "--data", &data, "--config", &config, "--out", &run_s,
+        ],
     );
     let loss = std::fs::read_to_string(run.join("loss.csv")).unwrap();
     // Last line: epoch,loss,learning rate.
