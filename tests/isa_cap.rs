@@ -12,6 +12,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::OnceLock;
 
 const MODEL: &str = "fixtures/reference-full/model_12.safetensors";
 /// Native first: the others are compared with it.
@@ -43,21 +44,26 @@ fn fivebar(cap: &str, args: &[&str]) {
     fivebar_on(cap, "2", args)
 }
 
-fn data(dir: &Path) -> PathBuf {
-    let d = dir.join("data");
-    fivebar(
-        "native",
-        &[
-            "simulate",
-            "--out",
-            d.to_str().unwrap(),
-            "--seed",
-            "11",
-            "--train-trials",
-            "1",
-        ],
-    );
-    d
+/// The data set both tests use, simulated once per test binary (the tests
+/// only read it).
+fn data() -> &'static Path {
+    static DATA: OnceLock<PathBuf> = OnceLock::new();
+    DATA.get_or_init(|| {
+        let d = scratch("data").join("data");
+        fivebar(
+            "native",
+            &[
+                "simulate",
+                "--out",
+                d.to_str().unwrap(),
+                "--seed",
+                "11",
+                "--train-trials",
+                "1",
+            ],
+        );
+        d
+    })
 }
 
 fn train(cap: &str, threads: &str, data: &Path, config: &Path, run: &Path) -> (Vec<u8>, f64) {
@@ -80,7 +86,7 @@ fn train(cap: &str, threads: &str, data: &Path, config: &Path, run: &Path) -> (V
 #[test]
 fn every_path_trains_to_the_same_bits_with_one_and_two_threads() {
     let dir = scratch("train");
-    let data = data(&dir);
+    let data = data();
     for preset in ["cnn-bilstm", "cnn-bigru", "cnn-birnn"] {
         let config = dir.join(format!("{preset}.toml"));
         std::fs::write(&config, format!("[model]\npreset = \"{preset}\"\n")).unwrap();
@@ -88,7 +94,7 @@ fn every_path_trains_to_the_same_bits_with_one_and_two_threads() {
         for cap in CAPS {
             let run = |threads: &str| {
                 let out = dir.join(format!("{preset}-{cap}-{threads}"));
-                train(cap, threads, &data, &config, &out)
+                train(cap, threads, data, &config, &out)
             };
             let (one, loss) = run("1");
             let (two, _) = run("2");
@@ -113,7 +119,7 @@ fn every_path_trains_to_the_same_bits_with_one_and_two_threads() {
 #[test]
 fn the_reference_model_predicts_the_same_figures_on_every_path() {
     let dir = scratch("predict");
-    let data = data(&dir);
+    let data = data();
     let input = data.join("test.safetensors");
     let mut outs: Vec<(String, Vec<u8>)> = Vec::new();
     for cap in CAPS {

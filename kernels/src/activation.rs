@@ -162,14 +162,13 @@ fn map_f32<F: Fn(f32) -> f32 + Copy>(x: &mut [f32], f: F) {
         fn avx2<F: Fn(f32) -> f32>(x: &mut [f32], f: F) {
             body(x, f)
         }
-        let fma = std::is_x86_feature_detected!("fma");
-        if fma && crate::cpu::avx512f() {
+        if crate::cpu::avx512f_fma() {
             // SAFETY: the CPU has AVX-512F and FMA, the function's only
             // requirement.
             unsafe { avx512(x, f) };
             return;
         }
-        if fma && crate::cpu::avx2() {
+        if crate::cpu::avx2_fma() {
             // SAFETY: the CPU has AVX2 and FMA, the function's only requirement.
             unsafe { avx2(x, f) };
             return;

@@ -88,6 +88,20 @@ pub fn avx2() -> bool {
     }
 }
 
+/// AVX-512F and FMA are present and AVX-512 is allowed (code built with
+/// `#[target_feature(enable = "avx512f,fma")]` may run).
+#[inline]
+pub fn avx512f_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        avx512f() && std::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 /// AVX2 and FMA are present and AVX2 is allowed.
 #[inline]
 pub fn avx2_fma() -> bool {

@@ -14,7 +14,7 @@
 //! - Swept in strips of 4 vectors (64 columns; with AVX2, 16 ymm registers:
 //!   strips of 16 to 64 columns, fewer the more rows), and in alternating order
 //!   on successive sweeps ("boustrophedon"): `W_hh^T` is 64 KiB for H = 64,
-//!   more than L1 (48 KiB on the AVX-512 machine, 32 KiB on a Zen 3), so a
+//!   more than L1 (32 or 48 KiB per core on the x86-64 server cores we ran on), so a
 //!   sweep in the same order every step streams all of it from L2, while the
 //!   reversed sweep starts with what the previous one left in L1. Rows are padded to an odd number of cache lines
 //!   ([`packed_ld`]): with 16 lines (1 KiB) per row the 64 rows of one strip
@@ -91,8 +91,10 @@ impl Shape {
     }
 }
 
-/// Whether [`forward`] and [`backward`] run on this CPU for `T` (they need
-/// f32 and AVX-512F, or AVX2 and FMA).
+/// Whether [`forward`] and [`backward`] run on this CPU for `T`: they need
+/// f32 and AVX-512F, or AVX2 and FMA, allowed by the `FIVEBAR_ISA` cap of
+/// [`crate::cpu`] (under `FIVEBAR_ISA=portable` this is false and the layer
+/// takes the per-step path).
 pub fn available<T: Real>() -> bool {
     core::any::TypeId::of::<T>() == core::any::TypeId::of::<f32>() && best_isa().is_some()
 }
@@ -1099,6 +1101,9 @@ mod tests {
 
     #[test]
     fn same_bits_as_the_per_step_path() {
+        // The per-step reference follows the FIVEBAR_ISA cap; capped to
+        // portable code it rounds each multiply and add apart, not fused, so
+        // it is no bit reference for the fused loops (nothing to compare).
         if !available::<f32>() {
             return;
         }
