@@ -136,9 +136,22 @@ fn tiny_reproduction_has_every_table_and_figure() {
         [0, 0, 0, 1, 1, 1]
     );
     assert_eq!(report.headline_row, "direct-12");
+    // Each row on three seeds is followed by its ensemble.
     assert_eq!(
-        report.rows.iter().map(|r| r.inputs).collect::<Vec<_>>(),
-        vec![12, 4, 2, 12, 4]
+        report
+            .rows
+            .iter()
+            .map(|r| r.key.as_str())
+            .collect::<Vec<_>>(),
+        [
+            "direct-12",
+            "direct-12-ensemble",
+            "direct-4",
+            "direct-2",
+            "kinematic-12",
+            "kinematic-12-ensemble",
+            "kinematic-4"
+        ]
     );
 
     // Every pooled RMSE is finite, positive and inside its interval, and the
@@ -175,7 +188,28 @@ fn tiny_reproduction_has_every_table_and_figure() {
         assert!((twelve.rmse_mm[k] - mean).abs() < 1e-12);
         assert!(range[k][0] < mean && mean < range[k][1], "{range:?}");
     }
-    assert!(report.rows[1].seed_range_mm.is_none());
+    assert!(report.rows[2].seed_range_mm.is_none());
+    // An ensemble: the mean of its row's three seeds' predictions, scored as
+    // one model. Its pooled RMSE is at most the mean of the members' (the
+    // norm of a mean is at most the mean of the norms), and not the paper's
+    // model.
+    for (row, ens) in [(0, 1), (4, 5)] {
+        let (r, m) = (&report.rows[row], &report.rows[ens]);
+        assert_eq!(m.key, format!("{}-ensemble", r.key));
+        assert_eq!((m.ensemble_of, r.ensemble_of), (Some(3), None));
+        assert!(!m.paper_model && m.seeds.len() == 1);
+        assert_eq!(m.parameters, 3 * r.parameters);
+        for k in 0..2 {
+            assert!(m.rmse_mm[k] <= r.rmse_mm[k] * (1.0 + 1e-12), "{m:?} {r:?}");
+        }
+        let csv = dir
+            .path()
+            .join("runs")
+            .join(&r.key)
+            .join("ensemble_test_sequences.csv");
+        let lines = std::fs::read_to_string(&csv).unwrap().lines().count();
+        assert_eq!(lines, 1 + 6, "{}", csv.display());
+    }
     // The headline model is the 12-input row's first seed.
     assert_eq!(e.pooled_rmse_mm, twelve.seeds[0].rmse_mm);
     assert_eq!(e.pooled_rmse_ci95_mm, twelve.seeds[0].rmse_ci95_mm);
@@ -260,6 +294,8 @@ fn tiny_reproduction_has_every_table_and_figure() {
         "| 12 | kinematic head |",
         "| 4 | kinematic head |",
         "3 seeds: X",
+        "| 12 | direct head, mean of 3 seeds |",
+        "mean of 3 seeds' predictions",
         "| nominal grid point (ours, simulator) |",
         "- nominal grid point: holds the nominal start",
         "| error map of our best configuration | the floor |",
@@ -273,7 +309,8 @@ fn tiny_reproduction_has_every_table_and_figure() {
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("report.json")).unwrap()).unwrap();
     assert_eq!(json["paper_real_robot"]["pooled_rmse_mm"][1], 2.94);
-    assert_eq!(json["rows"].as_array().unwrap().len(), 5);
+    assert_eq!(json["rows"].as_array().unwrap().len(), 7);
+    assert_eq!(json["rows"][1]["ensemble_of"], 3);
     assert_eq!(json["rows"][0]["seeds"].as_array().unwrap().len(), 3);
     assert_eq!(json["run"]["bootstrap"]["replicates"], 10_000);
     for f in [
@@ -389,6 +426,46 @@ fn tiny_reproduction_has_every_table_and_figure() {
     let out = evaluate(&[&data]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("warning:"), "same profile, no warning: {err}");
+
+    // `evaluate` with the three seeds' models scores their ensemble: the
+    // report's ensemble row. Members that take other inputs are refused.
+    let runs = dir.path().join("runs");
+    let seeds: Vec<_> = (0..3)
+        .map(|j| runs.join(format!("direct-12/seed-{j}/model.safetensors")))
+        .collect();
+    let ens = |models: &[&std::path::Path]| {
+        std::process::Command::new(fivebar)
+            .arg("evaluate")
+            .arg("--model")
+            .args(models)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(dir.path().join("eval-ensemble"))
+            .output()
+            .unwrap()
+    };
+    let out = ens(&[&seeds[0], &seeds[1], &seeds[2]]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let ev: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(dir.path().join("eval-ensemble/evaluation.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(ev["members"], 3);
+    for k in 0..2 {
+        assert_eq!(ev["pooled_rmse_mm"][k], report.rows[1].rmse_mm[k]);
+    }
+    let four = runs.join("direct-4/seed-0/model.safetensors");
+    let out = ens(&[&seeds[0], &four]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("ensemble member 1"),
+        "{err}"
+    );
 
     // Another profile under the same name: new data, and no model is reused.
     let mut heavier = p.clone();

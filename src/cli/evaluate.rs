@@ -15,13 +15,15 @@ use crate::train::checkpoint::TrainedModel;
 /// Arguments of `fivebar evaluate`.
 #[derive(clap::Args, Debug)]
 #[command(
-    after_help = "Examples:\n  fivebar evaluate --model runs/paper/model.safetensors --data data --out eval/paper\n  fivebar evaluate --model M.safetensors --data data/test.safetensors data/test_1.safetensors --out eval\n\nA folder given to --data stands for its test.safetensors and every test_<k>.safetensors\n(`fivebar simulate --test-draws K` writes them); each file is one test draw. Writes\nevaluation.md, evaluation.json, test_sequences.csv, Figures 6-8 (first draw) and the error\nmap (all draws) as SVG+PNG; every pooled RMSE and Table 1 share has its 95 % bootstrap\ninterval over the test sequences of all draws. A labelled CSV log (with x,y) is one draw too,
+    after_help = "Examples:\n  fivebar evaluate --model runs/paper/model.safetensors --data data --out eval/paper\n  fivebar evaluate --model M.safetensors --data data/test.safetensors data/test_1.safetensors --out eval\n  fivebar evaluate --model runs/a/model.safetensors runs/b/model.safetensors --data data --out eval/ensemble\n\nA folder given to --data stands for its test.safetensors and every test_<k>.safetensors\n(`fivebar simulate --test-draws K` writes them); each file is one test draw. Writes\nevaluation.md, evaluation.json, test_sequences.csv, Figures 6-8 (first draw) and the error\nmap (all draws) as SVG+PNG; every pooled RMSE and Table 1 share has its 95 % bootstrap\ninterval over the test sequences of all draws. A labelled CSV log (with x,y) is one draw too,
 read with the CSV log options."
 )]
 pub struct EvaluateArgs {
-    /// Trained model (model.safetensors from `fivebar train`) or a run's checkpoint.safetensors.
-    #[arg(long)]
-    pub model: PathBuf,
+    /// Trained model (model.safetensors from `fivebar train`) or a run's
+    /// checkpoint.safetensors. Several: their ensemble, the mean of their
+    /// predictions scored as one model (they must take the same inputs).
+    #[arg(long, required = true, num_args = 1..)]
+    pub model: Vec<PathBuf>,
     /// Test draws: data-set files (.safetensors), labelled CSV logs, or folders of `test.safetensors` + `test_<k>.safetensors`.
     #[arg(long, required = true, num_args = 1..)]
     pub data: Vec<PathBuf>,
@@ -35,7 +37,10 @@ pub struct EvaluateArgs {
 /// `evaluation.json`: the scores and what they were computed from.
 #[derive(serde::Serialize)]
 struct EvaluationFile<'a> {
+    /// The model file, or the ensemble's files joined with ", ".
     model: String,
+    /// Models whose mean prediction was scored (1: one model).
+    members: usize,
     /// The test-draw files, in draw order (`test_draw` in the sequences).
     data: Vec<String>,
     /// Their data-set seeds.
@@ -123,23 +128,35 @@ pub fn load_model_or_checkpoint(path: &std::path::Path) -> anyhow::Result<Traine
 
 /// Runs `fivebar evaluate`.
 pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
-    let mut model = load_model_or_checkpoint(&args.model)?;
+    let mut models = args
+        .model
+        .iter()
+        .map(|m| load_model_or_checkpoint(m).with_context(|| format!("--model {}", m.display())))
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let files = draw_files(&args.data)?;
     let draws = read_draws(&files, &args.log.format()?, "evaluate")?;
-    // One warning per profile the model meets, not one per draw.
-    let mut warned: Vec<Option<&ProfileStamp>> = Vec::new();
-    for (ds, f) in draws.iter().zip(&files) {
-        if warned.contains(&ds.profile_stamp.as_ref()) {
-            continue;
+    for (model, path) in models.iter().zip(&args.model) {
+        // One warning per profile the model meets, not one per draw.
+        let mut warned: Vec<Option<&ProfileStamp>> = Vec::new();
+        for (ds, f) in draws.iter().zip(&files) {
+            if warned.contains(&ds.profile_stamp.as_ref()) {
+                continue;
+            }
+            warned.push(ds.profile_stamp.as_ref());
+            super::reproduce::warn_on_profile_mismatch(
+                model.profile.as_ref(),
+                path,
+                ds.profile_stamp.as_ref(),
+                f,
+            );
         }
-        warned.push(ds.profile_stamp.as_ref());
-        super::reproduce::warn_on_profile_mismatch(
-            model.profile.as_ref(),
-            &args.model,
-            ds.profile_stamp.as_ref(),
-            f,
-        );
     }
+    let model_names = args
+        .model
+        .iter()
+        .map(|m| m.display().to_string())
+        .collect::<Vec<_>>()
+        .join(", ");
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let boot = Bootstrap::default();
@@ -149,8 +166,13 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
         .iter()
         .map(|f| f.display().to_string())
         .collect::<Vec<_>>();
-    let (e, draw0) = pipeline::score_draws(&mut model, &trials, &boot)
-        .with_context(|| format!("evaluating on {}", names.join(", ")))?;
+    let (e, draw0) = if models.len() == 1 {
+        pipeline::score_draws(&mut models[0], &trials, &boot)
+    } else {
+        pipeline::score_ensemble(&mut models, &trials, &boot)
+    }
+    .with_context(|| format!("evaluating {model_names} on {}", names.join(", ")))?;
+    let model = &models[0];
     let label = format!("{} inputs", e.inputs);
     let figures = pipeline::evaluation_figures(&args.out, &draw0, &e, &label)?;
     pipeline::write_sequence_csv(&args.out.join(pipeline::SEQUENCES_CSV), &e)?;
@@ -165,7 +187,14 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
         "{}\nTest draws (draw 0 first): {}.\n\nSimulator profile of the model's training data: {}; of the test data: {}.\n",
         evaluation_markdown(
             &e,
-            &format!("Evaluation of {}", args.model.display()),
+            &if models.len() == 1 {
+                format!("Evaluation of {model_names}")
+            } else {
+                format!(
+                    "Evaluation of the mean of {} models' predictions: {model_names}",
+                    models.len()
+                )
+            },
             &boot,
         ),
         names
@@ -179,7 +208,8 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
     );
     crate::fsio::write_atomic(&args.out.join("evaluation.md"), md.as_bytes())?;
     let file = EvaluationFile {
-        model: args.model.display().to_string(),
+        model: model_names.clone(),
+        members: models.len(),
         data: names,
         data_seeds: draws.iter().map(|d| d.seed).collect(),
         model_profile: model.profile.as_ref(),

@@ -163,13 +163,29 @@ pub fn score(
     draw: usize,
     boot: &Bootstrap,
 ) -> Result<Scored, PipelineError> {
-    let sequences = Sequences::from_trials(test, &model.preprocess).map_err(|source| {
-        PipelineError::Dataset {
+    let preprocess = model.preprocess.clone();
+    score_by(&preprocess, test, draw, boot, &mut |seqs| {
+        Ok(model.predict(seqs, EVAL_BATCH)?)
+    })
+}
+
+/// Predicts `(N, T, 2)` mm for preprocessed test sequences.
+type Predictor<'a> = dyn FnMut(&Sequences) -> Result<Vec<f64>, PipelineError> + 'a;
+
+/// [`score`] with any predictor of sequences preprocessed by `preprocess`.
+fn score_by(
+    preprocess: &crate::data::dataset::Preprocess,
+    test: &[RawTrial],
+    draw: usize,
+    boot: &Bootstrap,
+    predict: &mut Predictor<'_>,
+) -> Result<Scored, PipelineError> {
+    let sequences =
+        Sequences::from_trials(test, preprocess).map_err(|source| PipelineError::Dataset {
             context: format!("test draw {draw}"),
             source,
-        }
-    })?;
-    let predictions = model.predict(&sequences, EVAL_BATCH)?;
+        })?;
+    let predictions = predict(&sequences)?;
     let errors = metrics::per_sequence(
         &predictions,
         &sequences.targets,
@@ -178,7 +194,7 @@ pub fn score(
         draw,
     );
     Ok(Scored {
-        evaluation: Evaluation::from_sequences(model.preprocess.features.c_in(), errors, boot),
+        evaluation: Evaluation::from_sequences(preprocess.features.c_in(), errors, boot),
         sequences,
         predictions,
     })
@@ -192,6 +208,56 @@ pub fn score_draws(
     draws: &[&[RawTrial]],
     boot: &Bootstrap,
 ) -> Result<(Evaluation, Scored), PipelineError> {
+    let preprocess = model.preprocess.clone();
+    score_draws_by(&preprocess, draws, boot, &mut |seqs| {
+        Ok(model.predict(seqs, EVAL_BATCH)?)
+    })
+}
+
+/// [`score_draws`] for the mean of several models' predictions (an ensemble,
+/// e.g. of a row's training seeds), scored as one model. The members must
+/// preprocess alike (inputs, sequence length, filter): they are fed the same
+/// sequences. Their normalisers may differ (each member applies its own).
+pub fn score_ensemble(
+    models: &mut [TrainedModel],
+    draws: &[&[RawTrial]],
+    boot: &Bootstrap,
+) -> Result<(Evaluation, Scored), PipelineError> {
+    let Some(first) = models.first() else {
+        return Err(PipelineError::Protocol {
+            field: "ensemble".into(),
+            problem: "has no member".into(),
+        });
+    };
+    let preprocess = first.preprocess.clone();
+    if let Some(i) = models.iter().position(|m| m.preprocess != preprocess) {
+        return Err(PipelineError::Protocol {
+            field: format!("ensemble member {i}"),
+            problem: "preprocesses its inputs unlike member 0 (inputs, length or filter)".into(),
+        });
+    }
+    let k = models.len() as f64;
+    score_draws_by(&preprocess, draws, boot, &mut |seqs| {
+        let mut mean: Vec<f64> = Vec::new();
+        for m in models.iter_mut() {
+            let p = m.predict(seqs, EVAL_BATCH)?;
+            if mean.is_empty() {
+                mean = vec![0.0; p.len()];
+            }
+            for (a, b) in mean.iter_mut().zip(&p) {
+                *a += b / k;
+            }
+        }
+        Ok(mean)
+    })
+}
+
+fn score_draws_by(
+    preprocess: &crate::data::dataset::Preprocess,
+    draws: &[&[RawTrial]],
+    boot: &Bootstrap,
+    predict: &mut Predictor<'_>,
+) -> Result<(Evaluation, Scored), PipelineError> {
     // Each draw is scored without intervals: only its sequence errors are
     // kept, and the intervals are made once over all draws.
     let once = Bootstrap {
@@ -201,7 +267,7 @@ pub fn score_draws(
     let mut all = Vec::new();
     let mut first = None;
     for (k, trials) in draws.iter().enumerate() {
-        let s = score(model, trials, k, &once)?;
+        let s = score_by(preprocess, trials, k, &once, predict)?;
         all.extend(s.evaluation.sequences.iter().cloned());
         if k == 0 {
             first = Some(s);
@@ -211,7 +277,7 @@ pub fn score_draws(
         field: "test draws".into(),
         problem: "none given".into(),
     })?;
-    let inputs = model.preprocess.features.c_in();
+    let inputs = preprocess.features.c_in();
     Ok((Evaluation::from_sequences(inputs, all, boot), first))
 }
 
@@ -563,6 +629,31 @@ pub fn table3_rows() -> Vec<RowSpec> {
         .collect()
 }
 
+/// The key of the project's best configuration so far: the CNN-BiGRU of
+/// Table 3 with the kinematic head. It is trained on as many seeds as the
+/// 12-input rows of Table 2 (`--seeds` sets both).
+pub const BEST_ROW: &str = "cnn-bigru-kinematic-12";
+
+/// The row of the best configuration ([`BEST_ROW`]), in Table 3.
+pub fn best_row(seeds: usize) -> RowSpec {
+    RowSpec::variant(
+        BEST_ROW,
+        "CNN-BiGRU, kinematic head",
+        FeatureSet::Twelve,
+        seeds,
+        &[ReportTable::Table3],
+        bigru_kinematic,
+    )
+}
+
+/// The variant of [`BEST_ROW`]: preset `cnn-bigru` with the kinematic head.
+pub fn bigru_kinematic(c: &mut TrainConfig) {
+    if let Some(a) = crate::train::config::Arch::preset("cnn-bigru") {
+        c.model = a;
+    }
+    kinematic_head(c);
+}
+
 /// The variant of the kinematic-head rows (`src/nn/kinematic.rs`): the paper's
 /// network, its per-step outputs pooled into a start carried along by the
 /// encoders. It needs the encoders, so there is no 2-input row.
@@ -627,7 +718,8 @@ pub fn quick_references() -> Vec<ReferenceHook> {
 }
 
 /// The full protocol's rows: Table 2, then Table 3's other model kinds (the
-/// paper's 12-input row is in both).
+/// paper's 12-input row is in both), then the best configuration
+/// ([`BEST_ROW`]) on [`FULL_SEEDS_12`] seeds.
 pub fn full_rows() -> Vec<RowSpec> {
     let mut rows = table2_rows(FULL_SEEDS_12);
     for r in rows.iter_mut() {
@@ -636,6 +728,7 @@ pub fn full_rows() -> Vec<RowSpec> {
         }
     }
     rows.extend(table3_rows());
+    rows.push(best_row(FULL_SEEDS_12));
     rows
 }
 
@@ -715,11 +808,13 @@ impl Protocol {
         p
     }
 
-    /// Sets the training seeds of every 12-input row of Table 2 (Table 3's
-    /// other model kinds keep one).
+    /// Sets the training seeds of every 12-input row of Table 2 and of the
+    /// best configuration ([`BEST_ROW`]); Table 3's other model kinds keep one.
     pub fn set_seeds_12(&mut self, seeds: usize) {
         for r in &mut self.rows {
-            if r.features == FeatureSet::Twelve && r.tables.contains(&ReportTable::Table2) {
+            let headline = r.features == FeatureSet::Twelve
+                && (r.tables.contains(&ReportTable::Table2) || r.key == BEST_ROW);
+            if headline {
                 r.seeds = seeds;
             }
         }
@@ -914,6 +1009,9 @@ pub struct SeedRun {
 pub struct RowRun {
     pub spec: RowSpec,
     pub seeds: Vec<SeedRun>,
+    /// An ensemble row ([`ensemble_runs`]): its one seed is the mean of this
+    /// many training seeds' predictions.
+    pub ensemble_of: Option<usize>,
 }
 
 impl RowRun {
@@ -936,7 +1034,7 @@ impl RowRun {
             .iter()
             .map(|s| s.evaluation.sequences.as_slice())
             .collect();
-        RowResult::from_seeds(
+        let mut r = RowResult::from_seeds(
             &self.spec.key,
             &self.spec.model,
             self.spec.features.c_in(),
@@ -946,8 +1044,75 @@ impl RowRun {
             seeds,
             &errors,
             boot,
-        )
+        );
+        r.ensemble_of = self.ensemble_of;
+        r
     }
+}
+
+/// The key suffix of an ensemble row: `direct-12-ensemble`.
+pub const ENSEMBLE_SUFFIX: &str = "-ensemble";
+/// The per-sequence errors of a row's ensemble, in `runs/<key>/`.
+pub const ENSEMBLE_SEQUENCES_CSV: &str = "ensemble_test_sequences.csv";
+
+/// `runs` with, after every row trained on more than one seed, its ensemble:
+/// the mean of its seeds' predictions scored as one model, a row
+/// `<key>-ensemble` in the same tables (never the paper's model: the paper
+/// trains one network). The members are read back from their run folders in
+/// `out`. Averaging K members' predictions removes the part of each seed's
+/// error the others do not share; what is left is the configuration's own.
+pub fn ensemble_runs(
+    runs: Vec<RowRun>,
+    draws: &[&[RawTrial]],
+    out: &Path,
+    boot: &Bootstrap,
+    times: &mut BTreeMap<String, f64>,
+) -> Result<Vec<RowRun>, PipelineError> {
+    let mut all = Vec::with_capacity(runs.len());
+    for run in runs {
+        let k = run.seeds.len();
+        if k < 2 || run.ensemble_of.is_some() {
+            all.push(run);
+            continue;
+        }
+        let t0 = Instant::now();
+        let mut models = run
+            .seeds
+            .iter()
+            .map(|s| TrainedModel::load(&out.join(&s.run_dir).join(MODEL_FILE)))
+            .collect::<Result<Vec<_>, _>>()?;
+        let (evaluation, draw0) = score_ensemble(&mut models, draws, boot)?;
+        let folder = PathBuf::from("runs").join(&run.spec.key);
+        write_sequence_csv(&out.join(&folder).join(ENSEMBLE_SEQUENCES_CSV), &evaluation)?;
+        let mut spec = run.spec.clone();
+        spec.key = format!("{}{ENSEMBLE_SUFFIX}", run.spec.key);
+        spec.model = format!("{}, mean of {k} seeds", run.spec.model);
+        spec.seeds = 1;
+        spec.paper_model = false;
+        let seconds: Vec<f64> = run
+            .seeds
+            .iter()
+            .filter_map(|s| s.seconds_per_epoch)
+            .collect();
+        let member = SeedRun {
+            train_seed: run.seeds[0].train_seed,
+            run_dir: folder,
+            losses: Vec::new(),
+            parameters: run.seeds.iter().map(|s| s.parameters).sum(),
+            // Training the ensemble costs its members' epochs.
+            seconds_per_epoch: (seconds.len() == k).then(|| seconds.iter().sum()),
+            evaluation,
+            draw0,
+        };
+        times.insert(format!("evaluate {}", spec.key), t0.elapsed().as_secs_f64());
+        all.push(run);
+        all.push(RowRun {
+            spec,
+            seeds: vec![member],
+            ensemble_of: Some(k),
+        });
+    }
+    Ok(all)
 }
 
 /// Trains (or reuses) every row on each of its seeds in `out/runs/<key>/seed-<j>/`
@@ -970,6 +1135,7 @@ pub fn run_rows<S: TrialSource + ?Sized>(
         .map(|r| RowRun {
             spec: r.clone(),
             seeds: Vec::new(),
+            ensemble_of: None,
         })
         .collect();
     let most = rows.iter().map(|r| r.seeds).max().unwrap_or(0);
@@ -1071,6 +1237,7 @@ pub fn reproduce(p: &Protocol, out: &Path) -> Result<Report, PipelineError> {
     let runs = run_rows(
         &train, &trials, &p.train, &p.rows, out, boot, p.progress, &mut times,
     )?;
+    let runs = ensemble_runs(runs, &trials, out, boot, &mut times)?;
     let rows: Vec<RowResult> = runs.iter().map(|r| r.result(boot)).collect();
 
     let mut references = Vec::new();
@@ -1092,7 +1259,10 @@ pub fn reproduce(p: &Protocol, out: &Path) -> Result<Report, PipelineError> {
         );
     }
 
-    let head = headline_index(&p.rows);
+    let head = runs
+        .iter()
+        .position(|r| r.spec.key == p.rows[headline_index(&p.rows)].key)
+        .unwrap_or(0);
     let best = (0..rows.len())
         .min_by(|&a, &b| rows[a].rmse_2d_mm().total_cmp(&rows[b].rmse_2d_mm()))
         .unwrap_or(head);
@@ -1111,12 +1281,15 @@ pub fn reproduce(p: &Protocol, out: &Path) -> Result<Report, PipelineError> {
         figures.push(format!("figures/{f}"));
     }
     let best_run = &runs[best].seeds[0];
+    let trained = match runs[best].ensemble_of {
+        Some(k) => format!("mean of {k} training seeds' predictions"),
+        None => format!("training seed {}", best_run.train_seed),
+    };
     for f in map_figure(
         &fig_dir.join("error_map"),
         &format!(
-            "Per-position RMSE, our best: {} (ours, simulator), training seed {}, mean of {} test draws",
+            "Per-position RMSE, our best: {} (ours, simulator), {trained}, mean of {} test draws",
             runs[best].spec.label(),
-            best_run.train_seed,
             best_run.evaluation.test_draws
         ),
         &best_run.evaluation.map,
@@ -1158,6 +1331,7 @@ pub fn reproduce(p: &Protocol, out: &Path) -> Result<Report, PipelineError> {
     }
     let series: Vec<(String, Vec<f64>)> = runs
         .iter()
+        .filter(|r| r.ensemble_of.is_none())
         .map(|r| (r.spec.label(), r.seeds[0].losses.clone()))
         .collect();
     for f in plots::loss_curve(
@@ -1214,6 +1388,7 @@ pub fn reproduce(p: &Protocol, out: &Path) -> Result<Report, PipelineError> {
         headline_row: headline.spec.key.clone(),
         best_row: runs[best].spec.key.clone(),
         ours_simulator: main.evaluation.clone(),
+        best_simulator: (best != head).then(|| best_run.evaluation.clone()),
         rows,
         references,
         paper_real_robot: PaperNumbers::default(),
@@ -1287,9 +1462,25 @@ mod tests {
                 "cnn-lstm-12",
                 "bilstm-12",
                 "cnn-bilstm-2layer-12",
-                "mlp-12"
+                "mlp-12",
+                BEST_ROW
             ]
         );
+        // The best configuration: the BiGRU with the kinematic head, on the
+        // 12-input rows' seeds (set by --seeds with them).
+        let best = full.rows.last().unwrap();
+        let c = best.config(&full.train, 0);
+        assert_eq!(c.model.head, crate::nn::HeadKind::Kinematic);
+        let mut gru = crate::train::config::Arch::preset("cnn-bigru").unwrap();
+        gru.head = crate::nn::HeadKind::Kinematic;
+        assert_eq!(c.model, gru);
+        assert_eq!(best.seeds, FULL_SEEDS_12);
+        let mut two = Protocol::full();
+        two.set_seeds_12(2);
+        let seeds = |p: &Protocol, k: &str| p.rows.iter().find(|r| r.key == k).unwrap().seeds;
+        assert_eq!(seeds(&two, BEST_ROW), 2);
+        assert_eq!(seeds(&two, "direct-12"), 2);
+        assert_eq!(seeds(&two, "cnn-bigru-12"), 1);
         assert!(full.rows[0].tables.contains(&ReportTable::Table3));
         assert!(full.rows[1..5]
             .iter()

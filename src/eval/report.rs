@@ -110,6 +110,11 @@ pub struct RowResult {
     /// Y max]] mm; none with one seed.
     pub seed_range_mm: Option<[[f64; 2]; 2]>,
     pub seeds: Vec<SeedResult>,
+    /// An ensemble row: the mean of this many training seeds' predictions
+    /// (of the row `key` without its `-ensemble`), scored as one model; its
+    /// one entry in `seeds` is that mean.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ensemble_of: Option<usize>,
 }
 
 impl RowResult {
@@ -184,6 +189,7 @@ impl RowResult {
             rmse_ci95_mm,
             seed_range_mm,
             seeds,
+            ensemble_of: None,
         }
     }
 }
@@ -333,6 +339,10 @@ pub struct Report {
     /// The headline row's first training seed on every test draw: Table 1,
     /// per-sequence errors, the map.
     pub ours_simulator: Evaluation,
+    /// The best row's first training seed (or its ensemble) on every test
+    /// draw, when it is not the headline row: its Table 1 beside the paper's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_simulator: Option<Evaluation>,
     /// Every row of ours, in the protocol's order.
     pub rows: Vec<RowResult>,
     /// Rows computed outside the learned models.
@@ -381,6 +391,9 @@ fn table3_row(r: &RowResult) -> String {
 }
 
 fn seeds_cell(r: &RowResult) -> String {
+    if let Some(k) = r.ensemble_of {
+        return format!("mean of {k} seeds' predictions");
+    }
     match r.seed_range_mm {
         Some(g) => format!(
             "{} seeds: X {:.2}-{:.2}, Y {:.2}-{:.2}",
@@ -550,6 +563,17 @@ impl Report {
         );
         table1_rows(s, e, &self.paper_real_robot, "ours (simulator)");
         let _ = writeln!(s);
+        if let (Some(b), Some(row)) = (&self.best_simulator, self.row(&self.best_row)) {
+            let _ = writeln!(
+                s,
+                "Our best configuration, {} ({}), on the same {} test sequences:\n",
+                row.label(),
+                seeds_cell(row),
+                b.table1.sequences
+            );
+            table1_rows(s, b, &self.paper_real_robot, "our best (simulator)");
+            let _ = writeln!(s);
+        }
     }
 
     fn table2(&self, s: &mut String) {
