@@ -332,8 +332,14 @@ fn tiny_reproduction_has_every_table_and_figure() {
         "the missing Figure 8 position is noted"
     );
 
-    // A second run reuses the data sets and the finished models: same numbers.
+    // A second run reuses the data sets, the finished models and the
+    // reference rows (a damaged one is recomputed): same numbers.
+    let refs = dir.path().join("references");
+    assert!(refs.join("grid-point.json").exists());
+    std::fs::write(refs.join("test-bound.json"), b"{ truncated").unwrap();
     let again = reproduce(&p, dir.path()).unwrap();
+    assert_eq!(again.run.wall_time_s["reference grid point"], 0.0);
+    assert!(again.run.wall_time_s["reference test bound"] > 0.0);
     assert_eq!(again.ours_simulator, report.ours_simulator);
     assert_eq!(again.rows, report.rows);
     assert_eq!(again.references, report.references);
@@ -472,6 +478,7 @@ fn tiny_reproduction_has_every_table_and_figure() {
     heavier.profile.payload.mass_kg = 3.2;
     let third = reproduce(&heavier, dir.path()).unwrap();
     assert!(third.run.wall_time_s["simulate train"] > 0.0);
+    assert!(third.run.wall_time_s["reference grid point"] > 0.0);
     let retrained = fivebar::train::checkpoint::TrainedModel::load(&model).unwrap();
     assert_eq!(retrained.profile.as_ref(), Some(&third.run.profile_stamp));
     assert_eq!(third.run.profile_stamp.name, "paper");

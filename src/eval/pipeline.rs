@@ -679,7 +679,9 @@ pub type ReferenceFn =
 /// floor).
 #[derive(Clone, Debug)]
 pub struct ReferenceHook {
-    /// Named in errors and in the wall-time table.
+    /// Named in errors and in the wall-time table; its rows are cached in
+    /// `references/` under this name, so two hooks that compute different
+    /// rows need different names.
     pub name: &'static str,
     pub run: ReferenceFn,
 }
@@ -707,7 +709,8 @@ pub fn default_references() -> Vec<ReferenceHook> {
 pub fn quick_references() -> Vec<ReferenceHook> {
     vec![
         ReferenceHook {
-            name: "physics baseline",
+            // Not the full protocol's name: the rows are cached by name.
+            name: "physics baseline, draw 0 subset",
             run: crate::floor::baseline::physics_baseline_draw0,
         },
         ReferenceHook {
@@ -1223,9 +1226,54 @@ fn prepare_data(
     Ok((train, draws))
 }
 
+/// The folder of a run's reference rows (`references/<hook>.json`), reused
+/// like its data and models: the physics baseline's 630 fits take minutes.
+pub const REFERENCES_DIR: &str = "references";
+
+/// What a reference row was computed from: it is reused only for the same.
+/// The code of the hook is not in it: after changing an estimator, delete
+/// `references/` (or its file) to recompute.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+struct ReferenceKey {
+    hook: String,
+    version: String,
+    profile: crate::provenance::ProfileStamp,
+    test_draw_seeds: Vec<u64>,
+    test_positions: Vec<(f64, f64)>,
+    seq_len: usize,
+    bootstrap: Bootstrap,
+}
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct ReferenceCache {
+    key: ReferenceKey,
+    rows: Vec<ReferenceResult>,
+}
+
+/// The rows in `path` if it was written for `key`; none if it is missing,
+/// unreadable or made from something else.
+fn read_reference_cache(path: &Path, key: &ReferenceKey) -> Option<Vec<ReferenceResult>> {
+    let bytes = std::fs::read(path).ok()?;
+    let c: ReferenceCache = serde_json::from_slice(&bytes).ok()?;
+    (c.key == *key).then_some(c.rows)
+}
+
+/// "physics baseline" -> "physics-baseline".
+fn slug(name: &str) -> String {
+    name.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() {
+                c.to_ascii_lowercase()
+            } else {
+                '-'
+            }
+        })
+        .collect()
+}
+
 /// Runs the whole protocol into `out`: `data/`, `runs/<key>/seed-<j>/`,
-/// `figures/`, `test_sequences.csv` (the headline model), `report.md`,
-/// `report.json`.
+/// `references/`, `figures/`, `test_sequences.csv` (the headline model),
+/// `report.md`, `report.json`.
 pub fn reproduce(p: &Protocol, out: &Path) -> Result<Report, PipelineError> {
     p.validate()?;
     let started = Instant::now();
@@ -1246,13 +1294,41 @@ pub fn reproduce(p: &Protocol, out: &Path) -> Result<Report, PipelineError> {
         test_draws: &draws,
         seq_len: p.train.data.seq_len,
     };
+    let ref_dir = out.join(REFERENCES_DIR);
+    mkdir(&ref_dir)?;
     for hook in &p.references {
         let t0 = Instant::now();
+        let key = ReferenceKey {
+            hook: hook.name.to_string(),
+            version: env!("CARGO_PKG_VERSION").to_string(),
+            profile: p.profile.stamp(),
+            test_draw_seeds: draws.iter().map(|d| d.seed).collect(),
+            test_positions: p.test_positions.clone(),
+            seq_len: p.train.data.seq_len,
+            bootstrap: *boot,
+        };
+        let path = ref_dir.join(format!("{}.json", slug(hook.name)));
+        if let Some(cached) = read_reference_cache(&path, &key) {
+            references.extend(cached);
+            times.insert(format!("reference {}", hook.name), 0.0);
+            continue;
+        }
         let made = (hook.run)(&input).map_err(|source| PipelineError::Reference {
             name: hook.name.to_string(),
             source,
         })?;
-        references.extend(made.into_iter().map(|r| ReferenceResult::from_row(r, boot)));
+        let made: Vec<ReferenceResult> = made
+            .into_iter()
+            .map(|r| ReferenceResult::from_row(r, boot))
+            .collect();
+        let file = ReferenceCache {
+            key,
+            rows: made.clone(),
+        };
+        if let Ok(json) = serde_json::to_string_pretty(&file) {
+            crate::fsio::write_atomic(&path, json.as_bytes())?;
+        }
+        references.extend(made);
         times.insert(
             format!("reference {}", hook.name),
             t0.elapsed().as_secs_f64(),

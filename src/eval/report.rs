@@ -499,7 +499,15 @@ impl Report {
         );
         let mut shown = Vec::new();
         if let Some(h) = self.row(&self.headline_row) {
-            shown.push(("paper's model", h));
+            // A custom run without the paper's model shows its first row.
+            shown.push((
+                if h.paper_model {
+                    "paper's model"
+                } else {
+                    "first row"
+                },
+                h,
+            ));
         }
         if let Some(b) = self.row(&self.best_row) {
             if b.key != self.headline_row {
@@ -1006,6 +1014,7 @@ mod tests {
             },
             headline_row: "direct-12".into(),
             best_row: "other-4".into(),
+            best_simulator: Some(e.clone()),
             ours_simulator: e,
             rows: vec![twelve, best],
             references: vec![floor],
@@ -1032,6 +1041,8 @@ mod tests {
             "**quick** run",
             "![fig6.png](fig6.png)",
             "B = 10000 resamples",
+            "Our best configuration, other head, 4 inputs (1 seed), on the same 2 test sequences:",
+            "| X, our best (simulator) | 50.00 [0.00, 100.00] |",
         ] {
             assert!(md.contains(needle), "missing {needle:?} in\n{md}");
         }
