@@ -375,6 +375,9 @@ impl From<Arch> for ArchToml {
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
     /// Base seed: model initialisation and every epoch's shuffle derive from it.
+    /// Any u64: TOML integers stop at 2^63 - 1, so a larger seed (half of the
+    /// derived training seeds) is written as a string of digits ([`seed_serde`]).
+    #[serde(with = "seed_serde")]
     pub seed: u64,
     /// `MaxEpochs` 100 (paper).
     pub epochs: usize,
@@ -404,6 +407,38 @@ impl Default for TrainConfig {
     }
 }
 
+/// A u64 seed in TOML and JSON: an integer up to `i64::MAX`, above it a
+/// string of decimal digits (TOML has no larger integers); either form reads.
+pub mod seed_serde {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &u64, s: S) -> Result<S::Ok, S::Error> {
+        if *v <= i64::MAX as u64 {
+            s.serialize_u64(*v)
+        } else {
+            s.serialize_str(&v.to_string())
+        }
+    }
+
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Seed {
+        Int(u64),
+        Digits(String),
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+        match Seed::deserialize(d)? {
+            Seed::Int(v) => Ok(v),
+            Seed::Digits(t) => t.trim().parse().map_err(|_| {
+                serde::de::Error::custom(format!(
+                    "seed {t:?}: expected an integer from 0 to 18446744073709551615"
+                ))
+            }),
+        }
+    }
+}
+
 impl TrainConfig {
     /// Parses TOML text; `origin` names the source in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
@@ -427,7 +462,8 @@ impl TrainConfig {
 
     /// The configuration as TOML (what `fixtures/train.toml` holds, minus comments).
     pub fn to_toml(&self) -> String {
-        // Serialising plain structs of numbers, strings and enums cannot fail.
+        // Plain structs of numbers within TOML's range (the seed is written
+        // as digits above it), strings and enums: this cannot fail.
         toml::to_string(self).unwrap_or_default()
     }
 
@@ -566,6 +602,35 @@ mod tests {
         assert_eq!(
             TrainConfig::from_toml_str(&cfg.to_toml(), "x").unwrap(),
             cfg
+        );
+        // Seeds past TOML's integers (half the derived training seeds) too:
+        // they were once written as an empty config.toml.
+        for seed in [0, i64::MAX as u64, i64::MAX as u64 + 1, u64::MAX] {
+            let cfg = TrainConfig {
+                seed,
+                ..TrainConfig::default()
+            };
+            let text = cfg.to_toml();
+            assert!(
+                !text.is_empty() && text.contains(&seed.to_string()),
+                "{text}"
+            );
+            assert_eq!(TrainConfig::from_toml_str(&text, "x").unwrap(), cfg);
+            let json = serde_json::to_string(&cfg).unwrap();
+            assert_eq!(serde_json::from_str::<TrainConfig>(&json).unwrap(), cfg);
+        }
+        // A u64 seed written as a JSON number (model files before) still reads.
+        let old = serde_json::to_string(&TrainConfig::default())
+            .unwrap()
+            .replace("\"seed\":2026", &format!("\"seed\":{}", u64::MAX));
+        assert_eq!(
+            serde_json::from_str::<TrainConfig>(&old).unwrap().seed,
+            u64::MAX
+        );
+        let bad = TrainConfig::from_toml_str("seed = \"12x\"\n", "x").unwrap_err();
+        assert!(
+            format!("{bad:?}").contains("expected an integer"),
+            "{bad:?}"
         );
         // Every preset, including listed conv blocks and none at all.
         for name in PRESETS {
