@@ -473,6 +473,10 @@ pub struct RowSpec {
     pub paper_model: bool,
     /// The tables it appears in.
     pub tables: Vec<ReportTable>,
+    /// Its seeds are the protocol's 12-input seed count, which
+    /// [`Protocol::set_seeds_12`] (`reproduce --seeds`) sets: the paper's
+    /// 12-input model, the 12-input kinematic row and the best configuration.
+    pub follows_seeds_12: bool,
 }
 
 /// The variant of the paper's model: the protocol's config as it is.
@@ -489,6 +493,7 @@ impl RowSpec {
             seeds,
             paper_model: true,
             tables: vec![ReportTable::Table2],
+            follows_seeds_12: features == FeatureSet::Twelve,
         }
     }
 
@@ -509,7 +514,14 @@ impl RowSpec {
             seeds,
             paper_model: false,
             tables: tables.to_vec(),
+            follows_seeds_12: false,
         }
+    }
+
+    /// The row with its seeds set by `--seeds` ([`RowSpec::follows_seeds_12`]).
+    pub fn on_seeds_12(mut self) -> RowSpec {
+        self.follows_seeds_12 = true;
+        self
     }
 
     /// "direct head, 12 inputs".
@@ -561,7 +573,8 @@ pub fn table2_rows(seeds_12: usize) -> Vec<RowSpec> {
             seeds_12,
             &[ReportTable::Table2],
             kinematic_head,
-        ),
+        )
+        .on_seeds_12(),
         RowSpec::variant(
             "kinematic-4",
             "kinematic head",
@@ -644,6 +657,7 @@ pub fn best_row(seeds: usize) -> RowSpec {
         &[ReportTable::Table3],
         bigru_kinematic,
     )
+    .on_seeds_12()
 }
 
 /// The variant of [`BEST_ROW`]: preset `cnn-bigru` with the kinematic head.
@@ -811,15 +825,12 @@ impl Protocol {
         p
     }
 
-    /// Sets the training seeds of every 12-input row of Table 2 and of the
-    /// best configuration ([`BEST_ROW`]); Table 3's other model kinds keep one.
+    /// Sets the training seeds of the rows that follow the 12-input seed
+    /// count ([`RowSpec::follows_seeds_12`]: Table 2's 12-input rows and the
+    /// best configuration); Table 3's other model kinds keep one.
     pub fn set_seeds_12(&mut self, seeds: usize) {
-        for r in &mut self.rows {
-            let headline = r.features == FeatureSet::Twelve
-                && (r.tables.contains(&ReportTable::Table2) || r.key == BEST_ROW);
-            if headline {
-                r.seeds = seeds;
-            }
+        for r in self.rows.iter_mut().filter(|r| r.follows_seeds_12) {
+            r.seeds = seeds;
         }
     }
 
@@ -1557,6 +1568,11 @@ mod tests {
         assert_eq!(seeds(&two, BEST_ROW), 2);
         assert_eq!(seeds(&two, "direct-12"), 2);
         assert_eq!(seeds(&two, "cnn-bigru-12"), 1);
+        assert_eq!(seeds(&two, "kinematic-12"), 2);
+        assert_eq!(
+            (seeds(&two, "direct-4"), seeds(&two, "kinematic-4")),
+            (1, 1)
+        );
         assert!(full.rows[0].tables.contains(&ReportTable::Table3));
         assert!(full.rows[1..5]
             .iter()
