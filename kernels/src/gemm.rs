@@ -281,6 +281,10 @@ fn gemm_dest<T: Real>(
 /// `lds`) into `dst` (row stride `ldd`), in 16 x 16 tiles: reading a column of
 /// `src` element by element touches a new cache line per element, and for a
 /// 64 KiB matrix those lines do not stay in L1 until the next column needs them.
+/// With AVX-512 each whole tile is transposed in registers (16 loads, 64
+/// shuffles, 16 stores; the element-wise tile loop was 7.7 % of a B = 1
+/// inference); edge tiles, and other CPUs, take the element-wise loop. A copy
+/// either way: the same values land in the same places.
 pub(crate) fn transpose(
     src: &[f32],
     lds: usize,
@@ -289,16 +293,90 @@ pub(crate) fn transpose(
     ldd: usize,
 ) {
     const TILE: usize = 16;
+    if rows == 0 || cols == 0 {
+        return;
+    }
+    assert!(
+        src.len() >= (rows - 1) * lds + cols && dst.len() >= (cols - 1) * ldd + rows,
+        "transpose: {rows}x{cols} does not fit the buffers"
+    );
+    #[cfg(target_arch = "x86_64")]
+    let simd = crate::cpu::avx512f();
+    #[cfg(not(target_arch = "x86_64"))]
+    let simd = false;
     for i0 in (0..rows).step_by(TILE) {
         let i1 = (i0 + TILE).min(rows);
         for j0 in (0..cols).step_by(TILE) {
             let j1 = (j0 + TILE).min(cols);
+            if simd && i1 - i0 == TILE && j1 - j0 == TILE {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: AVX-512F is present (`simd`); rows i0..i0+16 and
+                // columns j0..j0+16 of `src`, and rows j0..j0+16 and columns
+                // i0..i0+16 of `dst`, lie inside the lengths asserted above.
+                unsafe {
+                    tile16_avx512(
+                        src.as_ptr().add(i0 * lds + j0),
+                        lds,
+                        dst.as_mut_ptr().add(j0 * ldd + i0),
+                        ldd,
+                    )
+                };
+                continue;
+            }
             for i in i0..i1 {
                 let row = &src[i * lds + j0..i * lds + j1];
                 for (j, &v) in (j0..j1).zip(row) {
                     dst[j * ldd + i] = v;
                 }
             }
+        }
+    }
+}
+
+/// One 16 x 16 tile: `d[j * ldd + i] = s[i * lds + j]`, the classic
+/// unpack / shuffle network (32-bit, 64-bit, then 128-bit lane pairs twice).
+///
+/// # Safety
+/// AVX-512F; 16 rows of 16 elements readable at `s` (stride `lds`) and
+/// writable at `d` (stride `ldd`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn tile16_avx512(s: *const f32, lds: usize, d: *mut f32, ldd: usize) {
+    use core::arch::x86_64::*;
+    // SAFETY: the caller's contract covers every load and store below.
+    unsafe {
+        let mut r = [_mm512_setzero_ps(); 16];
+        for (i, v) in r.iter_mut().enumerate() {
+            *v = _mm512_loadu_ps(s.add(i * lds));
+        }
+        let mut t = [_mm512_setzero_ps(); 16];
+        for i in 0..8 {
+            t[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+            t[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+        }
+        let pd = _mm512_castps_pd;
+        let ps = _mm512_castpd_ps;
+        for q in 0..4 {
+            let b = 4 * q;
+            r[b] = ps(_mm512_unpacklo_pd(pd(t[b]), pd(t[b + 2])));
+            r[b + 1] = ps(_mm512_unpackhi_pd(pd(t[b]), pd(t[b + 2])));
+            r[b + 2] = ps(_mm512_unpacklo_pd(pd(t[b + 1]), pd(t[b + 3])));
+            r[b + 3] = ps(_mm512_unpackhi_pd(pd(t[b + 1]), pd(t[b + 3])));
+        }
+        // r[4q + c] holds, in each 128-bit lane l, column 4l + c of rows 4q..4q+4.
+        for h in 0..2 {
+            let b = 8 * h;
+            for c in 0..4 {
+                t[b + c] = _mm512_shuffle_f32x4::<0x88>(r[b + c], r[b + 4 + c]);
+                t[b + 4 + c] = _mm512_shuffle_f32x4::<0xdd>(r[b + c], r[b + 4 + c]);
+            }
+        }
+        for c in 0..8 {
+            r[c] = _mm512_shuffle_f32x4::<0x88>(t[c], t[8 + c]);
+            r[8 + c] = _mm512_shuffle_f32x4::<0xdd>(t[c], t[8 + c]);
+        }
+        for (j, v) in r.iter().enumerate() {
+            _mm512_storeu_ps(d.add(j * ldd), *v);
         }
     }
 }
@@ -494,19 +572,29 @@ mod tests {
 
     #[test]
     fn tiled_transpose_moves_every_element() {
-        let (rows, cols) = (37, 21);
-        let src: Vec<f32> = (0..rows * 40).map(|i| i as f32).collect();
-        let mut dst = vec![-1.0; cols * 50];
-        transpose(&src, 40, (rows, cols), &mut dst, 50);
-        for i in 0..rows {
-            for j in 0..cols {
-                assert_eq!(dst[j * 50 + i], src[i * 40 + j]);
+        // Whole 16 x 16 tiles (the AVX-512 network where the CPU has it) and
+        // edge tiles, with padded strides on both sides.
+        for (rows, cols) in [(37, 21), (16, 16), (64, 256), (256, 64), (33, 48), (1, 17)] {
+            let (lds, ldd) = (cols + 3, rows + 13);
+            let src: Vec<f32> = (0..rows * lds).map(|i| i as f32).collect();
+            let mut dst = vec![-1.0; cols * ldd];
+            transpose(&src, lds, (rows, cols), &mut dst, ldd);
+            for i in 0..rows {
+                for j in 0..cols {
+                    assert_eq!(
+                        dst[j * ldd + i],
+                        src[i * lds + j],
+                        "{rows}x{cols} ({i}, {j})"
+                    );
+                }
             }
+            assert!(
+                dst.iter()
+                    .enumerate()
+                    .all(|(x, &v)| x % ldd < rows || v == -1.0),
+                "{rows}x{cols}: wrote padding"
+            );
         }
-        assert!(dst[..cols * 50]
-            .iter()
-            .enumerate()
-            .all(|(x, &v)| x % 50 < rows || v == -1.0));
     }
 
     #[test]
