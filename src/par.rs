@@ -5,6 +5,31 @@
 //! work whose results are combined in a fixed order, so the bits do not depend
 //! on the thread count.
 
+/// Runs `f` on a thread of the pool and returns its result: called from
+/// outside the pool (the caller's own thread), every [`join`] inside `f` would
+/// otherwise hand its work to the pool and sleep on a futex until it is done,
+/// and the pool's threads would fall asleep between joins. Inside, the joins
+/// stay among the pool's threads, which is what a forward or backward pass
+/// with several joins wants: one hand-off per pass instead of one per join.
+/// Inside the pool already, or with one thread, `f` runs right here.
+pub fn in_pool<R, F>(f: F) -> R
+where
+    F: FnOnce() -> R + Send,
+    R: Send,
+{
+    #[cfg(feature = "full")]
+    {
+        if rayon::current_num_threads() <= 1 || rayon::current_thread_index().is_some() {
+            return f();
+        }
+        rayon::scope(|_| f())
+    }
+    #[cfg(not(feature = "full"))]
+    {
+        f()
+    }
+}
+
 /// Runs `a` and `b`, possibly in parallel, and returns both results.
 pub fn join<A, B, RA, RB>(a: A, b: B) -> (RA, RB)
 where

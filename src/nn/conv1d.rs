@@ -63,28 +63,62 @@ impl Conv1d {
         y: &mut [T],
         t: usize,
     ) {
-        let (ci, co, k) = (self.c_in, self.c_out, self.k);
-        let pad = (k - 1) / 2;
+        self.pad(x, xpad, t);
+        self.forward_rows(p, wt, xpad, &mut y[..t * self.c_out], 0);
+    }
+
+    /// [`Self::forward`] with the output rows in two halves that may run in
+    /// parallel (`crate::par::join`), with the bits of [`Self::forward`]:
+    /// inference uses it so that one sequence (B = 1) keeps both threads busy
+    /// outside the recurrence too.
+    pub fn forward_halves<T: Real>(
+        &self,
+        p: &[T],
+        wt: &[T],
+        x: &[T],
+        xpad: &mut [T],
+        y: &mut [T],
+        t: usize,
+    ) {
+        self.pad(x, xpad, t);
+        let h = t.div_ceil(2);
+        let (y0, y1) = y[..t * self.c_out].split_at_mut(h * self.c_out);
+        let xpad = &*xpad;
+        crate::par::join(
+            || self.forward_rows(p, wt, xpad, y0, 0),
+            || {
+                if !y1.is_empty() {
+                    self.forward_rows(p, wt, xpad, y1, h)
+                }
+            },
+        );
+    }
+
+    /// Fills `xpad (T+K-1, C_in)` with the zero-padded `x (T, C_in)`.
+    pub fn pad<T: Real>(&self, x: &[T], xpad: &mut [T], t: usize) {
+        let ci = self.c_in;
+        let pad = (self.k - 1) / 2;
         xpad[..pad * ci].fill(T::ZERO);
         xpad[pad * ci..(pad + t) * ci].copy_from_slice(&x[..t * ci]);
         xpad[(pad + t) * ci..self.padded_rows(t) * ci].fill(T::ZERO);
+    }
+
+    /// Output rows `t0..t0 + y.len() / C_out` of one batch element from its
+    /// padded input `xpad` (see [`Self::pad`]): each row is its own chain of
+    /// multiply-adds, so rows computed apart have the bits of one call.
+    pub fn forward_rows<T: Real>(&self, p: &[T], wt: &[T], xpad: &[T], y: &mut [T], t0: usize) {
+        let (ci, co, k) = (self.c_in, self.c_out, self.k);
+        let rows = y.len() / co;
         gemm_bias(
-            MatMut::new(&mut y[..t * co], t, co),
+            MatMut::new(y, rows, co),
             &p[self.b..self.b + co],
-            Mat::strided(xpad, t, k * ci, /* ld = */ ci),
+            Mat::strided(&xpad[t0 * ci..], rows, k * ci, /* ld = */ ci),
             Op::N,
             Mat::new(wt, co, k * ci),
             Op::T,
         );
     }
 
-    /// Backward for one batch element; adds into `g` (parameter-buffer layout)
-    /// and `dx (T, C_in)`. `dwt` (C_out*K*C_in) is scratch.
-    ///
-    /// From forward `y[t,o] = b[o] + sum_{j,c} Wt[o,j,c] xpad[t+j,c]`:
-    /// `db[o] += sum_t dy[t,o]`; `dWt = dy^T X`; and since `xpad[s] = x[s-pad]`,
-    /// `dx[t+j-pad] += dy[t] Wt[:, j, :]` for each tap `j`, over the `t` that land
-    /// inside `0..T` (the padding rows have no gradient).
     #[allow(clippy::too_many_arguments)]
     pub fn backward<T: Real>(
         &self,

@@ -1128,6 +1128,17 @@ impl<T: Real> Model<T> {
         side: &[T],
         mode: Mode,
     ) -> &'w [T] {
+        crate::par::in_pool(|| self.forward_in_pool(ws, x, side, mode))
+    }
+
+    /// [`Model::forward_with_side`] on the calling thread.
+    fn forward_in_pool<'w>(
+        &mut self,
+        ws: &'w mut Workspace<T>,
+        x: &[T],
+        side: &[T],
+        mode: Mode,
+    ) -> &'w [T] {
         let (b, t) = (ws.b, ws.t);
         assert_eq!(
             x.len(),
@@ -1174,8 +1185,14 @@ impl<T: Real> Model<T> {
                 conv.padded_rows(t) * conv.c_in,
                 t * conv.c_out,
             );
+            // Inference splits each sequence's rows in two halves (same bits),
+            // so that B = 1 uses both threads; training has batch enough.
             for_each_pair(&mut cw.xpad, lp, &mut cw.z, lo, b, 0, &|e, xpad, z| {
-                conv.forward(p, wt, &input[e * li..(e + 1) * li], xpad, z, t)
+                let x = &input[e * li..(e + 1) * li];
+                match mode {
+                    Mode::Train => conv.forward(p, wt, x, xpad, z, t),
+                    Mode::Eval => conv.forward_halves(p, wt, x, xpad, z, t),
+                }
             });
             let bn = &self.bns[i];
             match mode {
@@ -1229,8 +1246,14 @@ impl<T: Real> Model<T> {
             } else {
                 &mut rest[0].h
             };
-            crate::par::for_each_chunk_mut(y, t * fc.d_out, |e, y| {
-                fc.forward(p, &input[e * t * fc.d_in..], y, t)
+            // Rows are independent: training takes a sequence per chunk,
+            // inference half of one (as the convolutions above).
+            let rows = match mode {
+                Mode::Train => t,
+                Mode::Eval => t.div_ceil(2),
+            };
+            crate::par::for_each_chunk_mut(y, rows * fc.d_out, |e, y| {
+                fc.forward(p, &input[e * rows * fc.d_in..], y, y.len() / fc.d_out)
             });
             if !last {
                 relu::forward_inplace(y);
@@ -1245,6 +1268,11 @@ impl<T: Real> Model<T> {
     /// T, out)` is the gradient of the loss at the output. Adds into
     /// `self.grads`; the input gradient is assigned to `ws.dx()`.
     pub fn backward(&mut self, ws: &mut Workspace<T>, dout: &[T]) {
+        crate::par::in_pool(|| self.backward_in_pool(ws, dout))
+    }
+
+    /// [`Model::backward`] on the calling thread.
+    fn backward_in_pool(&mut self, ws: &mut Workspace<T>, dout: &[T]) {
         let (b, t) = (ws.b, ws.t);
         assert_eq!(
             dout.len(),
