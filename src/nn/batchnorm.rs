@@ -46,24 +46,27 @@ impl BatchNorm1d {
         let c = self.c;
         let x = &x[..n * c];
         let (sum, sq) = acc[..2 * c].split_at_mut(c);
-        sum.fill(0.0);
-        sq.fill(0.0);
-        for row in x.chunks_exact(c) {
-            for (s, &v) in sum.iter_mut().zip(row) {
-                *s += v.to_f64();
+        by_channels(sum, |ch, sum| {
+            for row in x.chunks_exact(c) {
+                for (s, &v) in sum.iter_mut().zip(&row[ch.clone()]) {
+                    *s += v.to_f64();
+                }
             }
-        }
+        });
         let inv_n = 1.0 / n.max(1) as f64;
         for s in sum.iter_mut() {
             *s *= inv_n;
         }
         // Two passes (mean, then centred squares): no cancellation.
-        for row in x.chunks_exact(c) {
-            for ((q, &v), &m) in sq.iter_mut().zip(row).zip(sum.iter()) {
-                let d = v.to_f64() - m;
-                *q += d * d;
+        let mean64 = &*sum;
+        by_channels(sq, |ch, sq| {
+            for row in x.chunks_exact(c) {
+                for ((q, &v), &m) in sq.iter_mut().zip(&row[ch.clone()]).zip(&mean64[ch.clone()]) {
+                    let d = v.to_f64() - m;
+                    *q += d * d;
+                }
             }
-        }
+        });
         // Unbiased variance for the running estimate; with one row it is undefined
         // (PyTorch refuses), so the biased one (zero) is used instead.
         let unbias = if n > 1 { 1.0 / (n - 1) as f64 } else { 1.0 };
@@ -106,11 +109,13 @@ impl BatchNorm1d {
         let c = self.c;
         let gamma = &p[self.gamma..self.gamma + c];
         let beta = &p[self.beta..self.beta + c];
-        for (yr, xr) in y.chunks_exact_mut(c).zip(x.chunks_exact(c)) {
-            for ch in 0..c {
-                yr[ch] = gamma[ch] * (xr[ch] - mean[ch]) * rstd[ch] + beta[ch];
+        by_rows(&mut y[..x.len()], c, |r0, y| {
+            for (yr, xr) in y.chunks_exact_mut(c).zip(x[r0 * c..].chunks_exact(c)) {
+                for ch in 0..c {
+                    yr[ch] = gamma[ch] * (xr[ch] - mean[ch]) * rstd[ch] + beta[ch];
+                }
             }
-        }
+        });
     }
 
     /// Backward; adds into `g` (gamma, beta) and `dx (N, C)`. `acc` (2C) is
@@ -140,15 +145,16 @@ impl BatchNorm1d {
         let c = self.c;
         let (x, dy) = (&x[..n * c], &dy[..n * c]);
         let (dsum, dxhat_sum) = acc[..2 * c].split_at_mut(c);
-        dsum.fill(0.0);
-        dxhat_sum.fill(0.0);
-        for (xr, dr) in x.chunks_exact(c).zip(dy.chunks_exact(c)) {
-            for ch in 0..c {
-                let d = dr[ch].to_f64();
-                dsum[ch] += d;
-                dxhat_sum[ch] += d * ((xr[ch] - mean[ch]) * rstd[ch]).to_f64();
+        // Both sums of a channel in one pass over the rows.
+        by_channel_pairs(dsum, dxhat_sum, |ch, dsum, dxhat_sum| {
+            for (xr, dr) in x.chunks_exact(c).zip(dy.chunks_exact(c)) {
+                for (j, k) in ch.clone().enumerate() {
+                    let d = dr[k].to_f64();
+                    dsum[j] += d;
+                    dxhat_sum[j] += d * ((xr[k] - mean[k]) * rstd[k]).to_f64();
+                }
             }
-        }
+        });
         for ch in 0..c {
             g[self.beta + ch] += T::from_f64(dsum[ch]);
             g[self.gamma + ch] += T::from_f64(dxhat_sum[ch]);
@@ -160,25 +166,74 @@ impl BatchNorm1d {
                 dsum[ch] *= inv_n;
                 dxhat_sum[ch] *= inv_n;
             }
-            for ((dxr, xr), dr) in dx
-                .chunks_exact_mut(c)
-                .zip(x.chunks_exact(c))
-                .zip(dy.chunks_exact(c))
-            {
-                for ch in 0..c {
-                    let xhat = (xr[ch] - mean[ch]) * rstd[ch];
-                    let (m1, m2) = (T::from_f64(dsum[ch]), T::from_f64(dxhat_sum[ch]));
-                    dxr[ch] += gamma[ch] * rstd[ch] * (dr[ch] - m1 - xhat * m2);
+            let (dsum, dxhat_sum) = (&*dsum, &*dxhat_sum);
+            by_rows(&mut dx[..x.len()], c, |r0, dx| {
+                let rows = x[r0 * c..].chunks_exact(c).zip(dy[r0 * c..].chunks_exact(c));
+                for (dxr, (xr, dr)) in dx.chunks_exact_mut(c).zip(rows) {
+                    for ch in 0..c {
+                        let xhat = (xr[ch] - mean[ch]) * rstd[ch];
+                        let (m1, m2) = (T::from_f64(dsum[ch]), T::from_f64(dxhat_sum[ch]));
+                        dxr[ch] += gamma[ch] * rstd[ch] * (dr[ch] - m1 - xhat * m2);
+                    }
                 }
-            }
+            });
         } else {
-            for (dxr, dr) in dx.chunks_exact_mut(c).zip(dy.chunks_exact(c)) {
-                for ch in 0..c {
-                    dxr[ch] += gamma[ch] * rstd[ch] * dr[ch];
+            by_rows(&mut dx[..x.len()], c, |r0, dx| {
+                for (dxr, dr) in dx.chunks_exact_mut(c).zip(dy[r0 * c..].chunks_exact(c)) {
+                    for ch in 0..c {
+                        dxr[ch] += gamma[ch] * rstd[ch] * dr[ch];
+                    }
                 }
-            }
+            });
         }
     }
+}
+
+/// Rows per chunk below which the passes stay on one thread (a chunk of a
+/// few hundred rows is a few microseconds: less than a hand-off).
+const PAR_ROWS: usize = 256;
+
+/// Runs `f(channels, out)` over two halves of the channels (`out` is the
+/// per-channel accumulator of `channels`, zeroed first), possibly in parallel.
+/// Every channel's sum runs over all rows in order on one thread, so the bits
+/// do not depend on the split or the thread count.
+fn by_channels<F>(out: &mut [f64], f: F)
+where
+    F: Fn(core::ops::Range<usize>, &mut [f64]) + Sync,
+{
+    out.fill(0.0);
+    let c = out.len();
+    let h = c / 2;
+    let (a, b) = out.split_at_mut(h);
+    crate::par::join(|| f(0..h, a), || f(h..c, b));
+}
+
+/// [`by_channels`] with two accumulators per channel.
+fn by_channel_pairs<F>(x: &mut [f64], y: &mut [f64], f: F)
+where
+    F: Fn(core::ops::Range<usize>, &mut [f64], &mut [f64]) + Sync,
+{
+    x.fill(0.0);
+    y.fill(0.0);
+    let c = x.len();
+    let h = c / 2;
+    let (x0, x1) = x.split_at_mut(h);
+    let (y0, y1) = y.split_at_mut(h);
+    crate::par::join(|| f(0..h, x0, y0), || f(h..c, x1, y1));
+}
+
+/// Runs `f(first_row, rows)` over chunks of whole rows (`c` wide) of `y`,
+/// possibly in parallel: for passes where each element is computed on its own.
+fn by_rows<T: Send, F>(y: &mut [T], c: usize, f: F)
+where
+    F: Fn(usize, &mut [T]) + Send + Sync,
+{
+    if y.is_empty() || c == 0 {
+        return;
+    }
+    let rows = y.len() / c;
+    let chunk = rows.div_ceil(2).max(PAR_ROWS);
+    crate::par::for_each_chunk_mut(y, chunk * c, |e, y| f(e * chunk, y));
 }
 
 #[cfg(test)]
