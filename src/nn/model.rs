@@ -1288,18 +1288,19 @@ impl<T: Real> Model<T> {
                 slot[r].fill(T::ZERO);
             }
         }
-        ws.dx.fill(T::ZERO);
-        ws.dwin.fill(T::ZERO);
-        ws.dhead_in.fill(T::ZERO);
+        // 2 MB at the paper's shapes: on both threads.
+        relu::zero(&mut ws.dx);
+        relu::zero(&mut ws.dwin);
+        relu::zero(&mut ws.dhead_in);
         for r in &mut ws.rec {
-            r.dy.fill(T::ZERO);
+            relu::zero(&mut r.dy);
         }
         for f in &mut ws.fc {
-            f.dh.fill(T::ZERO);
+            relu::zero(&mut f.dh);
         }
         for cw in &mut ws.convs {
-            cw.dz.fill(T::ZERO);
-            cw.dh.fill(T::ZERO);
+            relu::zero(&mut cw.dz);
+            relu::zero(&mut cw.dh);
         }
         let p = &self.params;
         self.head
