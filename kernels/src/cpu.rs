@@ -25,7 +25,7 @@ pub enum Level {
     Portable,
     /// AVX2 (with FMA where a path needs it).
     Avx2,
-    /// AVX-512F.
+    /// AVX-512F (with VL).
     Avx512,
 }
 
@@ -62,12 +62,17 @@ fn allowed(level: Level) -> bool {
     cap().is_none_or(|c| level <= c)
 }
 
-/// AVX-512F is present and allowed.
+/// AVX-512F and AVX-512VL are present and allowed. VL (the 512-bit
+/// instructions' masks on 256-bit registers, which the small GEMM's narrow
+/// last vector uses) is on every AVX-512 CPU but the Xeon Phi, which
+/// therefore takes the AVX2 paths.
 #[inline]
 pub fn avx512f() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::is_x86_feature_detected!("avx512f") && allowed(Level::Avx512)
+        std::is_x86_feature_detected!("avx512f")
+            && std::is_x86_feature_detected!("avx512vl")
+            && allowed(Level::Avx512)
     }
     #[cfg(not(target_arch = "x86_64"))]
     {

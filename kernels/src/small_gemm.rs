@@ -327,8 +327,12 @@ mod avx512 {
     /// strips of `16 NV` columns with `M x NV <= 24` accumulators (16 for one
     /// row; of 32 registers); the last strip has the remaining vectors, its last vector
     /// masked to the columns left (masked lanes load zeros and are not stored).
+    /// A last vector of at most 8 columns runs on a 256-bit register: a CPU
+    /// that issues a 512-bit FMA as two 256-bit halves (AMD Zen 4) does it in
+    /// half the time, and the model's 36-wide products (36 filters) leave 4 of
+    /// 16 lanes in their last vector. Same lanes, same chains, same bits.
     #[allow(clippy::too_many_arguments)]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,avx512vl")]
     pub(super) unsafe fn gemm(
         c: &mut [f32],
         ldc: usize,
@@ -364,7 +368,7 @@ mod avx512 {
     }
 
     #[allow(clippy::too_many_arguments)]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,avx512vl")]
     unsafe fn block<const M: usize, const NV: usize>(
         c: &mut [f32],
         ldc: usize,
@@ -382,29 +386,47 @@ mod avx512 {
         } else {
             (1u16 << tail) - 1
         };
+        let half = tail <= 8;
         let mut v0 = 0;
         // SAFETY (every call): columns 16 v0 .. min(16 (v0 + NV), n) of rows
         // 0..M, inside the views; lanes past n are masked off.
         while v0 + NV <= vectors {
-            let mask = if v0 + NV == vectors { last } else { u16::MAX };
-            unsafe { strip::<M, NV>(c, ldc, acc, a, b, ldb, k, 16 * v0, mask) };
+            let j = 16 * v0;
+            unsafe {
+                if v0 + NV < vectors {
+                    strip::<M, NV, false>(c, ldc, acc, a, b, ldb, k, j, u16::MAX)
+                } else if half {
+                    strip::<M, NV, true>(c, ldc, acc, a, b, ldb, k, j, last)
+                } else {
+                    strip::<M, NV, false>(c, ldc, acc, a, b, ldb, k, j, last)
+                }
+            };
             v0 += NV;
         }
         // The remaining vectors (fewer than NV), at most 8 per strip.
         while v0 < vectors {
             let r = (vectors - v0).min(8);
-            let mask = if v0 + r == vectors { last } else { u16::MAX };
+            let end = v0 + r == vectors;
+            let mask = if end { last } else { u16::MAX };
             let j = 16 * v0;
             unsafe {
-                match r {
-                    1 => strip::<M, 1>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    2 => strip::<M, 2>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    3 => strip::<M, 3>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    4 => strip::<M, 4>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    5 => strip::<M, 5>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    6 => strip::<M, 6>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    7 => strip::<M, 7>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    _ => strip::<M, 8>(c, ldc, acc, a, b, ldb, k, j, mask),
+                match (r, end && half) {
+                    (1, false) => strip::<M, 1, false>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    (2, false) => strip::<M, 2, false>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    (3, false) => strip::<M, 3, false>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    (4, false) => strip::<M, 4, false>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    (5, false) => strip::<M, 5, false>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    (6, false) => strip::<M, 6, false>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    (7, false) => strip::<M, 7, false>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    (_, false) => strip::<M, 8, false>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    (1, true) => strip::<M, 1, true>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    (2, true) => strip::<M, 2, true>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    (3, true) => strip::<M, 3, true>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    (4, true) => strip::<M, 4, true>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    (5, true) => strip::<M, 5, true>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    (6, true) => strip::<M, 6, true>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    (7, true) => strip::<M, 7, true>(c, ldc, acc, a, b, ldb, k, j, mask),
+                    (_, true) => strip::<M, 8, true>(c, ldc, acc, a, b, ldb, k, j, mask),
                 }
             }
             v0 += r;
@@ -412,11 +434,12 @@ mod avx512 {
     }
 
     /// Columns `j..j + 16 NV` of rows `0..M`; the last vector only in the lanes
-    /// of `mask`.
+    /// of `mask`, and, when `HALF` (then `mask` has at most the low 8 lanes),
+    /// on a 256-bit register.
     #[allow(clippy::too_many_arguments)]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,avx512vl")]
     #[inline]
-    unsafe fn strip<const M: usize, const NV: usize>(
+    unsafe fn strip<const M: usize, const NV: usize, const HALF: bool>(
         c: &mut [f32],
         ldc: usize,
         init: Init<'_>,
@@ -428,6 +451,8 @@ mod avx512 {
         mask: u16,
     ) {
         let lanes = |v: usize| if v + 1 == NV { mask } else { u16::MAX };
+        let half = |v: usize| HALF && v + 1 == NV;
+        let (lo, hi) = (_mm512_castps512_ps256, _mm512_castps256_ps512);
         let mut acc = [[_mm512_setzero_ps(); NV]; M];
         let (ap, bp, cp) = (a.data.as_ptr(), b.as_ptr(), c.as_mut_ptr());
         for p in 0..k {
@@ -437,12 +462,20 @@ mod avx512 {
                 let row = bp.add(p * ldb + j);
                 let mut bv = [_mm512_setzero_ps(); NV];
                 for (v, x) in bv.iter_mut().enumerate() {
-                    *x = _mm512_maskz_loadu_ps(lanes(v), row.add(16 * v));
+                    *x = if half(v) {
+                        hi(_mm256_maskz_loadu_ps(lanes(v) as u8, row.add(16 * v)))
+                    } else {
+                        _mm512_maskz_loadu_ps(lanes(v), row.add(16 * v))
+                    };
                 }
                 for (i, acc_i) in acc.iter_mut().enumerate() {
                     let ai = _mm512_set1_ps(*ap.add(i * a.rs + p * a.cs));
-                    for (s, &x) in acc_i.iter_mut().zip(&bv) {
-                        *s = _mm512_fmadd_ps(ai, x, *s);
+                    for (v, (s, &x)) in acc_i.iter_mut().zip(&bv).enumerate() {
+                        *s = if half(v) {
+                            hi(_mm256_fmadd_ps(lo(ai), lo(x), lo(*s)))
+                        } else {
+                            _mm512_fmadd_ps(ai, x, *s)
+                        };
                     }
                 }
             }
@@ -452,6 +485,20 @@ mod avx512 {
                 // SAFETY: row i < M, unmasked columns < n of C.
                 unsafe {
                     let out = cp.add(i * ldc + j + 16 * v);
+                    if half(v) {
+                        let m8 = lanes(v) as u8;
+                        let s = lo(s);
+                        let s = match init {
+                            Init::Store => s,
+                            Init::Add => _mm256_add_ps(_mm256_maskz_loadu_ps(m8, out), s),
+                            Init::Bias(bias) => _mm256_add_ps(
+                                _mm256_maskz_loadu_ps(m8, bias.as_ptr().add(j + 16 * v)),
+                                s,
+                            ),
+                        };
+                        _mm256_mask_storeu_ps(out, m8, s);
+                        continue;
+                    }
                     let s = match init {
                         Init::Store => s,
                         Init::Add => _mm512_add_ps(_mm512_maskz_loadu_ps(lanes(v), out), s),
@@ -520,9 +567,10 @@ mod tests {
                     unsafe { avx2::gemm(c, ldc, acc, a, b, ldb, m, k, n) }
                 }));
             }
-            if std::is_x86_feature_detected!("avx512f") {
+            if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512vl")
+            {
                 v.push(("avx512", |c, ldc, acc, a, b, ldb, (m, k, n)| {
-                    // SAFETY: AVX-512F detected; slices sized to the views.
+                    // SAFETY: AVX-512F and VL detected; slices sized to the views.
                     unsafe { avx512::gemm(c, ldc, acc, a, b, ldb, m, k, n) }
                 }));
             }

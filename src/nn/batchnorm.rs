@@ -168,7 +168,9 @@ impl BatchNorm1d {
             }
             let (dsum, dxhat_sum) = (&*dsum, &*dxhat_sum);
             by_rows(&mut dx[..x.len()], c, |r0, dx| {
-                let rows = x[r0 * c..].chunks_exact(c).zip(dy[r0 * c..].chunks_exact(c));
+                let rows = x[r0 * c..]
+                    .chunks_exact(c)
+                    .zip(dy[r0 * c..].chunks_exact(c));
                 for (dxr, (xr, dr)) in dx.chunks_exact_mut(c).zip(rows) {
                     for ch in 0..c {
                         let xhat = (xr[ch] - mean[ch]) * rstd[ch];

@@ -11,7 +11,11 @@ pub fn forward_inplace<T: Real>(y: &mut [T]) {
 
 /// In place `dy *= [y > 0]` where `y` is the ReLU output saved by forward.
 pub fn backward_inplace<T: Real>(y: &[T], dy: &mut [T]) {
-    assert_eq!(y.len(), dy.len(), "relu backward: y and dy differ in length");
+    assert_eq!(
+        y.len(),
+        dy.len(),
+        "relu backward: y and dy differ in length"
+    );
     let chunk = halves(dy.len());
     crate::par::for_each_chunk_mut(dy, chunk, |e, dy| {
         activation::relu_backward_inplace(&y[e * chunk..e * chunk + dy.len()], dy)
