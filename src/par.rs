@@ -30,6 +30,19 @@ where
     }
 }
 
+/// Chunk length that splits `n` elements of an element-wise pass in two for
+/// the two threads, or keeps them whole when a half would take a few
+/// microseconds (less than a hand-off). Element-wise passes have the same bits
+/// however they are split.
+pub fn halves(n: usize) -> usize {
+    n.div_ceil(2).max(1 << 14)
+}
+
+/// `y[i] = v` for every element, in [`halves`].
+pub fn fill<T: Copy + Send + Sync>(y: &mut [T], v: T) {
+    for_each_chunk_mut(y, halves(y.len()), |_, y| y.fill(v));
+}
+
 /// Runs `a` and `b`, possibly in parallel, and returns both results.
 pub fn join<A, B, RA, RB>(a: A, b: B) -> (RA, RB)
 where

@@ -1289,18 +1289,18 @@ impl<T: Real> Model<T> {
             }
         }
         // 2 MB at the paper's shapes: on both threads.
-        relu::zero(&mut ws.dx);
-        relu::zero(&mut ws.dwin);
-        relu::zero(&mut ws.dhead_in);
+        crate::par::fill(&mut ws.dx, T::ZERO);
+        crate::par::fill(&mut ws.dwin, T::ZERO);
+        crate::par::fill(&mut ws.dhead_in, T::ZERO);
         for r in &mut ws.rec {
-            relu::zero(&mut r.dy);
+            crate::par::fill(&mut r.dy, T::ZERO);
         }
         for f in &mut ws.fc {
-            relu::zero(&mut f.dh);
+            crate::par::fill(&mut f.dh, T::ZERO);
         }
         for cw in &mut ws.convs {
-            relu::zero(&mut cw.dz);
-            relu::zero(&mut cw.dh);
+            crate::par::fill(&mut cw.dz, T::ZERO);
+            crate::par::fill(&mut cw.dh, T::ZERO);
         }
         let p = &self.params;
         self.head
