@@ -119,6 +119,13 @@ impl Conv1d {
         );
     }
 
+    /// Backward for one batch element; adds into `g` (parameter-buffer layout)
+    /// and `dx (T, C_in)`. `dwt` (C_out*K*C_in) is scratch.
+    ///
+    /// From forward `y[t,o] = b[o] + sum_{j,c} Wt[o,j,c] xpad[t+j,c]`:
+    /// `db[o] += sum_t dy[t,o]`; `dWt = dy^T X`; and since `xpad[s] = x[s-pad]`,
+    /// `dx[t+j-pad] += dy[t] Wt[:, j, :]` for each tap `j`, over the `t` that land
+    /// inside `0..T` (the padding rows have no gradient).
     #[allow(clippy::too_many_arguments)]
     pub fn backward<T: Real>(
         &self,

@@ -1186,7 +1186,7 @@ impl<T: Real> Model<T> {
                 t * conv.c_out,
             );
             // Inference splits each sequence's rows in two halves (same bits),
-            // so that B = 1 uses both threads; training has batch enough.
+            // so that B = 1 uses both threads; a training batch fills them already.
             for_each_pair(&mut cw.xpad, lp, &mut cw.z, lo, b, 0, &|e, xpad, z| {
                 let x = &input[e * li..(e + 1) * li];
                 match mode {
