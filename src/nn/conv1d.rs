@@ -67,23 +67,13 @@ impl Conv1d {
         self.forward_rows(p, wt, xpad, &mut y[..t * self.c_out], 0);
     }
 
-    /// [`Self::forward`] with the output rows in two halves that may run in
-    /// parallel (`crate::par::join`), with the bits of [`Self::forward`]:
-    /// inference uses it so that one sequence (B = 1) keeps both threads busy
-    /// outside the recurrence too.
-    pub fn forward_halves<T: Real>(
-        &self,
-        p: &[T],
-        wt: &[T],
-        x: &[T],
-        xpad: &mut [T],
-        y: &mut [T],
-        t: usize,
-    ) {
-        self.pad(x, xpad, t);
-        let h = t.div_ceil(2);
-        let (y0, y1) = y[..t * self.c_out].split_at_mut(h * self.c_out);
-        let xpad = &*xpad;
+    /// [`Self::forward_rows`] of all `T = y.len() / C_out` rows in two halves
+    /// that may run in parallel (`crate::par::join`), with the bits of one
+    /// call: after [`Self::pad`], inference uses it so that one sequence
+    /// (B = 1) keeps both threads busy outside the recurrence too.
+    pub fn forward_rows_in_halves<T: Real>(&self, p: &[T], wt: &[T], xpad: &[T], y: &mut [T]) {
+        let h = (y.len() / self.c_out).div_ceil(2);
+        let (y0, y1) = y.split_at_mut(h * self.c_out);
         crate::par::join(
             || self.forward_rows(p, wt, xpad, y0, 0),
             || {
@@ -238,6 +228,38 @@ mod tests {
             for (a, b) in y.iter().zip(&want) {
                 assert!((a - b).abs() < 1e-12, "{ci} {co} {k} {t}: {a} vs {b}");
             }
+        }
+    }
+
+    #[test]
+    fn rows_in_halves_have_the_bits_of_one_call() {
+        for &(ci, co, k, t) in &[(3, 5, 5, 1), (12, 36, 5, 17), (36, 36, 5, 256)] {
+            let c = Conv1d {
+                c_in: ci,
+                c_out: co,
+                k,
+                w: 0,
+                b: co * ci * k,
+            };
+            let p: Vec<f32> = (0..co * ci * k + co)
+                .map(|i| ((i * 37 % 101) as f32 - 50.0) / 70.0)
+                .collect();
+            let x: Vec<f32> = (0..t * ci)
+                .map(|i| ((i * 53 % 97) as f32 - 48.0) / 40.0)
+                .collect();
+            let mut wt = vec![0.0; c.weight_len()];
+            c.pack_weight(&p, &mut wt);
+            let mut xpad = vec![0.0; c.padded_rows(t) * ci];
+            let (mut one, mut halves) = (vec![0.0; t * co], vec![0.0; t * co]);
+            c.forward(&p, &wt, &x, &mut xpad, &mut one, t);
+            c.pad(&x, &mut xpad, t);
+            c.forward_rows_in_halves(&p, &wt, &xpad, &mut halves);
+            assert!(
+                one.iter()
+                    .zip(&halves)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "ci={ci} co={co} t={t}"
+            );
         }
     }
 }

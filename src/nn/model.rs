@@ -1191,7 +1191,10 @@ impl<T: Real> Model<T> {
                 let x = &input[e * li..(e + 1) * li];
                 match mode {
                     Mode::Train => conv.forward(p, wt, x, xpad, z, t),
-                    Mode::Eval => conv.forward_halves(p, wt, x, xpad, z, t),
+                    Mode::Eval => {
+                        conv.pad(x, xpad, t);
+                        conv.forward_rows_in_halves(p, wt, xpad, &mut z[..t * conv.c_out]);
+                    }
                 }
             });
             let bn = &self.bns[i];
