@@ -460,11 +460,11 @@ impl TrainConfig {
         Self::from_toml_str(&text, &origin)
     }
 
-    /// The configuration as TOML (what `fixtures/train.toml` holds, minus comments).
-    pub fn to_toml(&self) -> String {
-        // Plain structs of numbers within TOML's range (the seed is written
-        // as digits above it), strings and enums: this cannot fail.
-        toml::to_string(self).unwrap_or_default()
+    /// The configuration as TOML (what `fixtures/train.toml` holds, minus
+    /// comments). An error, not an empty text, if a value has no TOML form
+    /// (as seeds above `i64::MAX` once had, before [`seed_serde`]).
+    pub fn to_toml(&self) -> Result<String, toml::ser::Error> {
+        toml::to_string(self)
     }
 
     /// Checks the values make sense together.
@@ -600,7 +600,7 @@ mod tests {
     fn round_trips_through_toml() {
         let cfg = TrainConfig::default();
         assert_eq!(
-            TrainConfig::from_toml_str(&cfg.to_toml(), "x").unwrap(),
+            TrainConfig::from_toml_str(&cfg.to_toml().unwrap(), "x").unwrap(),
             cfg
         );
         // Seeds past TOML's integers (half the derived training seeds) too:
@@ -610,7 +610,7 @@ mod tests {
                 seed,
                 ..TrainConfig::default()
             };
-            let text = cfg.to_toml();
+            let text = cfg.to_toml().unwrap();
             assert!(
                 !text.is_empty() && text.contains(&seed.to_string()),
                 "{text}"
@@ -638,7 +638,7 @@ mod tests {
                 model: Arch::preset(name).unwrap(),
                 ..TrainConfig::default()
             };
-            let text = cfg.to_toml();
+            let text = cfg.to_toml().unwrap();
             let back: TrainConfig = toml::from_str(&text).unwrap();
             assert_eq!(back, cfg, "{name}:\n{text}");
             assert_eq!(back.model.preset_name(), Some(name));

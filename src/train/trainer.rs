@@ -63,6 +63,12 @@ pub enum TrainError {
     NoCheckpoint { path: PathBuf },
     #[error("{path}: the checkpoint was made with a different config (only `epochs` may change on resume)")]
     ConfigChanged { path: PathBuf },
+    #[error("{path}: the training config has no TOML form")]
+    ConfigToml {
+        path: PathBuf,
+        #[source]
+        source: toml::ser::Error,
+    },
     #[error("{path}: the checkpoint was trained on data of simulator profile {checkpoint}, these data are {data}")]
     ProfileChanged {
         path: PathBuf,
@@ -414,8 +420,15 @@ fn train_inner<S: TrialSource + ?Sized>(
     };
     let model_path = opts.out_dir.join(MODEL_FILE);
     trained.save(&model_path)?;
-    let toml = trained.config.to_toml();
-    crate::fsio::write_atomic(&opts.out_dir.join("config.toml"), toml.as_bytes())?;
+    let config_path = opts.out_dir.join("config.toml");
+    let toml = trained
+        .config
+        .to_toml()
+        .map_err(|source| TrainError::ConfigToml {
+            path: config_path.clone(),
+            source,
+        })?;
+    crate::fsio::write_atomic(&config_path, toml.as_bytes())?;
     Ok(TrainRun {
         trained,
         seconds: started.elapsed().as_secs_f64(),
