@@ -1,7 +1,7 @@
 //! Which vector instruction sets the kernels may use: what the CPU has, capped
 //! by the environment variable `FIVEBAR_ISA`.
 //!
-//! Every kernel picks its widest path at run time (AVX-512F, else AVX2 with
+//! Every kernel picks its widest path at run time (AVX-512F with VL, else AVX2 with
 //! FMA, else portable code) through the functions here, and every path gives
 //! the same bits (each kernel's tests compare them). The cap lets one machine
 //! run what a narrower one would:

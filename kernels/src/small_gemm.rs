@@ -410,26 +410,44 @@ mod avx512 {
             let mask = if end { last } else { u16::MAX };
             let j = 16 * v0;
             unsafe {
-                match (r, end && half) {
-                    (1, false) => strip::<M, 1, false>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    (2, false) => strip::<M, 2, false>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    (3, false) => strip::<M, 3, false>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    (4, false) => strip::<M, 4, false>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    (5, false) => strip::<M, 5, false>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    (6, false) => strip::<M, 6, false>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    (7, false) => strip::<M, 7, false>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    (_, false) => strip::<M, 8, false>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    (1, true) => strip::<M, 1, true>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    (2, true) => strip::<M, 2, true>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    (3, true) => strip::<M, 3, true>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    (4, true) => strip::<M, 4, true>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    (5, true) => strip::<M, 5, true>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    (6, true) => strip::<M, 6, true>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    (7, true) => strip::<M, 7, true>(c, ldc, acc, a, b, ldb, k, j, mask),
-                    (_, true) => strip::<M, 8, true>(c, ldc, acc, a, b, ldb, k, j, mask),
+                if end && half {
+                    narrow::<M, true>(r, c, ldc, acc, a, b, ldb, k, j, mask)
+                } else {
+                    narrow::<M, false>(r, c, ldc, acc, a, b, ldb, k, j, mask)
                 }
             }
             v0 += r;
+        }
+    }
+
+    /// [`strip`] of `r` (1 to 8) vectors.
+    #[allow(clippy::too_many_arguments)]
+    #[target_feature(enable = "avx512f,avx512vl")]
+    #[inline]
+    unsafe fn narrow<const M: usize, const HALF: bool>(
+        r: usize,
+        c: &mut [f32],
+        ldc: usize,
+        acc: Init<'_>,
+        a: Lhs<'_>,
+        b: &[f32],
+        ldb: usize,
+        k: usize,
+        j: usize,
+        mask: u16,
+    ) {
+        // SAFETY: the caller's (`block`'s) contract for columns j..j+16r.
+        unsafe {
+            match r {
+                1 => strip::<M, 1, HALF>(c, ldc, acc, a, b, ldb, k, j, mask),
+                2 => strip::<M, 2, HALF>(c, ldc, acc, a, b, ldb, k, j, mask),
+                3 => strip::<M, 3, HALF>(c, ldc, acc, a, b, ldb, k, j, mask),
+                4 => strip::<M, 4, HALF>(c, ldc, acc, a, b, ldb, k, j, mask),
+                5 => strip::<M, 5, HALF>(c, ldc, acc, a, b, ldb, k, j, mask),
+                6 => strip::<M, 6, HALF>(c, ldc, acc, a, b, ldb, k, j, mask),
+                7 => strip::<M, 7, HALF>(c, ldc, acc, a, b, ldb, k, j, mask),
+                _ => strip::<M, 8, HALF>(c, ldc, acc, a, b, ldb, k, j, mask),
+            }
         }
     }
 

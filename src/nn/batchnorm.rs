@@ -191,10 +191,6 @@ impl BatchNorm1d {
     }
 }
 
-/// Rows per chunk below which the passes stay on one thread (a chunk of a
-/// few hundred rows is a few microseconds: less than a hand-off).
-const PAR_ROWS: usize = 256;
-
 /// Runs `f(channels, out)` over two halves of the channels (`out` is the
 /// per-channel accumulator of `channels`, zeroed first), possibly in parallel.
 /// Every channel's sum runs over all rows in order on one thread, so the bits
@@ -233,8 +229,8 @@ where
     if y.is_empty() || c == 0 {
         return;
     }
-    let rows = y.len() / c;
-    let chunk = rows.div_ceil(2).max(PAR_ROWS);
+    // Whole rows of at least the elements `par::halves` splits at.
+    let chunk = crate::par::halves(y.len()).div_ceil(c);
     crate::par::for_each_chunk_mut(y, chunk * c, |e, y| f(e * chunk, y));
 }
 
