@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::data::features::{self, FeatureSet, DEFAULT_MA_WINDOW};
 use crate::data::normalise::{NormaliseError, Normaliser, StatsFit};
 use crate::data::resample::{resample_trial, ResampleError, SEQ_LEN};
-use crate::data::store::DataError;
+use crate::data::store::{DataError, DatasetReader};
 use crate::data::trial::{RawTrial, TrialMeta};
 
 /// Number of model outputs: X, Y.
@@ -290,6 +290,36 @@ impl TrialSource for Vec<RawTrial> {
         f: &mut dyn FnMut(usize, &RawTrial) -> Result<(), DatasetError>,
     ) -> Result<(), PrepareError> {
         self.as_slice().for_each_trial(f)
+    }
+}
+
+impl TrialSource for DatasetReader {
+    fn trial_count(&self) -> usize {
+        self.len()
+    }
+
+    fn file(&self) -> Option<&Path> {
+        Some(self.path())
+    }
+
+    fn profile_stamp(&self) -> Option<&crate::provenance::ProfileStamp> {
+        DatasetReader::profile_stamp(self)
+    }
+
+    fn profile_toml(&self) -> Option<&str> {
+        DatasetReader::profile(self)
+    }
+
+    fn for_each_trial(
+        &self,
+        f: &mut dyn FnMut(usize, &RawTrial) -> Result<(), DatasetError>,
+    ) -> Result<(), PrepareError> {
+        self.for_each(|i, t| {
+            f(i, t).map_err(|source| PrepareError::Dataset {
+                file: Some(self.path().to_path_buf()),
+                source,
+            })
+        })
     }
 }
 

@@ -17,13 +17,14 @@
 
 use crate::data::trial::{RawTrial, TrialMeta, SIGNALS};
 use crate::provenance::ProfileStamp;
-use safetensors::tensor::{Dtype, Metadata, SafeTensorError, TensorInfo};
+use crate::st::{self, Dtype, HeaderError};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{self, Write};
+use std::io::{self, Cursor, Read, Seek, Write};
 use std::ops::Range;
-use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
 /// The value of the `format` metadata key.
 pub const FORMAT: &str = "fivebar-dataset";
@@ -160,66 +161,44 @@ impl Dataset {
         }
         let offset_bytes: Vec<u8> = offsets.iter().flat_map(|x| x.to_le_bytes()).collect();
         let metas: Vec<&TrialMeta> = self.trials.iter().map(|t| &t.meta).collect();
-        // The header is written here rather than by `safetensors::serialize`, whose
-        // metadata is a HashMap with a per-process random order: the same data set
-        // must give the same bytes. serde_json maps are sorted by key.
-        let mut md = serde_json::Map::new();
-        let s = |v: &str| serde_json::Value::String(v.to_string());
-        md.insert("format".into(), s(FORMAT));
-        md.insert("version".into(), s(&VERSION.to_string()));
-        md.insert("kind".into(), s(self.kind.as_str()));
+        let json = |what: &str, e: serde_json::Error| DataError::Format {
+            path: PathBuf::new(),
+            message: format!("{what}: {e}"),
+        };
+        let mut md = BTreeMap::new();
+        md.insert("format".to_string(), FORMAT.to_string());
+        md.insert("version".into(), VERSION.to_string());
+        md.insert("kind".into(), self.kind.as_str().to_string());
         if !labelled {
-            md.insert("labelled".into(), s("false"));
+            md.insert("labelled".into(), "false".into());
         }
-        md.insert("seed".into(), s(&self.seed.to_string()));
-        if let Some(st) = &self.profile_stamp {
-            // A struct of strings and an integer always serialises.
-            md.insert(
-                "profile_stamp".into(),
-                s(&serde_json::to_string(st).unwrap_or_default()),
-            );
+        md.insert("seed".into(), self.seed.to_string());
+        if let Some(stamp) = &self.profile_stamp {
+            let text = serde_json::to_string(stamp).map_err(|e| json("profile stamp", e))?;
+            md.insert("profile_stamp".into(), text);
         }
         if let Some(p) = &self.profile {
-            md.insert("profile".into(), s(p));
+            md.insert("profile".into(), p.clone());
         }
-        md.insert(
-            "signals".into(),
-            s(&serde_json::to_string(&SIGNALS).unwrap_or_default()),
-        );
-        let trials_json = serde_json::to_string(&metas).map_err(|e| DataError::Format {
-            path: PathBuf::new(),
-            message: format!("trial metadata: {e}"),
-        })?;
-        md.insert("trials".into(), serde_json::Value::String(trials_json));
-        let mut header = serde_json::Map::new();
-        header.insert("__metadata__".into(), serde_json::Value::Object(md));
+        let signals = serde_json::to_string(&SIGNALS).map_err(|e| json("signal names", e))?;
+        md.insert("signals".into(), signals);
+        let trials = serde_json::to_string(&metas).map_err(|e| json("trial metadata", e))?;
+        md.insert("trials".into(), trials);
         let total = self.total_samples();
-        let mut at = 0usize;
-        let mut entry = |dtype: &str, len: usize, bytes: usize| {
-            let v = serde_json::json!({ "dtype": dtype, "shape": [len], "data_offsets": [at, at + bytes] });
-            at += bytes;
-            v
+        let column = |name| st::Slot {
+            name,
+            dtype: "F64",
+            shape: vec![total],
+            len: column_bytes,
         };
-        for name in SIGNALS {
-            header.insert(name.to_string(), entry("F64", total, column_bytes));
-        }
-        header.insert(
-            "offsets".into(),
-            entry("I64", offsets.len(), offset_bytes.len()),
-        );
-        let mut head = serde_json::to_string(&serde_json::Value::Object(header))
-            .map_err(|e| DataError::Format {
-                path: PathBuf::new(),
-                message: format!("header: {e}"),
-            })?
-            .into_bytes();
-        // safetensors pads the header with spaces to a multiple of 8 bytes.
-        while head.len() % 8 != 0 {
-            head.push(b' ');
-        }
-        let mut out = Vec::with_capacity(8 + head.len());
-        out.extend((head.len() as u64).to_le_bytes());
-        out.extend(head);
+        let offsets_slot = st::Slot {
+            name: "offsets",
+            dtype: "I64",
+            shape: vec![offsets.len()],
+            len: offset_bytes.len(),
+        };
+        let slots = SIGNALS.iter().map(|&n| column(n)).chain([offsets_slot]);
+        let out = st::header(slots, &md);
         Ok((out, offset_bytes))
     }
 
@@ -273,56 +252,18 @@ impl Dataset {
     /// Parses safetensors bytes (errors carry an empty path; [`Dataset::read`]
     /// names the file). The same parser and checks as [`DatasetReader`].
     pub fn from_bytes(bytes: &[u8]) -> Result<Dataset, DataError> {
-        let layout = Layout::parse(bytes).map_err(|e| e.into_data_error(Path::new("")))?;
+        let mut src = Cursor::new(bytes);
+        let layout = Layout::parse(&mut src).map_err(|e| e.into_data_error(Path::new("")))?;
         let trials = layout
-            .read_trials(bytes, 0..layout.metas.len())
+            .read_trials(&mut src, 0..layout.metas.len())
             .map_err(|e| e.into_data_error(Path::new("")))?;
         Ok(layout.into_dataset(trials))
     }
 }
 
-/// The largest header safetensors accepts (its `MAX_HEADER_SIZE`).
-const MAX_HEADER_SIZE: usize = 100_000_000;
-
 /// At most this many samples per signal are read at once when visiting a file's
 /// trials (whole trials: a longer trial is read alone).
 const CHUNK_SAMPLES: usize = 1 << 16;
-
-/// Byte storage a data set is parsed from: a file (positioned reads) or memory.
-trait ByteSource {
-    /// Total size in bytes.
-    fn size(&self) -> io::Result<u64>;
-    /// Fills `buf` from byte `pos` on.
-    fn read_at(&self, buf: &mut [u8], pos: u64) -> io::Result<()>;
-}
-
-impl ByteSource for [u8] {
-    fn size(&self) -> io::Result<u64> {
-        Ok(self.len() as u64)
-    }
-    fn read_at(&self, buf: &mut [u8], pos: u64) -> io::Result<()> {
-        let src = usize::try_from(pos)
-            .ok()
-            .and_then(|a| Some(a..a.checked_add(buf.len())?))
-            .and_then(|r| self.get(r))
-            .ok_or_else(|| io::Error::from(io::ErrorKind::UnexpectedEof))?;
-        buf.copy_from_slice(src);
-        Ok(())
-    }
-}
-
-impl ByteSource for File {
-    fn size(&self) -> io::Result<u64> {
-        let m = self.metadata()?;
-        if m.is_dir() {
-            return Err(io::Error::from(io::ErrorKind::IsADirectory));
-        }
-        Ok(m.len())
-    }
-    fn read_at(&self, buf: &mut [u8], pos: u64) -> io::Result<()> {
-        FileExt::read_exact_at(self, buf, pos)
-    }
-}
 
 /// A parse failure before the path is known: the file's own error or an I/O one.
 enum ParseError {
@@ -339,6 +280,18 @@ impl From<DataError> for ParseError {
 impl From<io::Error> for ParseError {
     fn from(e: io::Error) -> Self {
         ParseError::Io(e)
+    }
+}
+
+impl From<HeaderError> for ParseError {
+    fn from(e: HeaderError) -> Self {
+        match e {
+            HeaderError::Io(e) => ParseError::Io(e),
+            HeaderError::Format(e) => ParseError::Data(DataError::Safetensors {
+                path: PathBuf::new(),
+                message: e.to_string(),
+            }),
+        }
     }
 }
 
@@ -371,75 +324,14 @@ struct Layout {
     columns: [u64; 9],
 }
 
-/// What `SafeTensors::read_metadata` does, on a header read on its own: the
-/// same checks in the same order and the same errors, without the whole file
-/// in memory. Returns the header length and the parsed header.
-fn read_safetensors_header<S: ByteSource + ?Sized>(
-    src: &S,
-) -> Result<(usize, Metadata), ParseError> {
-    let st = |e: SafeTensorError| DataError::Safetensors {
-        path: PathBuf::new(),
-        message: e.to_string(),
-    };
-    let size = src.size()?;
-    if size < 8 {
-        return Err(st(SafeTensorError::HeaderTooSmall).into());
-    }
-    let mut arr = [0u8; 8];
-    src.read_at(&mut arr, 0)?;
-    let n: usize = u64::from_le_bytes(arr)
-        .try_into()
-        .map_err(|_| st(SafeTensorError::HeaderTooLarge))?;
-    if n > MAX_HEADER_SIZE {
-        return Err(st(SafeTensorError::HeaderTooLarge).into());
-    }
-    let stop = n
-        .checked_add(8)
-        .ok_or_else(|| st(SafeTensorError::InvalidHeaderLength))?;
-    if stop as u64 > size {
-        return Err(st(SafeTensorError::InvalidHeaderLength).into());
-    }
-    let mut head = vec![0u8; n];
-    src.read_at(&mut head, 8)?;
-    let string = std::str::from_utf8(&head).map_err(|_| st(SafeTensorError::InvalidHeader))?;
-    let metadata: Metadata = serde_json::from_str(string)
-        .map_err(|_| st(SafeTensorError::InvalidHeaderDeserialization))?;
-    // Metadata::validate: the tensors, by offset, tile the data contiguously
-    // from 0, each exactly shape x dtype bytes long.
-    let mut tensors: Vec<(String, &TensorInfo)> = metadata.tensors().into_iter().collect();
-    tensors.sort_by(|a, b| (a.1.data_offsets, &a.0).cmp(&(b.1.data_offsets, &b.0)));
-    let mut start = 0usize;
-    for (name, info) in &tensors {
-        let (s, e) = info.data_offsets;
-        if s != start || e < s {
-            return Err(st(SafeTensorError::InvalidOffset(name.clone())).into());
-        }
-        start = e;
-        let nbytes = info
-            .shape
-            .iter()
-            .try_fold(1usize, |a, &d| a.checked_mul(d))
-            .and_then(|n| n.checked_mul(info.dtype.size()))
-            .ok_or_else(|| st(SafeTensorError::ValidationOverflow))?;
-        if e - s != nbytes {
-            return Err(st(SafeTensorError::TensorInvalidInfo).into());
-        }
-    }
-    // The data must end exactly at the end of the file.
-    if start.checked_add(stop).map(|end| end as u64) != Some(size) {
-        return Err(st(SafeTensorError::MetadataIncompleteBuffer).into());
-    }
-    Ok((n, metadata))
-}
-
 impl Layout {
     /// Reads and checks the header and the `offsets` tensor (not the samples).
-    fn parse<S: ByteSource + ?Sized>(src: &S) -> Result<Layout, ParseError> {
+    fn parse<R: Read + Seek + ?Sized>(src: &mut R) -> Result<Layout, ParseError> {
         let fmt = |message: String| DataError::Format {
             path: PathBuf::new(),
             message,
         };
-        let (n, header) = read_safetensors_header(src)?;
+        let (n, header) = st::read_header(src)?;
         let data_start = 8 + n as u64;
         let md = header.metadata().clone().unwrap_or_default();
         let get = |k: &str| {
@@ -481,7 +373,7 @@ impl Layout {
             .transpose()
             .map_err(|e| fmt(format!("metadata \"profile_stamp\": {e}")))?;
         // (byte position, element count) of a 1-D tensor of `dtype`; the range
-        // lies inside the file (checked by `read_safetensors_header`).
+        // lies inside the file (checked by `st::read_header`).
         let tensor = |name: &str, dtype: Dtype| -> Result<(u64, usize), DataError> {
             let t = header
                 .info(name)
@@ -500,7 +392,7 @@ impl Layout {
             return Err(fmt(format!("{count} offsets for {} trials", metas.len())).into());
         }
         let mut raw = vec![0u8; count * 8];
-        src.read_at(&mut raw, at)?;
+        st::read_at(src, &mut raw, at)?;
         let offsets: Vec<i64> = raw
             .chunks_exact(8)
             .map(|c| i64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
@@ -538,9 +430,9 @@ impl Layout {
 
     /// Reads the trials `range` (each signal's samples for the whole range in
     /// one read).
-    fn read_trials<S: ByteSource + ?Sized>(
+    fn read_trials<R: Read + Seek + ?Sized>(
         &self,
-        src: &S,
+        src: &mut R,
         range: Range<usize>,
     ) -> Result<Vec<RawTrial>, ParseError> {
         let (first, rows) = (
@@ -560,7 +452,7 @@ impl Layout {
                 // Unlabelled: x, y stay empty (the file holds NaN).
                 continue;
             }
-            src.read_at(&mut buf, column + first as u64 * 8)?;
+            st::read_at(src, &mut buf, column + first as u64 * 8)?;
             for (t, i) in trials.iter_mut().zip(range.clone()) {
                 let (a, b) = (self.offsets[i] - first, self.offsets[i + 1] - first);
                 *t.signals_mut()[k] = buf[a * 8..b * 8]
@@ -603,12 +495,13 @@ impl Layout {
 ///
 /// [`DatasetReader::open`] reads and checks only the header, the trial
 /// metadata and the `offsets` tensor (the same checks and errors as
-/// [`Dataset::read`]); the samples are read on demand with positioned reads, so
+/// [`Dataset::read`]); the samples are read on demand (seek and read), so
 /// training on the paper's 275 MB training set never holds the whole file.
 #[derive(Debug)]
 pub struct DatasetReader {
     path: PathBuf,
-    file: File,
+    /// Locked for each read: a read is a seek and then reads from there.
+    file: Mutex<File>,
     layout: Layout,
 }
 
@@ -621,12 +514,23 @@ impl DatasetReader {
                 source,
             })
         })?;
-        let layout = Layout::parse(&file).map_err(|e| e.into_data_error(path))?;
+        let mut file = file;
+        let layout = Self::check_file(&file)
+            .and_then(|()| Layout::parse(&mut file))
+            .map_err(|e| e.into_data_error(path))?;
         Ok(DatasetReader {
             path: path.to_path_buf(),
-            file,
+            file: Mutex::new(file),
             layout,
         })
+    }
+
+    /// A folder opens like a file on some systems; it is refused before reading.
+    fn check_file(file: &File) -> Result<(), ParseError> {
+        if file.metadata()?.is_dir() {
+            return Err(io::Error::from(io::ErrorKind::IsADirectory).into());
+        }
+        Ok(())
     }
 
     /// The file this reads.
@@ -682,8 +586,11 @@ impl DatasetReader {
                 message: format!("trials {range:?} asked of {} trials", self.len()),
             });
         }
+        // A panic while the lock was held leaves the file's position
+        // anywhere, which does not matter: every read seeks first.
+        let mut file = self.file.lock().unwrap_or_else(|e| e.into_inner());
         self.layout
-            .read_trials(&self.file, range)
+            .read_trials(&mut *file, range)
             .map_err(|e| e.into_data_error(&self.path))
     }
 
@@ -706,36 +613,6 @@ impl DatasetReader {
     pub fn read_all(self) -> Result<Dataset, DataError> {
         let trials = self.read_trials(0..self.len())?;
         Ok(self.layout.into_dataset(trials))
-    }
-}
-
-impl crate::data::dataset::TrialSource for DatasetReader {
-    fn trial_count(&self) -> usize {
-        self.len()
-    }
-
-    fn file(&self) -> Option<&Path> {
-        Some(&self.path)
-    }
-
-    fn profile_stamp(&self) -> Option<&ProfileStamp> {
-        DatasetReader::profile_stamp(self)
-    }
-
-    fn profile_toml(&self) -> Option<&str> {
-        DatasetReader::profile(self)
-    }
-
-    fn for_each_trial(
-        &self,
-        f: &mut dyn FnMut(usize, &RawTrial) -> Result<(), crate::data::dataset::DatasetError>,
-    ) -> Result<(), crate::data::dataset::PrepareError> {
-        self.for_each(|i, t| {
-            f(i, t).map_err(|source| crate::data::dataset::PrepareError::Dataset {
-                file: Some(self.path.clone()),
-                source,
-            })
-        })
     }
 }
 

@@ -271,20 +271,10 @@ pub fn model_from_bytes<T: Real>(
     path: &Path,
 ) -> Result<(Model<T>, BTreeMap<String, String>), WeightsError> {
     let p = || path.to_path_buf();
-    let st = SafeTensors::deserialize(bytes).map_err(|e| WeightsError::Format {
+    let (st, metadata) = crate::st::parse(bytes).map_err(|e| WeightsError::Format {
         path: p(),
         reason: format!("{e:?}"),
     })?;
-    let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| WeightsError::Format {
-        path: p(),
-        reason: format!("{e:?}"),
-    })?;
-    let metadata: BTreeMap<String, String> = header
-        .metadata()
-        .clone()
-        .unwrap_or_default()
-        .into_iter()
-        .collect();
     let cfg = description(&st, &metadata, bytes.len(), path)?;
     let mut model = Model::<T>::zeroed(cfg).map_err(|source| WeightsError::Config {
         path: p(),

@@ -16,7 +16,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use safetensors::tensor::{Dtype, SafeTensors};
+use safetensors::tensor::Dtype;
 
 use crate::data::dataset::{Preprocess, Sequences};
 use crate::data::normalise::Normaliser;
@@ -252,15 +252,8 @@ impl Checkpoint {
             path: path.to_path_buf(),
             message,
         };
-        let st = SafeTensors::deserialize(&bytes)
+        let (st, meta) = crate::st::parse(&bytes)
             .map_err(|e| fmt(format!("not a safetensors file: {e:?}")))?;
-        let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| fmt(format!("{e:?}")))?;
-        let meta: BTreeMap<String, String> = header
-            .metadata()
-            .clone()
-            .unwrap_or_default()
-            .into_iter()
-            .collect();
         // The stored description decides the model and must fit the file
         // before anything is allocated; each tensor is then checked against it.
         if !meta.contains_key(crate::nn::weights::CONFIG_KEY) {
@@ -366,7 +359,7 @@ mod tests {
         assert_eq!(back.preprocess, t.preprocess);
         assert_eq!(back.losses, t.losses);
         let bytes = std::fs::read(&p).unwrap();
-        let (_, header) = SafeTensors::read_metadata(&bytes).unwrap();
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
         let meta = header.metadata().clone().unwrap();
         assert_eq!(meta["crate_version"], env!("CARGO_PKG_VERSION"));
         for key in [
