@@ -12,7 +12,10 @@
 //! - [`infer`]: a trained model file and its predictions, the path `fivebar
 //!   predict`, the evaluation and the C interface (`src/capi/`) share.
 //! - [`train`]: Adam, gradient clipping, learning-rate schedule, the trainer.
-//! - [`eval`]: RMSE, the paper's tables, reports.
+//! - [`stats`]: per-sequence RMSE, pooled RMSE, Table 1, bootstrap intervals,
+//!   the per-position error map (what the estimators, figures and reports share).
+//! - [`floor`]: the Cramér-Rao floor and the physics baseline estimator.
+//! - [`eval`]: the experiment end to end, the paper's tables, reports.
 //!
 //! - [`plot`]: every figure.
 //!
@@ -45,6 +48,8 @@ pub mod robot;
 pub mod runlock;
 pub mod seed;
 pub mod st;
+#[cfg(feature = "full")]
+pub mod stats;
 #[cfg(feature = "full")]
 pub mod train;
 

@@ -7,9 +7,9 @@
 //! gives the report's numbers on the same draws.
 
 use fivebar::data::store::Dataset;
-use fivebar::eval::metrics::{error_map, SequenceError};
-use fivebar::eval::pipeline::{reproduce, table2_rows, Protocol, ReferenceHook, ReferenceInput};
 use fivebar::eval::report::{ReferenceKind, ReferenceRow, ReferenceValues};
+use fivebar::eval::{reproduce, table2_rows, Protocol, ReferenceHook, ReferenceInput};
+use fivebar::stats::{error_map, SequenceError};
 use fivebar::train::config::{Arch, TrainConfig};
 
 /// A reference estimator computed from the test draws alone: the nominal
@@ -53,7 +53,7 @@ fn grid_point_hook(input: &ReferenceInput<'_>) -> HookResult {
 /// grid-point estimator's own numbers, with a fixed interval.
 fn map_hook(input: &ReferenceInput<'_>) -> HookResult {
     let e = grid_point_errors(input.test_draws);
-    let p = fivebar::eval::metrics::pooled_of(&e);
+    let p = fivebar::stats::pooled_of(&e);
     Ok(vec![ReferenceRow {
         key: "test-bound".into(),
         label: "test bound".into(),
@@ -68,7 +68,7 @@ fn map_hook(input: &ReferenceInput<'_>) -> HookResult {
 
 fn tiny_protocol() -> Protocol {
     let mut p = Protocol::full();
-    p.mode = "test".into();
+    p.mode = fivebar::eval::ProtocolMode::Custom;
     p.train_positions = vec![
         (30.0, -300.0),
         (-10.0, -320.0),
@@ -239,7 +239,7 @@ fn tiny_reproduction_has_every_table_and_figure() {
             Dataset::read(
                 &dir.path()
                     .join("data")
-                    .join(fivebar::eval::pipeline::test_draw_file(k)),
+                    .join(fivebar::eval::test_draw_file(k)),
             )
             .unwrap()
         })

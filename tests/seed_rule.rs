@@ -37,7 +37,7 @@ fn simulate_and_reproduce_write_the_same_sets() {
     // The paper's grids with one training trial per position, two test draws,
     // one small training run (the data are what is compared).
     let mut p = Protocol::quick();
-    p.mode = "test".into();
+    p.mode = fivebar::eval::ProtocolMode::Custom;
     p.trials_per_position = 1;
     p.test_draws = 2;
     p.data_seed = 77;

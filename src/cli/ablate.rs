@@ -9,9 +9,9 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 
 use crate::data::features::FeatureSet;
-use crate::eval::metrics::Bootstrap;
-use crate::eval::pipeline::{self, RowSpec};
 use crate::eval::report::{table2_markdown, table3_markdown, RowResult};
+use crate::eval::{self, RowSpec};
+use crate::stats::Bootstrap;
 use crate::train::config::PRESETS;
 
 /// Arguments of `fivebar ablate`.
@@ -70,7 +70,7 @@ pub fn run(args: AblateArgs) -> anyhow::Result<()> {
     if table3 {
         for m in &args.models {
             for &f in &args.features {
-                let row = pipeline::model_kind_row(m, f, args.seeds).with_context(|| {
+                let row = eval::model_kind_row(m, f, args.seeds).with_context(|| {
                     format!(
                         "--models: unknown model kind {m:?} (known: {})",
                         PRESETS.join(", ")
@@ -91,7 +91,7 @@ pub fn run(args: AblateArgs) -> anyhow::Result<()> {
     }
     let boot = Bootstrap::default();
     let mut times = BTreeMap::new();
-    let runs = pipeline::run_rows(
+    let runs = eval::run_rows(
         &train, &trials, &cfg, &rows, &args.out, &boot, true, &mut times,
     )
     .context("ablation")?;

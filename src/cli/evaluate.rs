@@ -6,10 +6,10 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 
 use crate::data::store::{Dataset, DatasetKind};
-use crate::eval::metrics::Bootstrap;
-use crate::eval::pipeline;
+use crate::eval;
 use crate::eval::report::evaluation_markdown;
 use crate::provenance::ProfileStamp;
+use crate::stats::Bootstrap;
 use crate::train::checkpoint::TrainedModel;
 
 /// Arguments of `fivebar evaluate`.
@@ -51,7 +51,7 @@ struct EvaluationFile<'a> {
     data_profiles: Vec<Option<&'a ProfileStamp>>,
     bootstrap: Bootstrap,
     #[serde(flatten)]
-    evaluation: &'a crate::eval::metrics::Evaluation,
+    evaluation: &'a crate::stats::Evaluation,
 }
 
 /// The test-draw files `--data` names: files as given, folders expanded to
@@ -60,7 +60,7 @@ pub fn draw_files(data: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
     let mut files = Vec::new();
     for d in data {
         if d.is_dir() {
-            let found = pipeline::test_draw_files(d)?;
+            let found = eval::test_draw_files(d)?;
             if found.is_empty() {
                 bail!(
                     "{}: no test.safetensors or test_<k>.safetensors in this folder",
@@ -167,15 +167,15 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
         .map(|f| f.display().to_string())
         .collect::<Vec<_>>();
     let (e, draw0) = if models.len() == 1 {
-        pipeline::score_draws(&mut models[0], &trials, &boot)
+        eval::score_draws(&mut models[0], &trials, &boot)
     } else {
-        pipeline::score_ensemble(&mut models, &trials, &boot)
+        eval::score_ensemble(&mut models, &trials, &boot)
     }
     .with_context(|| format!("evaluating {model_names} on {}", names.join(", ")))?;
     let model = &models[0];
     let label = format!("{} inputs", e.inputs);
-    let figures = pipeline::evaluation_figures(&args.out, &draw0, &e, &label)?;
-    pipeline::write_sequence_csv(&args.out.join(pipeline::SEQUENCES_CSV), &e)?;
+    let figures = eval::evaluation_figures(&args.out, &draw0, &e, &label)?;
+    eval::write_sequence_csv(&args.out.join(eval::SEQUENCES_CSV), &e)?;
     let show =
         |s: Option<&ProfileStamp>| s.map_or_else(|| "none recorded".into(), |s| format!("`{s}`"));
     let mut data_profiles: Vec<String> = draws

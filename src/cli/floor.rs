@@ -104,7 +104,7 @@ pub fn run(args: FloorArgs) -> anyhow::Result<()> {
     crate::plot::floor::floor_map(
         &args.out.join("floor_map"),
         &report,
-        crate::eval::pipeline::GRID_STEP_MM,
+        crate::eval::GRID_STEP_MM,
     )?;
     let file = FloorFile {
         floor: &report,

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 use crate::data::trial::RawTrial;
-use crate::eval::pipeline::{self, Protocol};
+use crate::eval::pipeline::{self, Protocol, ProtocolMode};
 use crate::provenance::ProfileStamp;
 
 /// Arguments of `fivebar reproduce`.
@@ -119,39 +119,39 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
         if args.quick {
             p.train.epochs = epochs;
         }
-        p.mode = "custom".into();
+        p.mode = ProtocolMode::Custom;
     }
     if let Some(path) = &args.profile {
         p.profile = crate::robot::profile::Profile::from_toml_file(path)
             .context("reading the simulator profile")?;
         p.profile_name = path.display().to_string();
-        p.mode = "custom".into();
+        p.mode = ProtocolMode::Custom;
     }
     if let Some(t) = args.trials {
         p.trials_per_position = t;
-        p.mode = "custom".into();
+        p.mode = ProtocolMode::Custom;
     }
     if let Some(e) = args.epochs {
         p.train.epochs = e;
-        p.mode = "custom".into();
+        p.mode = ProtocolMode::Custom;
     }
     if let Some(s) = args.data_seed {
         p.data_seed = s;
-        p.mode = "custom".into();
+        p.mode = ProtocolMode::Custom;
     }
     if let Some(k) = args.test_draws {
         if k == 0 {
             anyhow::bail!("--test-draws 0: at least 1 is needed (draw 0 is the test set)");
         }
         p.test_draws = k;
-        p.mode = "custom".into();
+        p.mode = ProtocolMode::Custom;
     }
     if let Some(n) = args.seeds {
         if n == 0 {
             anyhow::bail!("--seeds 0: at least 1 training seed is needed");
         }
         p.set_seeds_12(n);
-        p.mode = "custom".into();
+        p.mode = ProtocolMode::Custom;
     }
     if !args.rows.is_empty() {
         for k in &args.rows {
@@ -168,7 +168,7 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
             }
         }
         p.rows.retain(|r| args.rows.contains(&r.key));
-        p.mode = "custom".into();
+        p.mode = ProtocolMode::Custom;
     }
     if args.trials == Some(0) {
         anyhow::bail!("--trials 0: at least 1 trial per training position is needed (0 would train on nothing)");

@@ -18,9 +18,9 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::eval::metrics::{Bootstrap, Evaluation, MapCell, SequenceError, THRESHOLDS_MM};
 use crate::eval::paper;
 use crate::provenance::ProfileStamp;
+use crate::stats::{Bootstrap, Evaluation, MapCell, SequenceError, THRESHOLDS_MM};
 
 /// How the run was set up.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -39,11 +39,11 @@ use serde::{Deserialize, Serialize};
 use crate::data::dataset::{PrepareError, TrialSource};
 use crate::data::store::{DatasetKind, DatasetReader};
 use crate::data::trial::RawTrial;
-use crate::eval::metrics::{Bootstrap, Evaluation};
-use crate::eval::pipeline::{self, simulated_set, PipelineError};
+use crate::eval::{self, simulated_set, PipelineError};
 use crate::provenance::ProfileStamp;
 use crate::robot::experiment::{simulate_trial, Grid};
 use crate::robot::profile::Profile;
+use crate::stats::{Bootstrap, Evaluation};
 use crate::train::checkpoint::TrainedModel;
 use crate::train::config::TrainConfig;
 
@@ -100,7 +100,7 @@ pub enum SweepError {
         source: crate::fsio::FileError,
     },
     #[error("drawing the heat maps")]
-    Plot(#[from] crate::plot::eval::PlotError),
+    Plot(#[from] crate::plot::FigureError),
 }
 
 /// One payload and torque pair.
@@ -163,14 +163,14 @@ pub struct SweepSpec {
     pub floor: Option<FloorFn>,
 }
 
-/// Test draws per condition in quick mode (full: [`pipeline::TEST_DRAWS`]).
+/// Test draws per condition in quick mode (full: [`eval::TEST_DRAWS`]).
 pub const QUICK_TEST_DRAWS: usize = 1;
 
 impl SweepSpec {
     /// The full protocol for these values: the paper's (152 x 50 training
     /// trials, 100 epochs, 5 test draws).
     pub fn full(payloads_kg: Vec<f64>, torques_nm: Vec<f64>) -> SweepSpec {
-        let p = pipeline::Protocol::full();
+        let p = eval::Protocol::full();
         SweepSpec {
             mode: "full".into(),
             payloads_kg,
@@ -191,7 +191,7 @@ impl SweepSpec {
     /// `reproduce --quick`'s training (6 trials per position, 25 epochs) and one
     /// test draw per condition.
     pub fn quick(payloads_kg: Vec<f64>, torques_nm: Vec<f64>) -> SweepSpec {
-        let q = pipeline::Protocol::quick();
+        let q = eval::Protocol::quick();
         SweepSpec {
             mode: "quick".into(),
             trials_per_position: q.trials_per_position,
@@ -403,7 +403,7 @@ fn condition_data(
     .map_err(pipe(job))?;
     let mut draws = Vec::new();
     for k in 0..spec.test_draws {
-        let path = data.join(pipeline::test_draw_file(k));
+        let path = data.join(eval::test_draw_file(k));
         let (reader, _) = simulated_set(
             &path,
             profile,
@@ -434,7 +434,7 @@ fn evaluate(
     job: &str,
 ) -> Result<Evaluation, SweepError> {
     let refs: Vec<&[RawTrial]> = draws.iter().map(Vec::as_slice).collect();
-    let (e, _) = pipeline::score_draws(model, &refs, &spec.bootstrap).map_err(pipe(job))?;
+    let (e, _) = eval::score_draws(model, &refs, &spec.bootstrap).map_err(pipe(job))?;
     Ok(e)
 }
 
@@ -444,7 +444,7 @@ fn default_model(spec: &SweepSpec, out: &Path) -> Result<(TrainedModel, Option<f
     let (train, _) = condition_data(spec, &spec.base, &dir, "default model")?;
     let mut told = false;
     loop {
-        match pipeline::train_or_reuse(
+        match eval::train_or_reuse(
             &train,
             &spec.train,
             &dir.join("model"),
@@ -522,7 +522,7 @@ fn run_condition(
             *default_spe,
         )
     } else {
-        let (mut own, spe) = pipeline::train_or_reuse(
+        let (mut own, spe) = eval::train_or_reuse(
             &train,
             &spec.train,
             &dir.join("model"),
@@ -648,7 +648,7 @@ fn run_mixed(spec: &SweepSpec, out: &Path) -> Result<MixedResult, SweepError> {
     let set = mixed_set(spec, &profiles)?;
     seconds.insert("simulate".into(), t0.elapsed().as_secs_f64());
     let t0 = Instant::now();
-    let (mut model, spe) = pipeline::train_or_reuse(
+    let (mut model, spe) = eval::train_or_reuse(
         &set,
         &spec.train,
         &dir.join("model"),

@@ -107,10 +107,10 @@ pub struct FloorReport {
 impl FloorReport {
     /// The per-position bounds as map cells (sigma per axis, mm), for the
     /// floor map and the report's reference row.
-    pub fn map_cells(&self) -> Vec<crate::eval::metrics::MapCell> {
+    pub fn map_cells(&self) -> Vec<crate::stats::MapCell> {
         self.positions
             .iter()
-            .map(|p| crate::eval::metrics::MapCell {
+            .map(|p| crate::stats::MapCell {
                 grid_x_mm: p.x_mm,
                 grid_y_mm: p.y_mm,
                 rmse_x_mm: p.sigma_mm[0],

@@ -8,22 +8,11 @@ use std::path::{Path, PathBuf};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::eval::metrics::MapCell;
-use crate::plot::{register_font, FONT};
+use crate::plot::{register_font, FigureError, FONT};
+use crate::stats::MapCell;
 
-/// A figure that could not be drawn or written.
-#[derive(Debug, thiserror::Error)]
-pub enum PlotError {
-    #[error("drawing {figure}: {message}")]
-    Draw { figure: String, message: String },
-    #[error(transparent)]
-    File(#[from] crate::fsio::FileError),
-    #[error("{figure}: nothing to plot")]
-    Empty { figure: String },
-}
-
-fn draw_err<E: std::fmt::Debug>(figure: &str) -> impl Fn(E) -> PlotError + '_ {
-    move |e| PlotError::Draw {
+fn draw_err<E: std::fmt::Debug>(figure: &str) -> impl Fn(E) -> FigureError + '_ {
+    move |e| FigureError::Draw {
         figure: figure.to_string(),
         message: format!("{e:?}"),
     }
@@ -54,11 +43,11 @@ macro_rules! render {
             $draw.map_err(|e| e.to_string())?;
             root.present().map_err(|e| format!("{e:?}"))
         })
-        .map_err(|e| PlotError::Draw {
+        .map_err(|e| FigureError::Draw {
             figure: name.clone(),
             message: e.to_string(),
         })?;
-        Ok::<Vec<PathBuf>, PlotError>(vec![svg_path, png_path])
+        Ok::<Vec<PathBuf>, FigureError>(vec![svg_path, png_path])
     }};
 }
 
@@ -72,7 +61,7 @@ pub fn loss_curve(
     stem: &Path,
     title: &str,
     series: &[(String, Vec<f64>)],
-) -> Result<Vec<PathBuf>, PlotError> {
+) -> Result<Vec<PathBuf>, FigureError> {
     let name = stem.display().to_string();
     let all: Vec<f64> = series
         .iter()
@@ -80,7 +69,7 @@ pub fn loss_curve(
         .filter(|v| v.is_finite() && *v > 0.0)
         .collect();
     if all.is_empty() {
-        return Err(PlotError::Empty { figure: name });
+        return Err(FigureError::Empty { figure: name });
     }
     let lo = 0.0;
     let hi = all.iter().copied().fold(0.0, f64::max) * 1.1;
@@ -104,7 +93,7 @@ fn draw_loss<DB: DrawingBackend>(
     epochs: usize,
     lo: f64,
     hi: f64,
-) -> Result<(), PlotError> {
+) -> Result<(), FigureError> {
     let mut chart = ChartBuilder::on(root)
         .caption(title, font(22))
         .margin(15)
@@ -159,10 +148,10 @@ pub fn trace_figure(
     title: &str,
     pred: &[f64],
     measured: &[f64],
-) -> Result<Vec<PathBuf>, PlotError> {
+) -> Result<Vec<PathBuf>, FigureError> {
     let name = stem.display().to_string();
     if pred.len() < 4 || pred.len() != measured.len() {
-        return Err(PlotError::Empty { figure: name });
+        return Err(FigureError::Empty { figure: name });
     }
     render!(stem, (900, 700), |root| draw_trace(
         root, &name, title, pred, measured
@@ -175,7 +164,7 @@ fn draw_trace<DB: DrawingBackend>(
     title: &str,
     pred: &[f64],
     measured: &[f64],
-) -> Result<(), PlotError> {
+) -> Result<(), FigureError> {
     let t = pred.len() / 2;
     let (top, body) = root.split_vertically(40);
     top.draw(&Text::new(title.to_string(), (20, 10), font(20)))
@@ -275,10 +264,10 @@ pub fn error_map(
     title: &str,
     cells: &[MapCell],
     cell_mm: f64,
-) -> Result<Vec<PathBuf>, PlotError> {
+) -> Result<Vec<PathBuf>, FigureError> {
     let name = stem.display().to_string();
     if cells.is_empty() {
-        return Err(PlotError::Empty { figure: name });
+        return Err(FigureError::Empty { figure: name });
     }
     let half = cell_mm / 2.0;
     let xs = cells.iter().map(|c| c.grid_x_mm);
@@ -305,7 +294,7 @@ fn draw_map<DB: DrawingBackend>(
     title: &str,
     cells: &[MapCell],
     range: (f64, f64, f64, f64, f64, f64),
-) -> Result<(), PlotError> {
+) -> Result<(), FigureError> {
     let (x_lo, x_hi, y_lo, y_hi, vmax, half) = range;
     // One decimal for maps in mm; more for small values (the floor's map).
     let dec = (1.0 - vmax.log10()).ceil().clamp(1.0, 6.0) as usize;
@@ -409,11 +398,11 @@ pub fn condition_heat_maps(
     payloads_kg: &[f64],
     torques_nm: &[f64],
     panels: &[(String, Vec<Option<f64>>)],
-) -> Result<Vec<PathBuf>, PlotError> {
+) -> Result<Vec<PathBuf>, FigureError> {
     let name = stem.display().to_string();
     let cells = payloads_kg.len() * torques_nm.len();
     if panels.is_empty() || cells == 0 || panels.iter().any(|(_, v)| v.len() != cells) {
-        return Err(PlotError::Empty { figure: name });
+        return Err(FigureError::Empty { figure: name });
     }
     let cols = 4usize;
     let rows = panels.len().div_ceil(cols);
@@ -447,7 +436,7 @@ fn draw_heat_maps<DB: DrawingBackend>(
     (payloads, torques): (&[f64], &[f64]),
     panels: &[(String, Vec<Option<f64>>)],
     cols: usize,
-) -> Result<(), PlotError> {
+) -> Result<(), FigureError> {
     let (top, body) = root.split_vertically(40);
     top.draw(&Text::new(title.to_string(), (20, 10), font(18)))
         .map_err(draw_err(name))?;
@@ -576,7 +565,7 @@ mod tests {
         assert_eq!(names, want, "no temporaries are left behind");
         assert!(matches!(
             loss_curve(&dir.path().join("x"), "x", &[]),
-            Err(PlotError::Empty { .. })
+            Err(FigureError::Empty { .. })
         ));
     }
 }

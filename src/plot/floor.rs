@@ -5,9 +5,10 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::eval::metrics::MapCell;
 use crate::floor::FloorReport;
-use crate::plot::eval::{error_map, PlotError};
+use crate::plot::eval::error_map;
+use crate::plot::FigureError;
+use crate::stats::MapCell;
 
 /// Draws `stem.svg` and `stem.png`: the bound sqrt(var) per position, mm.
 /// `cell_mm` is the grid spacing (20 mm for the paper's grids).
@@ -15,7 +16,7 @@ pub fn floor_map(
     stem: &Path,
     report: &FloorReport,
     cell_mm: f64,
-) -> Result<Vec<PathBuf>, PlotError> {
+) -> Result<Vec<PathBuf>, FigureError> {
     let cells: Vec<MapCell> = report.map_cells();
     let title = format!(
         "Cramér-Rao floor on the start (x0, y0), one trial, profile {} rev {} (ours, simulator): pooled X {:.4} mm, Y {:.4} mm",

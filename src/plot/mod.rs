@@ -30,15 +30,37 @@ pub fn register_font() {
     });
 }
 
-/// Why a PNG could not be written.
+/// A figure that could not be drawn or written (every figure of [`crate::plot`]).
 #[derive(Debug, thiserror::Error)]
-pub enum PngError {
-    /// Drawing failed.
-    #[error("{path}: drawing failed: {message}")]
-    Draw { path: PathBuf, message: String },
-    /// Reading the rendered temporary file or writing the target failed.
+pub enum FigureError {
+    /// plotters failed while drawing.
+    #[error("drawing {figure}: {message}")]
+    Draw { figure: String, message: String },
+    /// Writing or reading a file failed.
     #[error(transparent)]
     File(#[from] crate::fsio::FileError),
+    /// A figure with no data.
+    #[error("{figure}: nothing to plot")]
+    Empty { figure: String },
+    /// The figure options are unusable.
+    #[error("invalid figure option {name} = {value}: {reason}")]
+    InvalidOption {
+        name: &'static str,
+        value: f64,
+        reason: &'static str,
+    },
+    /// A requested trial index is not in the data set.
+    #[error("trial {index} requested, the data set has {len} trials")]
+    NoSuchTrial { index: usize, len: usize },
+    /// No trials picked to draw.
+    #[error("no trials to draw")]
+    NoTrials,
+    /// The drawing backend failed while writing `path`.
+    #[error("{path}: {message}")]
+    Backend { path: String, message: String },
+    /// Rendering a PNG into its temporary file failed.
+    #[error("{path}: drawing failed: {message}")]
+    Png { path: PathBuf, message: String },
 }
 
 /// Writes a PNG atomically. plotters' bitmap backend encodes PNG only when it
@@ -47,13 +69,13 @@ pub enum PngError {
 pub fn write_png_atomic(
     path: &Path,
     render: impl FnOnce(&Path) -> Result<(), String>,
-) -> Result<(), PngError> {
+) -> Result<(), FigureError> {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let tmp = path.with_file_name(format!(".{name}.render.{}.png", std::process::id()));
-    let rendered = render(&tmp).map_err(|message| PngError::Draw {
+    let rendered = render(&tmp).map_err(|message| FigureError::Png {
         path: path.to_path_buf(),
         message,
     });

@@ -2,7 +2,8 @@
 //! colour map of Yoshikawa's w, for the exact Jacobian and for the paper's
 //! averaged-arm approximation, as SVG and PNG.
 
-use crate::fsio::{self, FileError};
+use crate::fsio;
+use crate::plot::FigureError;
 use crate::robot::kinematics::{self, AssemblyMode, Geometry, WorkingMode};
 use crate::robot::manipulability::{self, Manipulability};
 use plotters::coord::Shift;
@@ -70,24 +71,6 @@ impl Default for Figure4Options {
             size: (1280, 760),
         }
     }
-}
-
-/// Errors writing the figures.
-#[derive(Debug, thiserror::Error)]
-pub enum FigureError {
-    /// Writing or reading a file failed.
-    #[error(transparent)]
-    File(#[from] FileError),
-    /// plotters failed while drawing.
-    #[error("drawing {figure}: {message}")]
-    Draw { figure: String, message: String },
-    /// The options are unusable.
-    #[error("invalid figure option {name} = {value}: {reason}")]
-    InvalidOption {
-        name: &'static str,
-        value: f64,
-        reason: &'static str,
-    },
 }
 
 /// Most ellipses and map cells a figure may have.

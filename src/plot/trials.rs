@@ -2,24 +2,10 @@
 //! the end-effector on the workspace over the grid points.
 
 use crate::data::store::Dataset;
-use crate::plot::{register_font, FONT};
+use crate::plot::{register_font, FigureError, FONT};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::Path;
-
-/// Errors drawing a figure.
-#[derive(Debug, thiserror::Error)]
-pub enum FigureError {
-    /// A requested trial index is not in the data set.
-    #[error("trial {index} requested, the data set has {len} trials")]
-    NoSuchTrial { index: usize, len: usize },
-    /// Nothing to draw.
-    #[error("no trials to draw")]
-    Empty,
-    /// The drawing backend failed (e.g. the file could not be written).
-    #[error("{path}: {message}")]
-    Backend { path: String, message: String },
-}
 
 /// Up to five trials spread over the data set (the first trial of positions spread
 /// over the grid), for a representative figure.
@@ -48,7 +34,7 @@ pub fn default_picks(ds: &Dataset) -> Vec<usize> {
 /// Draws trials `picks` of `ds` to `path` (PNG, or SVG if the name ends in .svg).
 pub fn plot_trials(ds: &Dataset, picks: &[usize], path: &Path) -> Result<(), FigureError> {
     if picks.is_empty() {
-        return Err(FigureError::Empty);
+        return Err(FigureError::NoTrials);
     }
     for &i in picks {
         if i >= ds.trials.len() {

@@ -252,8 +252,8 @@ impl Checkpoint {
             path: path.to_path_buf(),
             message,
         };
-        let (st, meta) = crate::st::parse(&bytes)
-            .map_err(|e| fmt(format!("not a safetensors file: {e:?}")))?;
+        let (st, meta) =
+            crate::st::parse(&bytes).map_err(|e| fmt(format!("not a safetensors file: {e:?}")))?;
         // The stored description decides the model and must fit the file
         // before anything is allocated; each tensor is then checked against it.
         if !meta.contains_key(crate::nn::weights::CONFIG_KEY) {
