@@ -12,24 +12,6 @@ use crate::eval::protocol::Protocol;
 use crate::robot::experiment::simulate_positions;
 use crate::robot::profile::Profile;
 
-/// Opens `path` if it holds the trials this protocol asks for, else simulates
-/// them, writes them there and opens the file written. Only the header is kept
-/// (the trials are read again when needed), so a simulated set is not held in
-/// memory while training.
-pub(crate) fn data_set(
-    path: &Path,
-    p: &Protocol,
-    positions: &[(f64, f64)],
-    kind: DatasetKind,
-    trials: usize,
-    seed: u64,
-    what: &str,
-) -> Result<(DatasetReader, f64), PipelineError> {
-    simulated_set(
-        path, &p.profile, p.progress, positions, kind, trials, seed, what,
-    )
-}
-
 /// Opens `path` if it holds `trials` trials per position of `positions` made
 /// with `profile` and `seed`, else simulates them, writes them there (atomic)
 /// and opens the file written; returns the reader and the simulation time, s
@@ -96,7 +78,9 @@ pub fn simulated_set(
 }
 
 /// The training set and every test draw of `p` in `out/data/` (simulated or
-/// reused), with the simulation times.
+/// reused), with the simulation times. Of the training set only the header is
+/// kept (its trials are read again when needed), so it is not held in memory
+/// while training.
 pub(crate) fn prepare_data(
     p: &Protocol,
     out: &Path,
@@ -104,9 +88,10 @@ pub(crate) fn prepare_data(
 ) -> Result<(DatasetReader, Vec<Dataset>), PipelineError> {
     let data = out.join("data");
     mkdir(&data)?;
-    let (train, t) = data_set(
+    let (train, t) = simulated_set(
         &data.join("train.safetensors"),
-        p,
+        &p.profile,
+        p.progress,
         &p.train_positions,
         DatasetKind::Train,
         p.trials_per_position,
@@ -117,9 +102,10 @@ pub(crate) fn prepare_data(
     let mut draws = Vec::with_capacity(p.test_draws);
     for k in 0..p.test_draws {
         let path = data.join(test_draw_file(k));
-        let (file, t) = data_set(
+        let (file, t) = simulated_set(
             &path,
-            p,
+            &p.profile,
+            p.progress,
             &p.test_positions,
             DatasetKind::Test,
             1,

@@ -1,4 +1,4 @@
-//! Evaluation: the paper's experiment end to end (PAPER.md sections 3-6),
+//! Evaluation: the paper's experiment end to end (Baek 2026, sections 3-6),
 //! its tables, reports and figures.
 //!
 //! [`reproduce()`] simulates (or reuses) the training set and the test draws,

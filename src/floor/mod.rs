@@ -1,4 +1,4 @@
-//! The information floor (issue 11, section 2): the Cramér-Rao lower bound on
+//! The information floor: the Cramér-Rao lower bound on
 //! the start position (x0, y0) of one trial from its recorded signals, and the
 //! physics baseline that should reach it.
 //!

@@ -243,17 +243,7 @@ fn viridis(h: f64) -> RGBColor {
         (160, 219, 57),
         (254, 232, 37),
     ];
-    let h = if h.is_finite() {
-        h.clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    let s = h * (STOPS.len() - 1) as f64;
-    let i = (s.floor() as usize).min(STOPS.len() - 2);
-    let w = s - i as f64;
-    let mix = |a: u8, b: u8| (a as f64 + w * (b as f64 - a as f64)).round() as u8;
-    let (a, b) = (STOPS[i], STOPS[i + 1]);
-    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+    crate::plot::colour_map(&STOPS, h, 0.0)
 }
 
 /// Per-position RMSE over the test grid: X (left) and Y (right) panels, one

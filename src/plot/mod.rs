@@ -30,6 +30,27 @@ pub fn register_font() {
     });
 }
 
+/// The colour at `t` in [0, 1] of the map through `stops` (evenly spaced,
+/// linear between them, each channel rounded); `t` is clamped to [0, 1] and a
+/// non-finite `t` takes `not_finite`.
+pub(crate) fn colour_map(
+    stops: &[(u8, u8, u8)],
+    t: f64,
+    not_finite: f64,
+) -> plotters::style::RGBColor {
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        not_finite
+    };
+    let f = t * (stops.len() - 1) as f64;
+    let i = (f.floor() as usize).min(stops.len() - 2);
+    let u = f - i as f64;
+    let mix = |a: u8, b: u8| (a as f64 + (b as f64 - a as f64) * u).round() as u8;
+    let (a, b) = (stops[i], stops[i + 1]);
+    plotters::style::RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
 /// A figure that could not be drawn or written (every figure of [`crate::plot`]).
 #[derive(Debug, thiserror::Error)]
 pub enum FigureError {
