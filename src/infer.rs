@@ -30,6 +30,10 @@ pub const FORMAT_VERSION: &str = "1";
 /// The columns of one raw sample given to [`trial_from_samples`], in order: the
 /// CSV columns of a trial without the labels (s, N m, N m, N, N, rad, rad).
 pub const SAMPLE_COLUMNS: [&str; 7] = ["time", "tau1", "tau4", "Fx", "Fy", "enc1", "enc2"];
+/// The batch size of a prediction over many trials when the caller has no
+/// reason to pick another (`fivebar predict`). Every batch size gives the same
+/// predictions; this one bounds the workspace to 32 sequences.
+pub const DEFAULT_BATCH: usize = 32;
 /// The longest sequence a model file may ask for (the paper's is 256). The
 /// length sizes every buffer of a prediction, and a damaged or crafted file
 /// must not make loading it allocate without bound.
@@ -109,6 +113,16 @@ pub struct Trajectory {
     /// (T): the resampled time axis, s.
     pub time: Vec<f64>,
     /// (T, 2): X, Y, mm.
+    pub xy: Vec<f64>,
+}
+
+/// The predicted paths of many trials, with the sequences they were predicted
+/// from (their time axes, reference labels and trial metadata).
+#[derive(Clone, Debug)]
+pub struct Predictions {
+    /// The trials as preprocessed for the model.
+    pub seqs: Sequences,
+    /// (N, T, 2): X, Y, mm, for every sequence of `seqs`.
     pub xy: Vec<f64>,
 }
 
@@ -250,6 +264,19 @@ impl Predictor {
             seqs,
             batch,
         )
+    }
+
+    /// Preprocesses raw trials as training did and predicts every one's path,
+    /// in batches of up to `batch` ([`DEFAULT_BATCH`] unless the caller has a
+    /// reason). A preprocessing failure is [`InferError::Dataset`].
+    pub fn predict_trials(
+        &mut self,
+        trials: &[RawTrial],
+        batch: usize,
+    ) -> Result<Predictions, InferError> {
+        let seqs = Sequences::from_trials(trials, &self.preprocess)?;
+        let xy = self.predict(&seqs, batch)?;
+        Ok(Predictions { seqs, xy })
     }
 
     /// Preprocesses one raw trial and predicts its path, one sequence in `ws`

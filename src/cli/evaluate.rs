@@ -143,7 +143,7 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
                 continue;
             }
             warned.push(ds.profile_stamp.as_ref());
-            super::reproduce::warn_on_profile_mismatch(
+            super::logs::warn_on_profile_mismatch(
                 model.profile.as_ref(),
                 path,
                 ds.profile_stamp.as_ref(),

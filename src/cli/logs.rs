@@ -1,5 +1,6 @@
-//! The options every command that reads robot logs (CSV) shares: separator,
-//! column names and units.
+//! What the commands that read trials share: the options of robot logs (CSV:
+//! separator, column names and units), reading a data set or a log, and the
+//! warning when a model meets data of another simulator profile.
 
 use std::path::Path;
 
@@ -7,6 +8,7 @@ use anyhow::Context;
 
 use crate::data::csv::{AngleUnit, ForceUnit, LengthUnit, LogFormat, TimeUnit, TorqueSide};
 use crate::data::trial::RawTrial;
+use crate::provenance::ProfileStamp;
 
 /// How the CSV logs name and scale their columns (`predict`, `import`, `evaluate`).
 #[derive(clap::Args, Debug, Clone, Default)]
@@ -83,6 +85,46 @@ pub fn is_csv(path: &Path) -> bool {
 /// Reads the trials of a CSV log in `fmt`.
 pub fn read_log(path: &Path, fmt: &LogFormat) -> anyhow::Result<Vec<RawTrial>> {
     crate::data::csv::read_log_file(path, fmt).context("reading the CSV log")
+}
+
+/// Reads the trials of a data set (.safetensors) or a CSV log (in `fmt`).
+pub fn read_trials(path: &Path, fmt: &LogFormat) -> anyhow::Result<Vec<RawTrial>> {
+    if is_csv(path) {
+        return read_log(path, fmt);
+    }
+    let ds = crate::data::store::Dataset::read(path).context("reading the data set")?;
+    Ok(ds.trials)
+}
+
+/// Prints a warning when a model trained on data of profile `model` meets
+/// the data at `data_path` of another profile (`data`: theirs, if known).
+pub fn warn_on_profile_mismatch(
+    model: Option<&ProfileStamp>,
+    model_path: &Path,
+    data: Option<&ProfileStamp>,
+    data_path: &Path,
+) {
+    if let Some(w) = crate::provenance::mismatch_warning(
+        model,
+        data,
+        &model_path.display().to_string(),
+        &data_path.display().to_string(),
+    ) {
+        eprintln!("{w}");
+    }
+}
+
+/// The simulator profile of the input at `path`: a data set's (read from its
+/// header), or none for a CSV log or a file that is not a data set (reading the
+/// trials reports that).
+pub fn input_profile(path: &Path) -> Option<ProfileStamp> {
+    if is_csv(path) {
+        return None;
+    }
+    crate::data::store::DatasetReader::open(path)
+        .ok()?
+        .profile_stamp()
+        .cloned()
 }
 
 /// The error of a command that needs labels given unlabelled trials from `path`.

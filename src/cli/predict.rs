@@ -5,8 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use crate::data::dataset::Sequences;
-use crate::infer::Predictor;
+use crate::infer::{InferError, Predictions, Predictor, DEFAULT_BATCH};
 
 /// Arguments of `fivebar predict`.
 #[derive(clap::Args, Debug)]
@@ -32,18 +31,22 @@ pub struct PredictArgs {
 pub fn run(args: PredictArgs) -> anyhow::Result<()> {
     let fmt = args.log.format()?;
     let mut model = Predictor::load(&args.model).context("loading the model")?;
-    let trials = super::reproduce::read_trials(&args.input, &fmt)?;
-    super::reproduce::warn_on_profile_mismatch(
+    let trials = super::logs::read_trials(&args.input, &fmt)?;
+    super::logs::warn_on_profile_mismatch(
         model.profile.as_ref(),
         &args.model,
-        super::reproduce::input_profile(&args.input).as_ref(),
+        super::logs::input_profile(&args.input).as_ref(),
         &args.input,
     );
-    let seqs = Sequences::from_trials(&trials, &model.preprocess)
-        .with_context(|| format!("preprocessing {}", args.input.display()))?;
-    let pred = model
-        .predict(&seqs, crate::eval::pipeline::EVAL_BATCH)
-        .context("predicting")?;
+    let Predictions { seqs, xy: pred } = match model.predict_trials(&trials, DEFAULT_BATCH) {
+        Ok(p) => p,
+        Err(e @ InferError::Dataset(_)) => {
+            return Err(
+                anyhow::Error::new(e).context(format!("preprocessing {}", args.input.display()))
+            )
+        }
+        Err(e) => return Err(anyhow::Error::new(e).context("predicting")),
+    };
     let t = seqs.seq_len;
     let mut s = String::from(
         "sequence,position_index,trial_index,sample,time_s,x_pred_mm,y_pred_mm,x_ref_mm,y_ref_mm\n",

@@ -214,7 +214,7 @@ pub fn rehome(p: &mut Predictor, trial: &RawTrial) -> anyhow::Result<Rehome> {
 
 /// Reads one trial from a CSV log (x and y optional, in `fmt`) or a data set.
 pub fn read_one_trial(path: &Path, fmt: &crate::data::csv::LogFormat) -> anyhow::Result<RawTrial> {
-    let trials = super::reproduce::read_trials(path, fmt)?;
+    let trials = super::logs::read_trials(path, fmt)?;
     match trials.len() {
         1 => Ok(trials.into_iter().next().unwrap_or_default()),
         n => bail!(

@@ -1,12 +1,10 @@
 //! `fivebar reproduce`: the paper's whole experiment on the simulated robot.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::Context;
 
-use crate::data::trial::RawTrial;
 use crate::eval::pipeline::{self, Protocol};
-use crate::provenance::ProfileStamp;
 
 /// Arguments of `fivebar reproduce`.
 #[derive(clap::Args, Debug)]
@@ -48,52 +46,6 @@ pub struct ReproduceArgs {
     /// Skip the up-front time estimate.
     #[arg(long)]
     pub no_estimate: bool,
-}
-
-/// Reads the trials of a data set (.safetensors) or a CSV log (in `fmt`).
-pub fn read_trials(
-    path: &Path,
-    fmt: &crate::data::csv::LogFormat,
-) -> anyhow::Result<Vec<RawTrial>> {
-    if super::logs::is_csv(path) {
-        return super::logs::read_log(path, fmt);
-    }
-    let ds = crate::data::store::Dataset::read(path).context("reading the data set")?;
-    Ok(ds.trials)
-}
-
-/// Prints a warning when a model trained on data of profile `model` meets
-/// the data at `data_path` of another profile (`data`: theirs, if known).
-pub fn warn_on_profile_mismatch(
-    model: Option<&ProfileStamp>,
-    model_path: &Path,
-    data: Option<&ProfileStamp>,
-    data_path: &Path,
-) {
-    if let Some(w) = crate::provenance::mismatch_warning(
-        model,
-        data,
-        &model_path.display().to_string(),
-        &data_path.display().to_string(),
-    ) {
-        eprintln!("{w}");
-    }
-}
-
-/// The simulator profile of the input at `path`: a data set's (read from its
-/// header), or none for a CSV log or a file that is not a data set (reading the
-/// trials reports that).
-pub fn input_profile(path: &Path) -> Option<ProfileStamp> {
-    let is_csv = path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
-    if is_csv {
-        return None;
-    }
-    crate::data::store::DatasetReader::open(path)
-        .ok()?
-        .profile_stamp()
-        .cloned()
 }
 
 fn human(seconds: f64) -> String {
