@@ -16,7 +16,8 @@ use std::fmt;
 pub struct ProfileStamp {
     /// The profile's `name` (e.g. "paper").
     pub name: String,
-    /// The profile's `revision` (SIMULATOR.md's revision for the paper profile).
+    /// The profile's `revision` (for the paper profile: `src/doc/SIMULATOR.md` section
+    /// "Revisions").
     pub revision: u32,
     /// FNV-1a 64 of the profile's values, 16 hex digits (see
     /// `robot::profile::Profile::stamp`).

@@ -1,4 +1,4 @@
-//! The engine's promise (DESIGN.md, issue 6): once the workspace exists, a whole
+//! The engine's promise: once the workspace exists, a whole
 //! training step (forward in training mode, MSE loss and its gradient, backward,
 //! per-tensor clipping, Adam) allocates nothing, for the paper's model and every
 //! other model kind (issue 12).

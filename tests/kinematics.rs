@@ -1,5 +1,6 @@
 //! Exact five-bar kinematics: round trips, Jacobian against finite differences,
-//! the SIMULATOR.md test vectors, mirror symmetry and the typed errors.
+//! the test vectors of `src/doc/SIMULATOR.md` section "Kinematics", mirror symmetry
+//! and the typed errors.
 
 use fivebar::robot::kinematics::{
     self, det_j, forward, inverse, inverse_jacobian, jacobian, leg_angle, passive_angles,

@@ -299,7 +299,8 @@ fn cli_export_csv_import_and_plot_round_trip() {
 
 /// Every profile shipped under `fixtures/profiles/` reads and validates under a
 /// name of its own; revision 1 (`friction-dominated`) differs from the paper
-/// profile in the torque and the duration only (SIMULATOR.md revision 2), and the
+/// profile in the torque and the duration only (`src/doc/SIMULATOR.md` section
+/// "Revisions"), and the
 /// friction study differs from revision 1 in its stiction ratio only.
 #[test]
 fn shipped_profiles_are_valid_and_differ_where_documented() {

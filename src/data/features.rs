@@ -1,4 +1,5 @@
-//! The paper's input channels (PAPER.md section 4) and the ablation subsets.
+//! The paper's input channels (`src/doc/PAPER.md` section 4 "Input and output") and the
+//! ablation subsets.
 //!
 //! From a resampled trial (T samples) we build 12 channels, in this order:
 //! `Fx, Fy, MA(Fx), MA(Fy), CUM(Fx), CUM(Fy), DIFF(Fx), DIFF(Fy), Enc1, Enc2,

@@ -1,4 +1,5 @@
-//! The paper's accuracy measures (PAPER.md section 6) and their error bars.
+//! The paper's accuracy measures (`src/doc/PAPER.md` section 7 "The results to
+//! reproduce") and their error bars.
 //!
 //! - Per test sequence: RMSE_x = sqrt(mean_t (X_pred(t) - X(t))^2), same for Y, mm.
 //! - Table 1: the share of sequences with RMSE strictly below 1, 2, ..., 6 mm,

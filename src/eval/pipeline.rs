@@ -1,4 +1,4 @@
-//! The paper's experiment end to end (PAPER.md sections 3-6): simulate (or
+//! The paper's experiment end to end (`src/doc/PAPER.md` sections 3-7): simulate (or
 //! reuse) the training set and the test draws, train every row of the
 //! protocol on its training seeds (or reuse the finished models), score each
 //! on every test draw with bootstrap intervals, add the reference rows, draw

@@ -1,6 +1,6 @@
 //! One trial as a mean model of its parameters: the start (x0, y0) in mm and
-//! every per-trial random quantity of the profile (SIMULATOR.md, "the paper
-//! profile", per trial): torque gains, Coulomb scales, force biases, and the
+//! every per-trial random quantity of the profile (`src/doc/SIMULATOR.md` section "The
+//! paper profile", per trial): torque gains, Coulomb scales, force biases, and the
 //! encoder zero offsets (the quantiser's fraction at t = 0, see below). The
 //! per-trial start error is not a separate nuisance: (x0, y0) is the true
 //! start, grid point plus error, and gets no prior.

@@ -1,6 +1,6 @@
-//! The simulated experiment (SIMULATOR.md "The trial", PAPER.md section 3): the
-//! paper's grids, one trial's protocol with the singularity watchdog, and the
-//! parallel generation of whole data sets.
+//! The simulated experiment (`src/doc/SIMULATOR.md` section "The trial", `src/doc/PAPER.md`
+//! section 3 "The experiment"): the paper's grids, one trial's protocol with the
+//! singularity watchdog, and the parallel generation of whole data sets.
 //!
 //! A trial: the robot rests at its start position (the grid point plus an
 //! N(0, start_sigma) error per axis), then from t = 0 the drives apply

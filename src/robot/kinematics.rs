@@ -1,7 +1,8 @@
 //! Exact closed-form kinematics of the five-bar (2-DOF planar delta) robot.
 //!
-//! Conventions (PAPER.md section 1, SIMULATOR.md "Kinematics"): all angles are
-//! absolute, measured from +x counter-clockwise, in radians; lengths in metres.
+//! Conventions (`src/doc/PAPER.md` section 1 "The robot", `src/doc/SIMULATOR.md` section
+//! "Kinematics"): all angles are absolute, measured from +x counter-clockwise, in
+//! radians; lengths in metres.
 //! Motors sit at A0 = (-L5/2, 0) (left) and B0 = (+L5/2, 0) (right). The left leg is
 //! proximal L1 (angle t1, actuated) then distal L2 (angle t2, passive); the right leg
 //! is proximal L4 (t4, actuated) then distal L3 (t5, passive). The distal links end
@@ -102,7 +103,7 @@ fn finite(name: &'static str, value: f64) -> Result<f64, KinematicsError> {
     }
 }
 
-/// Link lengths in metres (PAPER.md section 1). L1, L2: left proximal and distal;
+/// Link lengths in metres (`src/doc/PAPER.md` section 1 "The robot"). L1, L2: left proximal and distal;
 /// L4, L3: right proximal and distal; L5: distance between the motors; L6: distance
 /// between the two platform joints.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -483,8 +484,9 @@ pub fn elbows(g: &Geometry, t1: f64, t4: f64) -> ([f64; 2], [f64; 2]) {
 /// A cos t + B sin t = C with A = 2a dx, B = 2a dy, C = dx^2 + dy^2 + a^2 - b^2,
 /// i.e. R cos(t - phi) = C with R = sqrt(A^2 + B^2), phi = atan2(B, A). So
 /// t = phi + s alpha with alpha = atan2(sqrt(D), C), D = R^2 - C^2 (reachable iff
-/// D >= 0). This equals SIMULATOR.md's 2 atan2(B + s sqrt D, A + C) (sum-to-product)
-/// but stays well conditioned when A + C -> 0.
+/// D >= 0). This equals 2 atan2(B + s sqrt D, A + C) (sum-to-product; the form of
+/// `src/doc/SIMULATOR.md` section "Kinematics") but stays well conditioned when
+/// A + C -> 0.
 pub fn leg_angle(g: &Geometry, p: [f64; 2], leg: Leg, s: Sign) -> Result<f64, KinematicsError> {
     let (a, b) = g.leg_lengths(leg);
     let o = match leg {

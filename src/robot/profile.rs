@@ -230,7 +230,7 @@ pub struct WatchdogProfile {
 pub struct Profile {
     /// The profile's name ("paper" for the default), recorded with its data.
     pub name: String,
-    /// Its revision (the paper profile's is SIMULATOR.md's).
+    /// Its revision (the paper profile's: `src/doc/SIMULATOR.md` section "Revisions").
     pub revision: u32,
     pub geometry: GeometryProfile,
     pub bodies: BodiesProfile,

@@ -1,5 +1,5 @@
-//! The training loop: the paper's protocol (PAPER.md section 5) over the
-//! hand-written engine.
+//! The training loop: the paper's protocol (`src/doc/PAPER.md` section 6 "Training")
+//! over the hand-written engine.
 //!
 //! Per epoch e: learning rate from the piecewise schedule, the order of the
 //! training sequences from `epoch_order(seed, e)`, then for each full
