@@ -1,4 +1,4 @@
-//! One row per model kind (issue 12, Table 3): the forward pass in training
+//! One row per model kind (Table 3, `Arch::preset`): the forward pass in training
 //! mode, the backward pass alone (after one forward, whose cache it reuses),
 //! and a full training step (forward, MSE, backward, per-tensor L2 clipping at
 //! 1, Adam), f32 at B = 6, T = 256, 12 inputs, 2 outputs.

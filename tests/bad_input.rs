@@ -1,4 +1,4 @@
-//! Bad input everywhere (issue 7): every command, given a malformed file or
+//! Bad input everywhere: every command, given a malformed file or
 //! argument, exits non-zero, names the input and the problem on stderr, and never
 //! panics.
 //!
@@ -317,7 +317,7 @@ fn cases(f: &Files) -> Vec<Case> {
         &["bad_meta.csv:1", "fivebar-meta"],
     );
 
-    // Robot logs (issue 13): names, units, labels.
+    // Robot logs: names, units, labels.
     let with = |mut args: Vec<String>, extra: &[&str]| {
         args.extend(extra.iter().map(|s| s.to_string()));
         args

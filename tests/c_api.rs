@@ -1,4 +1,4 @@
-//! The C interface end to end (issue 14): `examples/c/predict.c`, built with
+//! The C interface end to end: `examples/c/predict.c`, built with
 //! the system C compiler against `libfivebar_capi.a`, prints what `fivebar
 //! predict` writes for the committed reference model, to the printed digits;
 //! under valgrind it reads and writes nothing invalid and leaks nothing.

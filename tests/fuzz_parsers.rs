@@ -1,4 +1,4 @@
-//! Fuzzing every parser a user's file reaches (issue 7): CSV trials, data-set
+//! Fuzzing every parser a user's file reaches: CSV trials, data-set
 //! files, weight files, trained-model files, checkpoints, simulator profiles and
 //! training configs. Inputs are random bytes and mutations of valid files
 //! (truncation, byte flips, insertions, deletions, and edits of the numbers in a

@@ -130,7 +130,7 @@ proptest! {
     }
 }
 
-/// The model kinds of issue 12 (see `Arch::preset`), each checked whole at
+/// The model kinds of Table 3 (see `Arch::preset`), each checked whole at
 /// random sizes.
 #[derive(Clone, Copy, Debug)]
 enum Kind {

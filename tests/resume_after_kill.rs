@@ -1,4 +1,4 @@
-//! Training survives a crash (issue 7): a run killed with SIGKILL in the middle
+//! Training survives a crash: a run killed with SIGKILL in the middle
 //! of an epoch and continued with `--resume` ends with exactly the weights of an
 //! uninterrupted run with the same seed; a run whose loss turns NaN stops with a
 //! clear message and keeps its last good checkpoint.

@@ -1,4 +1,4 @@
-//! The example robot log (issue 13): a simulated trial written the way a
+//! The example robot log (`fixtures/logs/`): a simulated trial written the way a
 //! robot's logger and a spreadsheet would (byte-order mark, CRLF, `;`, quoted
 //! cells, a comment, its own column names and order, an extra column, time in
 //! ms, encoders in degrees, torques at the motor side), no labels. Imported and

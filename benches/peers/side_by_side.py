@@ -3,7 +3,7 @@ alternately in one session on this machine and prints each median and every rati
 
     python3 benches/peers/side_by_side.py                   # 3 rounds, 1 and 2 threads, all peers
     python3 benches/peers/side_by_side.py --rounds 1 --threads 1 --peers onnxruntime
-    python3 benches/peers/side_by_side.py --bench kinds --peers pytorch   # issue 12's model kinds
+    python3 benches/peers/side_by_side.py --bench kinds --peers pytorch   # the model kinds of Table 3
 
 Each round runs, for every thread count n, first our benches (RAYON_NUM_THREADS=n,
 one `cargo bench` per bench), then each peer's script once with all of its benches
@@ -37,7 +37,7 @@ OURS = {
     "infer_b6": ("train_step", "inference_b6_t256_paper"),
 }
 
-# The model kinds of issue 12 (benches/model_kinds.rs against
+# The model kinds of Table 3 (benches/model_kinds.rs against
 # pytorch_model_kinds.py): "<kind>/<forward|backward|train_step>", B = 6, T = 256.
 KINDS = ("cnn-bilstm", "cnn-bigru", "cnn-birnn", "cnn-lstm", "bilstm", "cnn-bilstm-2layer", "mlp")
 KIND_BENCHES = ("forward", "backward", "train_step")

@@ -109,7 +109,7 @@ pub fn run(args: GradcheckArgs) -> anyhow::Result<()> {
             &gradcheck::check_model(s, ModelConfig::default(), 2, 12, Mode::Train, mc, tol)?,
         ),
     ];
-    // The other model kinds (issue 12), whole, at small sizes.
+    // The other model kinds (`Arch::preset`, Table 3), whole, at small sizes.
     use crate::nn::RecurrentKind::{Gru, Lstm, Rnn};
     let rec = |kind, bidirectional, layers| {
         Some(crate::nn::Recurrent {
