@@ -36,14 +36,12 @@ untimed ones (the first compiles).
 import argparse
 import json
 import os
-import statistics
 import subprocess
 import sys
-import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-B, T, C_IN, OUT = 6, 256, 12, 2
-LR, CLIP, BETA1, BETA2, EPS_ADAM = 3e-4, 1.0, 0.9, 0.999, 1e-8
+from common import B, C_IN, CLIP, LR, OUT, T, pick, reference_models, stats_ms, threads_list, time_it
+
+BETA1, BETA2, EPS_ADAM = 0.9, 0.999, 1e-8
 BN_EPS, BN_MOMENTUM = 1e-5, 0.1
 BENCHES = ("train_step", "infer_b1", "infer_b6")
 TOLERANCE = 1e-4
@@ -53,8 +51,7 @@ def torch_reference():
     """PyTorch's initial weights, batches and reference results (numpy)."""
     import torch
     import torch.nn.functional as F
-    sys.path.insert(0, os.path.join(ROOT, "fixtures", "pytorch"))
-    from model import PaperNet
+    PaperNet = reference_models().PaperNet
     torch.manual_seed(0)
     model = PaperNet(c_in=C_IN, out=OUT)
     x6 = torch.randn(B, T, C_IN)
@@ -172,21 +169,14 @@ def run_one(threads, benches, warmup, iters, unroll):
 
             def fn():
                 infer(params, stats, xb).block_until_ready()
-        for _ in range(warmup):
-            fn()
-        ts = []
-        for _ in range(iters):
-            t0 = time.perf_counter_ns()
-            fn()
-            ts.append((time.perf_counter_ns() - t0) / 1e6)
+        ts = time_it(fn, warmup, iters)
         print(json.dumps({
             "peer": "jax", "jax": jax.__version__, "bench": bench, "threads": threads,
             "batch": 1 if bench == "infer_b1" else B, "steps": T,
             "params": int(sum(a.size for a in params.values())),
             "max_abs_diff_vs_torch": diff, "train_loss_diff_vs_torch": loss_diff,
             "xla_flags": os.environ["XLA_FLAGS"], "cpus": sorted(os.sched_getaffinity(0)), "scan_unroll": unroll,
-            "iters": iters, "median_ms": round(statistics.median(ts), 4),
-            "min_ms": round(min(ts), 4), "max_ms": round(max(ts), 4),
+            "iters": iters, **stats_ms(ts),
         }), flush=True)
 
 
@@ -199,11 +189,8 @@ def main():
     ap.add_argument("--unroll", type=int, default=1, help="lax.scan unroll factor of the LSTM loops")
     ap.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    benches = [b for b in args.bench.split(",") if b]
-    for b in benches:
-        if b not in BENCHES:
-            ap.error(f"unknown bench {b!r}; known: {', '.join(BENCHES)}")
-    threads = [int(s) for s in args.threads.split(",") if s]
+    benches = pick(ap, args.bench, BENCHES)
+    threads = threads_list(args.threads)
     if args.one:
         run_one(threads[0], benches, args.warmup, args.iters, args.unroll)
         return

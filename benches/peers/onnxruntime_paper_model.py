@@ -23,20 +23,15 @@ Prints one JSON line per (bench, threads): median, min and max wall time in ms o
 import argparse
 import json
 import os
-import statistics
-import sys
 import tempfile
-import time
 
 import numpy as np
 import onnxruntime as ort
 import torch
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.join(ROOT, "fixtures", "pytorch"))
-from model import PaperNet  # noqa: E402
+from common import C_IN, OUT, T, pick, reference_models, stats_ms, threads_list, time_it
 
-T, C_IN, OUT = 256, 12, 2
+PaperNet = reference_models().PaperNet
 BENCHES = {"infer_b1": 1, "infer_b6": 6}
 TOLERANCE = 1e-4
 
@@ -61,17 +56,6 @@ def session(path, threads):
     return ort.InferenceSession(path, sess_options=opts, providers=["CPUExecutionProvider"])
 
 
-def time_it(fn, warmup, iters):
-    for _ in range(warmup):
-        fn()
-    ts = []
-    for _ in range(iters):
-        t0 = time.perf_counter_ns()
-        fn()
-        ts.append((time.perf_counter_ns() - t0) / 1e6)
-    return ts
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--threads", default="1,2", help="comma-separated intra_op_num_threads values")
@@ -79,15 +63,12 @@ def main():
     ap.add_argument("--warmup", type=int, default=20)
     ap.add_argument("--iters", type=int, default=200)
     args = ap.parse_args()
-    benches = [b for b in args.bench.split(",") if b]
-    for b in benches:
-        if b not in BENCHES:
-            ap.error(f"unknown bench {b!r}; known: {', '.join(BENCHES)}")
+    benches = pick(ap, args.bench, BENCHES)
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "papernet.onnx")
         model = export(path)
         ops = sorted({n.op_type for n in __import__("onnx").load(path).graph.node})
-        for threads in [int(s) for s in args.threads.split(",") if s]:
+        for threads in threads_list(args.threads):
             sess = session(path, threads)
             for bench in benches:
                 b = BENCHES[bench]
@@ -104,9 +85,7 @@ def main():
                 print(json.dumps({
                     "peer": "onnxruntime", "onnxruntime": ort.__version__, "torch": torch.__version__,
                     "bench": bench, "threads": threads, "batch": b, "steps": T, "onnx_ops": ops,
-                    "max_abs_diff_vs_torch": diff, "iters": args.iters,
-                    "median_ms": round(statistics.median(ts), 4), "min_ms": round(min(ts), 4),
-                    "max_ms": round(max(ts), 4),
+                    "max_abs_diff_vs_torch": diff, "iters": args.iters, **stats_ms(ts),
                 }), flush=True)
 
 

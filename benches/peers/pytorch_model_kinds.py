@@ -24,20 +24,13 @@ count (which must equal fivebar's: the same state_dict).
 
 import argparse
 import json
-import os
-import statistics
-import sys
-import time
 
 import torch
 import torch.nn.functional as F
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.join(ROOT, "fixtures", "pytorch"))
-from model import Net  # noqa: E402
+from common import B, C_IN, OUT, T, adam, pick, reference_models, stats_ms, threads_list, time_it, train_step_fn
 
-B, T, C_IN, OUT = 6, 256, 12, 2
-LR, CLIP = 3e-4, 1.0
+Net = reference_models().Net
 BENCHES = ("forward", "backward", "train_step")
 
 PAPER_CONV = [{"filters": 36, "kernel": 5}] * 2
@@ -69,40 +62,19 @@ def make(kind, seed=0):
     torch.manual_seed(seed)
     model = Net(**KINDS[kind])
     model.train()
-    opt = torch.optim.Adam(model.parameters(), lr=LR, eps=1e-8)
+    opt = adam(model)
     x = torch.randn(B, T, C_IN)
     y = 0.5 * torch.randn(B, T, OUT)
     return model, opt, x, y
 
 
 def bench_fn(bench, model, opt, x, y):
-    params = list(model.parameters())
     if bench == "forward":
         return lambda: model(x)
     if bench == "backward":
         loss = F.mse_loss(model(x), y)
         return lambda: loss.backward(retain_graph=True)
-
-    def step():
-        opt.zero_grad(set_to_none=False)
-        loss = F.mse_loss(model(x), y)
-        loss.backward()
-        for p in params:
-            torch.nn.utils.clip_grad_norm_(p, CLIP)
-        opt.step()
-        return loss
-    return step
-
-
-def time_it(fn, warmup, iters):
-    for _ in range(warmup):
-        fn()
-    ts = []
-    for _ in range(iters):
-        t0 = time.perf_counter_ns()
-        fn()
-        ts.append((time.perf_counter_ns() - t0) / 1e6)
-    return ts
+    return train_step_fn(model, opt, x, y)
 
 
 def main():
@@ -113,15 +85,9 @@ def main():
     ap.add_argument("--warmup", type=int, default=10)
     ap.add_argument("--iters", type=int, default=50)
     args = ap.parse_args()
-    kinds = [k for k in args.kinds.split(",") if k]
-    benches = [b for b in args.bench.split(",") if b]
-    for k in kinds:
-        if k not in KINDS:
-            ap.error(f"unknown kind {k!r}; known: {', '.join(KINDS)}")
-    for b in benches:
-        if b not in BENCHES:
-            ap.error(f"unknown bench {b!r}; known: {', '.join(BENCHES)}")
-    for threads in [int(s) for s in args.threads.split(",") if s]:
+    kinds = pick(ap, args.kinds, KINDS, "kind")
+    benches = pick(ap, args.bench, BENCHES)
+    for threads in threads_list(args.threads):
         torch.set_num_threads(threads)
         for kind in kinds:
             for bench in benches:
@@ -131,8 +97,7 @@ def main():
                 print(json.dumps({
                     "peer": "pytorch", "torch": torch.__version__, "kind": kind, "bench": bench,
                     "id": f"model_kinds/{kind}/{bench}_b6_t256", "threads": threads, "batch": B, "steps": T,
-                    "params": n_params, "iters": args.iters, "median_ms": round(statistics.median(ts), 4),
-                    "min_ms": round(min(ts), 4), "max_ms": round(max(ts), 4),
+                    "params": n_params, "iters": args.iters, **stats_ms(ts),
                 }), flush=True)
 
 

@@ -21,27 +21,19 @@ Prints one JSON line per (bench, threads): median, min and max wall time in ms o
 
 import argparse
 import json
-import os
-import statistics
-import sys
-import time
 
 import torch
-import torch.nn.functional as F
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.join(ROOT, "fixtures", "pytorch"))
-from model import PaperNet  # noqa: E402
+from common import B, C_IN, OUT, T, adam, pick, reference_models, stats_ms, threads_list, time_it, train_step_fn
 
-B, T, C_IN, OUT = 6, 256, 12, 2
-LR, CLIP = 3e-4, 1.0
+PaperNet = reference_models().PaperNet
 BENCHES = ("train_step", "infer_b1", "infer_b6")
 
 
 def make(seed=0):
     torch.manual_seed(seed)
     model = PaperNet(c_in=C_IN, out=OUT)
-    opt = torch.optim.Adam(model.parameters(), lr=LR, eps=1e-8)
+    opt = adam(model)
     x6 = torch.randn(B, T, C_IN)
     y6 = 0.5 * torch.randn(B, T, OUT)
     x1 = x6[:1].clone()
@@ -49,19 +41,9 @@ def make(seed=0):
 
 
 def step_fn(bench, model, opt, x1, x6, y6):
-    params = list(model.parameters())
     if bench == "train_step":
         model.train()
-
-        def step():
-            opt.zero_grad(set_to_none=False)
-            loss = F.mse_loss(model(x6), y6)
-            loss.backward()
-            for p in params:
-                torch.nn.utils.clip_grad_norm_(p, CLIP)
-            opt.step()
-            return loss
-        return step
+        return train_step_fn(model, opt, x6, y6)
     model.eval()
     x = x1 if bench == "infer_b1" else x6
 
@@ -71,17 +53,6 @@ def step_fn(bench, model, opt, x1, x6, y6):
     return infer
 
 
-def time_it(fn, warmup, iters):
-    for _ in range(warmup):
-        fn()
-    ts = []
-    for _ in range(iters):
-        t0 = time.perf_counter_ns()
-        fn()
-        ts.append((time.perf_counter_ns() - t0) / 1e6)
-    return ts
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--threads", default="1,2", help="comma-separated torch.set_num_threads values")
@@ -89,12 +60,9 @@ def main():
     ap.add_argument("--warmup", type=int, default=10)
     ap.add_argument("--iters", type=int, default=50)
     args = ap.parse_args()
-    benches = [b for b in args.bench.split(",") if b]
-    for b in benches:
-        if b not in BENCHES:
-            ap.error(f"unknown bench {b!r}; known: {', '.join(BENCHES)}")
+    benches = pick(ap, args.bench, BENCHES)
     n_params = sum(p.numel() for p in PaperNet(c_in=C_IN, out=OUT).parameters())
-    for threads in [int(s) for s in args.threads.split(",") if s]:
+    for threads in threads_list(args.threads):
         torch.set_num_threads(threads)
         for bench in benches:
             model, opt, x1, x6, y6 = make()
@@ -102,8 +70,7 @@ def main():
             print(json.dumps({
                 "peer": "pytorch", "torch": torch.__version__, "bench": bench, "threads": threads,
                 "batch": 1 if bench == "infer_b1" else B, "steps": T, "params": n_params,
-                "iters": args.iters, "median_ms": round(statistics.median(ts), 4),
-                "min_ms": round(min(ts), 4), "max_ms": round(max(ts), 4),
+                "iters": args.iters, **stats_ms(ts),
             }), flush=True)
 
 

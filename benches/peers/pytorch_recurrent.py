@@ -36,19 +36,14 @@ import json
 import os
 import statistics
 import subprocess
-import sys
-import time
 
 import torch
-import torch.nn.functional as F
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(os.path.dirname(HERE))
-sys.path.insert(0, os.path.join(ROOT, "fixtures", "pytorch"))
-from model import PaperNet  # noqa: E402
+from common import (B, C_IN, OUT, ROOT, T, adam, cargo_bench, criterion_dir, pick, reference_models, target_dir,
+                    threads_list, time_it, train_step_fn)
 
-B, T, C, H = 6, 256, 36, 64
-C_IN, OUT, LR, CLIP = 12, 2, 3e-4, 1.0
+PaperNet = reference_models().PaperNet
+C, H = 36, 64
 BENCHES = ("gru_forward", "gru_fwd_bwd", "rnn_forward", "rnn_fwd_bwd", "lstm_fwd_bwd", "cnn_bigru_step")
 # PyTorch bench -> fivebar's criterion id in benches/recurrent.rs (None: no layer bench).
 FIVEBAR = {
@@ -68,18 +63,9 @@ def layer_fn(bench):
         model = PaperNet(c_in=C_IN, out=OUT)
         model.lstm = torch.nn.GRU(36, H, batch_first=True, bidirectional=True)
         model.train()
-        opt = torch.optim.Adam(model.parameters(), lr=LR, eps=1e-8)
-        params = list(model.parameters())
+        opt = adam(model)
         x, y = torch.randn(B, T, C_IN), 0.5 * torch.randn(B, T, OUT)
-
-        def step():
-            opt.zero_grad(set_to_none=False)
-            loss = F.mse_loss(model(x), y)
-            loss.backward()
-            for p in params:
-                torch.nn.utils.clip_grad_norm_(p, CLIP)
-            opt.step()
-        return step
+        return train_step_fn(model, opt, x, y)
     kind, what = bench.split("_", 1)
     layer = {
         "gru": lambda: torch.nn.GRU(C, H, batch_first=True, bidirectional=True),
@@ -101,45 +87,23 @@ def layer_fn(bench):
 
 def time_torch(bench, threads, warmup, iters):
     torch.set_num_threads(threads)
-    fn = layer_fn(bench)
-    for _ in range(warmup):
-        fn()
-    ts = []
-    for _ in range(iters):
-        t0 = time.perf_counter_ns()
-        fn()
-        ts.append((time.perf_counter_ns() - t0) / 1e6)
+    ts = time_it(layer_fn(bench), warmup, iters)
     return statistics.median(ts), min(ts)
-
-
-def target_dir():
-    out = subprocess.run(["cargo", "metadata", "--format-version", "1", "--no-deps"], cwd=ROOT,
-                         check=True, capture_output=True, text=True).stdout
-    return json.loads(out)["target_directory"]
 
 
 def criterion_ms(tdir, bench_id):
     """(median, min) per-iteration time of `bench_id`'s last run, from sample.json, in ms."""
-    root = os.path.join(tdir, "criterion")
-    for dirpath, _, files in os.walk(root):
-        if os.path.basename(dirpath) == "new" and "benchmark.json" in files:
-            with open(os.path.join(dirpath, "benchmark.json")) as f:
-                if json.load(f).get("full_id") != bench_id:
-                    continue
-            with open(os.path.join(dirpath, "sample.json")) as f:
-                s = json.load(f)
-            per = [t / n / 1e6 for t, n in zip(s["times"], s["iters"])]
-            return statistics.median(per), min(per)
-    raise SystemExit(f"criterion wrote no samples for {bench_id!r} under {root}")
+    found = criterion_dir(tdir, bench_id)
+    if found is None:
+        raise SystemExit(f"criterion wrote no samples for {bench_id!r} under {os.path.join(tdir, 'criterion')}")
+    with open(os.path.join(found, "sample.json")) as f:
+        s = json.load(f)
+    per = [t / n / 1e6 for t, n in zip(s["times"], s["iters"])]
+    return statistics.median(per), min(per)
 
 
 def time_fivebar(bench_id, threads, args, tdir):
-    env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
-    cmd = ["cargo", "bench", "-q", "--bench", "recurrent", "--", "--exact", bench_id,
-           "--warm-up-time", str(args.warmup_s), "--measurement-time", str(args.measure_s), "--noplot"]
-    run = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
-    if run.returncode != 0:
-        raise SystemExit(f"{' '.join(cmd)} failed:\n{run.stdout}\n{run.stderr}")
+    cargo_bench("recurrent", bench_id, threads, args.warmup_s, args.measure_s)
     return criterion_ms(tdir, bench_id)
 
 
@@ -154,11 +118,8 @@ def main():
     ap.add_argument("--warmup-s", type=float, default=1.0, help="criterion warm-up time (s)")
     ap.add_argument("--measure-s", type=float, default=3.0, help="criterion measurement time (s)")
     args = ap.parse_args()
-    benches = [b for b in args.bench.split(",") if b]
-    for b in benches:
-        if b not in BENCHES:
-            ap.error(f"unknown bench {b!r}; known: {', '.join(BENCHES)}")
-    threads = [int(s) for s in args.threads.split(",") if s]
+    benches = pick(ap, args.bench, BENCHES)
+    threads = threads_list(args.threads)
     tdir = None
     if args.fivebar:
         subprocess.run(["cargo", "bench", "--no-run", "-q", "--bench", "recurrent"], cwd=ROOT, check=True)

@@ -27,8 +27,7 @@ import statistics
 import subprocess
 import sys
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(os.path.dirname(HERE))
+from common import HERE, ROOT, cargo_bench, criterion_dir, pick, target_dir, threads_list
 
 # Bench name -> (our cargo bench target, our criterion benchmark id).
 OURS = {
@@ -55,32 +54,18 @@ PEERS = {
 }
 
 
-def target_dir():
-    out = subprocess.run(["cargo", "metadata", "--format-version", "1", "--no-deps"], cwd=ROOT,
-                         check=True, capture_output=True, text=True).stdout
-    return json.loads(out)["target_directory"]
-
-
 def criterion_median_ms(tdir, bench_id):
     """Criterion's median point estimate of `bench_id` from its last run, in ms."""
-    root = os.path.join(tdir, "criterion")
-    for dirpath, _, files in os.walk(root):
-        if os.path.basename(dirpath) == "new" and "benchmark.json" in files:
-            with open(os.path.join(dirpath, "benchmark.json")) as f:
-                if json.load(f).get("full_id") != bench_id:
-                    continue
-            with open(os.path.join(dirpath, "estimates.json")) as f:
-                return json.load(f)["median"]["point_estimate"] / 1e6
-    raise SystemExit(f"criterion wrote no estimates for {bench_id!r} under {root}; check OURS in {__file__}")
+    found = criterion_dir(tdir, bench_id)
+    if found is None:
+        raise SystemExit(f"criterion wrote no estimates for {bench_id!r} under {os.path.join(tdir, 'criterion')}; "
+                         f"check OURS in {__file__}")
+    with open(os.path.join(found, "estimates.json")) as f:
+        return json.load(f)["median"]["point_estimate"] / 1e6
 
 
 def run_ours(target, bench_id, threads, args, tdir):
-    env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
-    cmd = ["cargo", "bench", "-q", "--bench", target, "--", "--exact", bench_id,
-           "--warm-up-time", str(args.warmup_s), "--measurement-time", str(args.measure_s), "--noplot"]
-    run = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
-    if run.returncode != 0:
-        raise SystemExit(f"{' '.join(cmd)} failed:\n{run.stdout}\n{run.stderr}")
+    cargo_bench(target, bench_id, threads, args.warmup_s, args.measure_s)
     return criterion_median_ms(tdir, bench_id)
 
 
@@ -136,14 +121,11 @@ def main():
     benches = [b for b in args.bench.split(",") if b]
     if "kinds" in benches:
         benches = [b for b in benches if b != "kinds"] + [f"{k}/{b}" for k in KINDS for b in KIND_BENCHES]
-    peers = [p for p in args.peers.split(",") if p]
     for b in benches:
         if b not in OURS:
             ap.error(f"unknown bench {b!r}; known: {', '.join(OURS)}")
-    for p in peers:
-        if p not in PEERS:
-            ap.error(f"unknown peer {p!r}; known: {', '.join(PEERS)}")
-    threads = [int(t) for t in args.threads.split(",") if t]
+    peers = pick(ap, args.peers, PEERS, "peer")
+    threads = threads_list(args.threads)
     tdir = target_dir()
     for target in sorted({OURS[b][0] for b in benches}):
         subprocess.run(["cargo", "bench", "--no-run", "-q", "--bench", target], cwd=ROOT, check=True)
