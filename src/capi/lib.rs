@@ -220,6 +220,20 @@ fn guard_value<T>(fallback: T, body: impl FnOnce() -> T) -> T {
     catch_unwind(AssertUnwindSafe(body)).unwrap_or(fallback)
 }
 
+/// Checks the output pointer of an open call and sets `*model_out` to NULL, so
+/// that a failure leaves no stale handle behind.
+///
+/// # Safety
+/// `model_out` is NULL or points to writable storage for one pointer.
+unsafe fn clear_model_out(model_out: *mut *mut fivebar_model) -> Result<(), Failure> {
+    if model_out.is_null() {
+        return Err(Failure::null("model_out"));
+    }
+    // SAFETY: non-NULL, checked above; the C caller owns the storage.
+    unsafe { *model_out = std::ptr::null_mut() };
+    Ok(())
+}
+
 /// Opens `predictor` as a handle and stores it in `*model_out`.
 fn publish(predictor: Predictor, model_out: *mut *mut fivebar_model) {
     let ws = predictor.workspace(1);
@@ -245,11 +259,9 @@ pub unsafe extern "C" fn fivebar_model_open(
     model_out: *mut *mut fivebar_model,
 ) -> fivebar_result {
     guard(|| {
-        if model_out.is_null() {
-            return Err(Failure::null("model_out"));
-        }
-        // SAFETY: non-NULL, checked above; the C caller owns the storage.
-        unsafe { *model_out = std::ptr::null_mut() };
+        // SAFETY: `model_out` is NULL or writable storage for one pointer (the
+        // function's contract).
+        unsafe { clear_model_out(model_out) }?;
         if path.is_null() {
             return Err(Failure::null("path"));
         }
@@ -288,11 +300,9 @@ pub unsafe extern "C" fn fivebar_model_open_bytes(
     model_out: *mut *mut fivebar_model,
 ) -> fivebar_result {
     guard(|| {
-        if model_out.is_null() {
-            return Err(Failure::null("model_out"));
-        }
-        // SAFETY: non-NULL, checked above; the C caller owns the storage.
-        unsafe { *model_out = std::ptr::null_mut() };
+        // SAFETY: `model_out` is NULL or writable storage for one pointer (the
+        // function's contract).
+        unsafe { clear_model_out(model_out) }?;
         if bytes.is_null() {
             return Err(Failure::null("bytes"));
         }
