@@ -21,10 +21,12 @@
 //!
 //! Also runs the `fivebar parity` command on a fixture and checks what it writes.
 
+use fivebar::cli::parity::forward_backward;
 use fivebar::nn::layout::{Store, TensorInfo};
 use fivebar::nn::loss::{mse_backward, mse_forward};
 use fivebar::nn::model::{Mode, Model, ModelConfig};
 use fivebar::nn::weights::{load_model, CONFIG_KEY};
+use fivebar::nn::Workspace;
 use fivebar::train::adam::Adam;
 use fivebar::train::clip::{clip, ClipMethod};
 use safetensors::tensor::TensorView;
@@ -384,21 +386,42 @@ fn grad_scale(fx: &Fixture, prefix: &str) -> f64 {
     names.map(|n| scale(&fx.get(&n))).fold(0.0, f64::max)
 }
 
-/// Forward, MSE, backward in `mode`; compares against `{prefix}.*`.
-fn check_mode(case: &str, mode: Mode, prefix: &str) {
+/// A case's fixture, its model, its batch `x`, `y` and a workspace for it.
+struct Setup {
+    fx: Fixture,
+    model: Model<f32>,
+    x: Vec<f32>,
+    y: Vec<f32>,
+    ws: Workspace<f32>,
+}
+
+fn setup(case: &str) -> Setup {
     let fx = Fixture::open(case);
     let dir = tempfile::tempdir().expect("temporary directory");
-    let mut model = fx.model(dir.path());
+    let model = fx.model(dir.path());
     let (b, t) = fx.batch();
     let (x, y) = (fx.get("x"), fx.get("y"));
-    let mut ws = model.workspace(b, t);
-    model.forward(&mut ws, &x, mode);
-    let out = ws.out().to_vec();
-    let loss = mse_forward(&out, &y);
-    let mut dout = vec![0.0f32; out.len()];
-    mse_backward(&out, &y, &mut dout);
-    model.zero_grad();
-    model.backward(&mut ws, &dout);
+    let ws = model.workspace(b, t);
+    Setup {
+        fx,
+        model,
+        x,
+        y,
+        ws,
+    }
+}
+
+/// Forward, MSE, backward in `mode` (as `fivebar parity`); compares against
+/// `{prefix}.*`.
+fn check_mode(case: &str, mode: Mode, prefix: &str) {
+    let Setup {
+        fx,
+        mut model,
+        x,
+        y,
+        mut ws,
+    } = setup(case);
+    let (out, loss) = forward_backward(&mut model, &mut ws, &x, &y, mode);
 
     let mut rep = Report::default();
     rep.strict(
@@ -458,12 +481,14 @@ fn check_mode(case: &str, mode: Mode, prefix: &str) {
 /// The fixture's Adam run: six training-mode forwards on the same batch, the
 /// first five followed by backward, per-tensor clipping and an Adam step.
 fn check_adam(case: &str) {
-    let fx = Fixture::open(case);
-    let dir = tempfile::tempdir().expect("temporary directory");
-    let mut model = fx.model(dir.path());
+    let Setup {
+        fx,
+        mut model,
+        x,
+        y,
+        mut ws,
+    } = setup(case);
     let (b, t) = fx.batch();
-    let (x, y) = (fx.get("x"), fx.get("y"));
-    let mut ws = model.workspace(b, t);
     let tensors = trainable(&model);
     let mut adam = Adam::new(model.num_params(), ADAM_LR);
     assert_eq!(

@@ -5,13 +5,35 @@
 
 use crate::nn::layout::Store;
 use crate::nn::loss::{mse_backward, mse_forward};
-use crate::nn::model::Mode;
+use crate::nn::model::{Mode, Model};
 use crate::nn::weights::load_model;
+use crate::nn::Workspace;
 use anyhow::{bail, Context};
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+
+/// What `fivebar parity` computes of one batch: the forward pass in `mode`, the
+/// mean squared error against `y` and the backward pass from it, with the
+/// gradients zeroed first. Returns the output `(B, T, out)` and the loss; the
+/// parameter gradients are in `model.grads`, the input's in `ws.dx()`.
+pub fn forward_backward(
+    model: &mut Model<f32>,
+    ws: &mut Workspace<f32>,
+    x: &[f32],
+    y: &[f32],
+    mode: Mode,
+) -> (Vec<f32>, f32) {
+    model.forward(ws, x, mode);
+    let out = ws.out().to_vec();
+    let loss = mse_forward(&out, y);
+    let mut dout = vec![0.0f32; out.len()];
+    mse_backward(&out, y, &mut dout);
+    model.zero_grad();
+    model.backward(ws, &dout);
+    (out, loss)
+}
 
 /// Arguments of `fivebar parity`.
 #[derive(clap::Args, Debug)]
@@ -133,13 +155,7 @@ pub fn run(args: ParityArgs) -> anyhow::Result<()> {
     }
     let mode = if args.train { Mode::Train } else { Mode::Eval };
     let mut ws = model.workspace(xs[0], xs[1]);
-    model.forward(&mut ws, &x, mode);
-    let out = ws.out().to_vec();
-    let loss = mse_forward(&out, &y);
-    let mut dout = vec![0.0f32; out.len()];
-    mse_backward(&out, &y, &mut dout);
-    model.zero_grad();
-    model.backward(&mut ws, &dout);
+    let (out, loss) = forward_backward(&mut model, &mut ws, &x, &y, mode);
 
     let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = vec![
         ("out".into(), ys.clone(), le_bytes(&out)),
