@@ -15,7 +15,9 @@ use fivebar::robot::experiment::simulate_positions;
 use fivebar::robot::profile::Profile;
 use fivebar::train::checkpoint::TrainedModel;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
+
+mod common;
 
 const PAPER_TOML: &str = include_str!("../fixtures/profiles/paper.toml");
 
@@ -24,8 +26,7 @@ const TINY_CONFIG: &str = "epochs = 1\nbatch_size = 2\n[data]\nseq_len = 32\n\
 [model]\nconv_layers = 1\nfilters = 4\nkernel = 3\nhidden = 4\nfc = 4\n";
 
 fn fivebar(args: &[String]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_fivebar"))
-        .args(args)
+    common::fivebar(args)
         .output()
         .expect("the fivebar binary runs")
 }
@@ -1077,18 +1078,12 @@ fn spreadsheet_and_logger_dialects_are_accepted() {
         let path = root.join(name);
         std::fs::write(&path, text).unwrap();
         let out_path = root.join(format!("{name}.safetensors"));
-        let out = Command::new(env!("CARGO_BIN_EXE_fivebar"))
-            .arg("import")
-            .arg(&path)
-            .arg("--out")
-            .arg(&out_path)
-            .args(extra)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{name}: {}",
-            String::from_utf8_lossy(&out.stderr)
+        common::run_ok(
+            common::fivebar(["import"])
+                .arg(&path)
+                .arg("--out")
+                .arg(&out_path)
+                .args(extra),
         );
         let ds = Dataset::read(&out_path).unwrap();
         assert_eq!(ds.trials.len(), 1, "{name}");
@@ -1101,17 +1096,11 @@ fn spreadsheet_and_logger_dialects_are_accepted() {
     let log = root.join("unlabelled.csv");
     std::fs::write(&log, unlabelled_csv(&base)).unwrap();
     let data = root.join("unlabelled.safetensors");
-    let out = Command::new(env!("CARGO_BIN_EXE_fivebar"))
-        .arg("import")
-        .arg(&log)
-        .arg("--out")
-        .arg(&data)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    common::run_ok(
+        common::fivebar(["import"])
+            .arg(&log)
+            .arg("--out")
+            .arg(&data),
     );
     let ds = Dataset::read(&data).unwrap();
     assert!(!ds.is_labelled());

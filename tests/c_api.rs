@@ -12,13 +12,16 @@
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::sync::OnceLock;
 
 use fivebar::data::csv::trials_to_csv;
 use fivebar::data::store::DatasetKind;
 use fivebar::robot::experiment::simulate_positions;
 use fivebar::robot::profile::Profile;
+
+mod common;
+use common::run_ok as run;
 
 const MODEL: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
@@ -49,19 +52,6 @@ fn have(tool: &str) -> bool {
         );
     }
     found
-}
-
-fn run(cmd: &mut Command) -> Output {
-    let out = cmd
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
-    assert!(
-        out.status.success(),
-        "{cmd:?} failed ({}):\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
 }
 
 /// The target directory of this build's profile (`target/release` or
@@ -131,8 +121,7 @@ fn setup() -> Option<&'static Setup> {
             std::fs::write(&log3, trials_to_csv(&ds.trials)).unwrap();
             std::fs::write(&log1, trials_to_csv(&ds.trials[..1])).unwrap();
             let cli_out = tmp.join("cli.csv");
-            run(Command::new(env!("CARGO_BIN_EXE_fivebar"))
-                .args(["predict", "--model", MODEL, "--input"])
+            run(common::fivebar(["predict", "--model", MODEL, "--input"])
                 .arg(&log3)
                 .arg("--out")
                 .arg(&cli_out));

@@ -48,16 +48,23 @@ fn total_energy(pl: &Plant, x: &State) -> f64 {
     e.kinetic + e.spring
 }
 
-#[test]
-fn kinetic_energy_is_conserved_without_friction_and_torque() {
-    let pl = plant(&no_payload(), Drive::constant([0.0; 2]), Friction::none());
-    let mut x = moving_state(&pl, [0.03, -0.30], [0.25, -0.15]);
-    let e0 = total_energy(&pl, &x);
+/// Integrates 1 s (10,000 steps of `H`) without friction or torque from a moving
+/// start; returns the largest relative drift of the total energy and the end state.
+fn energy_drift_over_1s(pl: &Plant) -> (f64, State) {
+    let mut x = moving_state(pl, [0.03, -0.30], [0.25, -0.15]);
+    let e0 = total_energy(pl, &x);
     let mut worst: f64 = 0.0;
     for _ in 0..10_000 {
         pl.rk4_step(&mut x, H).unwrap();
-        worst = worst.max((total_energy(&pl, &x) - e0).abs() / e0);
+        worst = worst.max((total_energy(pl, &x) - e0).abs() / e0);
     }
+    (worst, x)
+}
+
+#[test]
+fn kinetic_energy_is_conserved_without_friction_and_torque() {
+    let pl = plant(&no_payload(), Drive::constant([0.0; 2]), Friction::none());
+    let (worst, x) = energy_drift_over_1s(&pl);
     assert!(worst < 1e-8, "relative KE drift {worst:e} over 1 s");
     // The mechanism really moved (so the test exercises M(q) and h).
     assert!((x[0] - moving_state(&pl, [0.03, -0.30], [0.0; 2])[0]).abs() > 0.1);
@@ -66,13 +73,7 @@ fn kinetic_energy_is_conserved_without_friction_and_torque() {
     let mut p = Profile::paper();
     p.payload.sensor_damping_ratio = 0.0;
     let pl = plant(&p, Drive::constant([0.0; 2]), Friction::none());
-    let mut x = moving_state(&pl, [0.03, -0.30], [0.25, -0.15]);
-    let e0 = total_energy(&pl, &x);
-    let mut worst: f64 = 0.0;
-    for _ in 0..10_000 {
-        pl.rk4_step(&mut x, H).unwrap();
-        worst = worst.max((total_energy(&pl, &x) - e0).abs() / e0);
-    }
+    let (worst, _) = energy_drift_over_1s(&pl);
     assert!(
         worst < 1e-8,
         "relative energy drift with payload {worst:e} over 1 s"

@@ -11,8 +11,9 @@
 //! figures to the digits `predict` prints.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::OnceLock;
+
+mod common;
 
 const MODEL: &str = "fixtures/reference-full/model_12.safetensors";
 /// Native first: the others are compared with it.
@@ -27,16 +28,10 @@ fn scratch(name: &str) -> PathBuf {
 
 /// Runs `fivebar args` with the kernels capped to `cap` on `threads` threads.
 fn fivebar_on(cap: &str, threads: &str, args: &[&str]) {
-    let out = Command::new(env!("CARGO_BIN_EXE_fivebar"))
-        .args(args)
-        .env("FIVEBAR_ISA", cap)
-        .env("RAYON_NUM_THREADS", threads)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "FIVEBAR_ISA={cap} RAYON_NUM_THREADS={threads} fivebar {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
+    common::run_ok(
+        common::fivebar(args)
+            .env("FIVEBAR_ISA", cap)
+            .env("RAYON_NUM_THREADS", threads),
     );
 }
 

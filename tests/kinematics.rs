@@ -9,6 +9,8 @@ use fivebar::robot::kinematics::{
 };
 use fivebar::robot::manipulability;
 use proptest::prelude::*;
+
+mod common;
 use std::f64::consts::PI;
 
 /// Angle difference modulo 2 pi, in (-pi, pi].
@@ -362,8 +364,7 @@ fn geometry_round_trips_through_serde() {
 }
 
 fn fivebar(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(env!("CARGO_BIN_EXE_fivebar"))
-        .args(args)
+    common::fivebar(args)
         .output()
         .expect("running the fivebar binary")
 }
@@ -420,68 +421,33 @@ fn cli_fk_inverts_ik_and_bad_inputs_fail_with_a_cause() {
             && (v["y"].as_f64().unwrap() + 0.3).abs() < 1e-5
     );
 
-    let bad = |args: &[&str], needle: &str| {
-        let out = fivebar(args);
+    // (command line, what stderr must say): each must fail.
+    let ik_links = |links: &'static str| ["kinematics ik --x 0 --y -0.3 --links ", links].concat();
+    let cases = [
+        (
+            "kinematics ik --x 0.5 --y -0.3".to_string(),
+            "out of reach of the left leg",
+        ),
+        (
+            "kinematics jacobian --x 0 --y=-0.10450071225215755 --working-mode=+-".into(),
+            "parallel",
+        ),
+        (ik_links("0.18,0.28,0.28,0.18,-0.14,0.06"), "L5"),
+        (ik_links("0.18,0.28"), "six lengths"),
+        (
+            "kinematics fk --theta1 3.14159 --theta4 0 --links 0.18,0.2,0.2,0.18,0.14,0.06".into(),
+            "no assembly",
+        ),
+    ];
+    for (line, needle) in cases {
+        let args: Vec<&str> = line.split(' ').collect();
+        let out = fivebar(&args);
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(
             !out.status.success() && err.contains(needle),
             "{args:?}: {err}"
         );
-    };
-    bad(
-        &["kinematics", "ik", "--x", "0.5", "--y", "-0.3"],
-        "out of reach of the left leg",
-    );
-    bad(
-        &[
-            "kinematics",
-            "jacobian",
-            "--x",
-            "0",
-            "--y=-0.10450071225215755",
-            "--working-mode=+-",
-        ],
-        "parallel",
-    );
-    bad(
-        &[
-            "kinematics",
-            "ik",
-            "--x",
-            "0",
-            "--y",
-            "-0.3",
-            "--links",
-            "0.18,0.28,0.28,0.18,-0.14,0.06",
-        ],
-        "L5",
-    );
-    bad(
-        &[
-            "kinematics",
-            "ik",
-            "--x",
-            "0",
-            "--y",
-            "-0.3",
-            "--links",
-            "0.18,0.28",
-        ],
-        "six lengths",
-    );
-    bad(
-        &[
-            "kinematics",
-            "fk",
-            "--theta1",
-            "3.14159",
-            "--theta4",
-            "0",
-            "--links",
-            "0.18,0.2,0.2,0.18,0.14,0.06",
-        ],
-        "no assembly",
-    );
+    }
 }
 
 #[test]

@@ -12,19 +12,16 @@ use fivebar::robot::profile::Profile;
 use fivebar::train::checkpoint::Checkpoint;
 use safetensors::SafeTensors;
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
+
+mod common;
+use common::{fivebar, run_err, run_ok, stderr};
 use std::time::{Duration, Instant};
 
 /// Long enough epochs (30 steps) and enough of them that the kill lands while
 /// most of the run is still ahead.
 const CONFIG: &str = "seed = 7\nepochs = 16\nbatch_size = 2\n[data]\nseq_len = 128\n\
 [model]\nconv_layers = 1\nfilters = 16\nkernel = 3\nhidden = 32\nfc = 16\n";
-
-fn fivebar(args: &[&str]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_fivebar"));
-    c.args(args);
-    c
-}
 
 fn train_args<'a>(data: &'a str, out: &'a str, config: &'a str) -> Vec<&'a str> {
     vec!["train", "--data", data, "--out", out, "--config", config]
@@ -94,16 +91,11 @@ fn sigkill_mid_epoch_then_resume_gives_the_same_bits() {
     let (data, config) = (p("train.safetensors"), p("train.toml"));
 
     let (a, b) = (p("uninterrupted"), p("killed"));
-    let out = fivebar(&train_args(&data, &a, &config)).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    run_ok(&mut fivebar(train_args(&data, &a, &config)));
 
     // Start again, wait for the first checkpoint (end of epoch 1), kill at once:
     // epoch 2 has begun and is not finished.
-    let mut child = fivebar(&train_args(&data, &b, &config))
+    let mut child = fivebar(train_args(&data, &b, &config))
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -122,12 +114,7 @@ fn sigkill_mid_epoch_then_resume_gives_the_same_bits() {
         std::thread::sleep(Duration::from_millis(1));
     }
     // A second writer of the folder is refused, naming the holder's pid.
-    let second = fivebar(&train_args(&data, &b, &config)).output().unwrap();
-    let err = String::from_utf8_lossy(&second.stderr);
-    assert!(
-        !second.status.success(),
-        "a second train ran alongside: {err}"
-    );
+    let err = run_err(&mut fivebar(train_args(&data, &b, &config)));
     assert!(
         err.contains(&format!("pid {}", child.id())) && err.contains("another process"),
         "{err}"
@@ -152,12 +139,7 @@ fn sigkill_mid_epoch_then_resume_gives_the_same_bits() {
 
     let mut resume = train_args(&data, &b, &config);
     resume.push("--resume");
-    let out = fivebar(&resume).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    run_ok(&mut fivebar(&resume));
 
     let (ta, ma) = contents(&Path::new(&a).join("model.safetensors"));
     let (tb, mb) = contents(&Path::new(&b).join("model.safetensors"));
@@ -188,12 +170,7 @@ fn sigkill_mid_epoch_then_resume_gives_the_same_bits() {
 
     // A finished run folder is refused without --resume or --overwrite; with
     // --overwrite the run starts over and, being seeded, gives the same file.
-    let again = fivebar(&train_args(&data, &a, &config)).output().unwrap();
-    let err = String::from_utf8_lossy(&again.stderr);
-    assert!(
-        !again.status.success(),
-        "train into a finished run succeeded"
-    );
+    let err = run_err(&mut fivebar(train_args(&data, &a, &config)));
     assert!(
         err.contains("holds a run") && err.contains("--overwrite"),
         "{err}"
@@ -201,9 +178,7 @@ fn sigkill_mid_epoch_then_resume_gives_the_same_bits() {
     let before = std::fs::read(Path::new(&a).join("model.safetensors")).unwrap();
     let mut over = train_args(&data, &a, &config);
     over.push("--overwrite");
-    let out = fivebar(&over).output().unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{err}");
+    let err = stderr(&run_ok(&mut fivebar(&over)));
     assert!(
         err.contains("removed the run") && err.contains("epochs"),
         "{err}"
@@ -237,15 +212,11 @@ fn a_nan_loss_stops_training_and_keeps_the_last_good_checkpoint() {
     )
     .unwrap();
     let run = p("run");
-    let out = fivebar(&train_args(
+    let stderr = run_err(&mut fivebar(train_args(
         &p("train.safetensors"),
         &run,
         &p("diverge.toml"),
-    ))
-    .output()
-    .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "a diverging run succeeded: {stderr}");
+    )));
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert!(
         stderr.contains("non-finite") && stderr.contains("epoch 2") && stderr.contains(&run),

@@ -14,7 +14,8 @@ use fivebar::data::trial::RawTrial;
 use fivebar::robot::experiment::simulate_positions;
 use fivebar::robot::profile::Profile;
 use std::path::Path;
-use std::process::Command;
+
+mod common;
 
 const FIXTURE: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
@@ -79,16 +80,7 @@ fn logger_text(t: &RawTrial) -> String {
 }
 
 fn fivebar(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_fivebar"))
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "fivebar {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stderr).into_owned()
+    common::stderr(&common::run_ok(&mut common::fivebar(args)))
 }
 
 /// (time_s, x_pred_mm, y_pred_mm, x_ref cell) of every row of a predict output.
