@@ -5,23 +5,21 @@
 //! measured GEMM peak, and the activation kernels. The LSTM cell step is in
 //! `benches/lstm.rs`. Run: `cargo bench --bench kernels`.
 
+#[path = "common/step.rs"]
+mod step;
+
 use criterion::{black_box, criterion_group, criterion_main, Criterion, Throughput};
 use fivebar::kernels::activation::{
     relu_backward, relu_forward, relu_inplace, sigmoid_inplace, tanh_inplace,
 };
 use fivebar::kernels::{gemm, gemm_faer, Mat, MatMut, Op};
+use step::fill;
 
 const B: usize = 6;
 const T: usize = 256;
 const K: usize = 5;
 const F: usize = 36;
 const H: usize = 64;
-
-/// Deterministic values in [-1, 1).
-fn fill(n: usize, seed: u64) -> Vec<f32> {
-    let mut rng = fivebar::nn::gradcheck::SplitMix(seed);
-    (0..n).map(|_| rng.uniform() as f32).collect()
-}
 
 /// One GEMM `C (m, n) = A (m, k) B (k, n)`; `b_t` stores B as `(n, k)` (Op::T),
 /// as the layers store PyTorch-layout weights. `reps` GEMMs per iteration (e.g.

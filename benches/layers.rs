@@ -4,22 +4,20 @@
 //! Linear 128->64 and 64->2, MSE. The BiLSTM is in `benches/lstm.rs`.
 //! Run: `cargo bench --bench layers`.
 
+#[path = "common/step.rs"]
+mod step;
+
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use fivebar::nn::batchnorm::BatchNorm1d;
 use fivebar::nn::conv1d::Conv1d;
 use fivebar::nn::linear::Linear;
 use fivebar::nn::{mse_backward, mse_forward};
+use step::fill;
 
 const B: usize = 6;
 const T: usize = 256;
 const K: usize = 5;
 const F: usize = 36;
-
-/// Deterministic values in [-1, 1).
-fn fill(n: usize, seed: u64) -> Vec<f32> {
-    let mut rng = fivebar::nn::gradcheck::SplitMix(seed);
-    (0..n).map(|_| rng.uniform() as f32).collect()
-}
 
 fn conv(cr: &mut Criterion, c_in: usize) {
     let conv = Conv1d {

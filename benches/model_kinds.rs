@@ -12,20 +12,17 @@
 //! Each kind also prints its parameter count and GEMM GFLOP/s of the training
 //! step at the median of 30 steps (see `fivebar::nn::flops`).
 
+#[path = "common/step.rs"]
+mod step;
+
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use fivebar::nn::flops::train_step_flops;
-use fivebar::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
+use fivebar::nn::{mse_backward, Mode, Model, ModelConfig};
 use fivebar::train::config::{Arch, PRESETS};
-use fivebar::train::{clip, Adam, ClipMethod};
+use step::TrainStep;
 
 const B: usize = 6;
 const T: usize = 256;
-
-/// Deterministic values in [-1, 1).
-fn fill(n: usize, seed: u64) -> Vec<f32> {
-    let mut rng = fivebar::nn::gradcheck::SplitMix(seed);
-    (0..n).map(|_| rng.uniform() as f32).collect()
-}
 
 /// Every kind, by name.
 fn kinds() -> Vec<(String, ModelConfig)> {
@@ -47,36 +44,21 @@ fn bench_kinds(cr: &mut Criterion) {
     fivebar::par::on_every_thread(fivebar::kernels::reserve_scratch);
     for (name, cfg) in kinds() {
         let mut model = Model::<f32>::new(cfg.clone(), 1);
-        let x = fill(B * T * cfg.c_in, 2);
-        let y = fill(B * T * cfg.out, 3);
-        let mut ws = model.workspace(B, T);
-        let mut dout = vec![0.0f32; B * T * cfg.out];
-        let mut adam = Adam::<f32>::new(model.num_params(), 3e-4);
-        let tensors = model.tensors();
-        let method = ClipMethod::PerTensorL2 { threshold: 1.0 };
+        let mut s = TrainStep::new(&model, B, T);
         let id = |bench: &str| format!("model_kinds/{name}/{bench}_b6_t256");
         cr.bench_function(&id("forward"), |bn| {
-            bn.iter(|| black_box(model.forward(&mut ws, black_box(&x), Mode::Train)[0]))
+            bn.iter(|| black_box(model.forward(&mut s.ws, black_box(&s.x), Mode::Train)[0]))
         });
-        let out = model.forward(&mut ws, &x, Mode::Train);
-        mse_backward(out, &y, &mut dout);
+        let out = model.forward(&mut s.ws, &s.x, Mode::Train);
+        mse_backward(out, &s.y, &mut s.dout);
         cr.bench_function(&id("backward"), |bn| {
             bn.iter(|| {
                 model.zero_grad();
-                model.backward(&mut ws, black_box(&dout));
+                model.backward(&mut s.ws, black_box(&s.dout));
                 black_box(model.grads[0])
             })
         });
-        let mut step = || {
-            let out = model.forward(&mut ws, &x, Mode::Train);
-            let loss = mse_forward(out, &y);
-            mse_backward(out, &y, &mut dout);
-            model.zero_grad();
-            model.backward(&mut ws, &dout);
-            clip(&mut model.grads, &tensors, method);
-            adam.step(&mut model.params, &model.grads);
-            loss
-        };
+        let mut step = || s.run(&mut model);
         cr.bench_function(&id("train_step"), |bn| bn.iter(|| black_box(step())));
         let mut ns: Vec<u128> = (0..30)
             .map(|_| {

@@ -10,21 +10,17 @@
 //! time is what our code costs (it includes rayon's brief spin-waits).
 
 mod common;
+#[path = "common/step.rs"]
+mod step;
 
 use common::CpuTime;
 use criterion::measurement::{Measurement, WallTime};
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use fivebar::nn::flops::{forward_flops, train_step_flops};
-use fivebar::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
-use fivebar::train::{clip, Adam, ClipMethod};
+use fivebar::nn::{Mode, Model, ModelConfig};
+use step::{fill, TrainStep};
 
 const T: usize = 256;
-
-/// Deterministic values in [-1, 1).
-fn fill(n: usize, seed: u64) -> Vec<f32> {
-    let mut rng = fivebar::nn::gradcheck::SplitMix(seed);
-    (0..n).map(|_| rng.uniform() as f32).collect()
-}
 
 fn bench_wall(cr: &mut Criterion<WallTime>) {
     bench_train_step(cr, "");
@@ -38,36 +34,16 @@ fn bench_train_step<M: Measurement + 'static>(cr: &mut Criterion<M>, prefix: &st
     let cfg = ModelConfig::default();
     let b = 6;
     let mut model = Model::<f32>::new(cfg.clone(), 1);
-    let x = fill(b * T * cfg.c_in, 2);
-    let y = fill(b * T * cfg.out, 3);
-    let mut ws = model.workspace(b, T);
-    let mut dout = vec![0.0f32; b * T * cfg.out];
-    let mut adam = Adam::<f32>::new(model.num_params(), 3e-4);
-    let tensors = model.tensors();
-    let method = ClipMethod::PerTensorL2 { threshold: 1.0 };
+    let mut s = TrainStep::new(&model, b, T);
     cr.bench_function(&format!("{prefix}train_step_b6_t256_paper"), |bn| {
-        bn.iter(|| {
-            let out = model.forward(&mut ws, black_box(&x), Mode::Train);
-            let loss = mse_forward(out, &y);
-            mse_backward(out, &y, &mut dout);
-            model.zero_grad();
-            model.backward(&mut ws, &dout);
-            clip(&mut model.grads, &tensors, method);
-            adam.step(&mut model.params, &model.grads);
-            black_box(loss)
-        })
+        bn.iter(|| black_box(s.run(&mut model)))
     });
     // Criterion hands back no median, so time a few more steps for the GFLOP/s line.
     report_gflops(
         "train_step_b6_t256_paper",
         train_step_flops(&cfg, b, T),
         || {
-            let out = model.forward(&mut ws, &x, Mode::Train);
-            mse_backward(out, &y, &mut dout);
-            model.zero_grad();
-            model.backward(&mut ws, &dout);
-            clip(&mut model.grads, &tensors, method);
-            adam.step(&mut model.params, &model.grads);
+            s.run(&mut model);
         },
     );
     for b in [1usize, 6] {
