@@ -70,6 +70,18 @@ def stats_ms(ts):
             "max_ms": round(max(ts), 4)}
 
 
+def bench_args(doc, threads_help, benches, warmup, iters):
+    """The options every paper-model peer takes: --threads, --bench (a subset of
+    `benches`), --warmup and --iters with these defaults."""
+    import argparse
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--threads", default="1,2", help=threads_help)
+    ap.add_argument("--bench", default=",".join(benches), help="comma-separated subset of " + ", ".join(benches))
+    ap.add_argument("--warmup", type=int, default=warmup)
+    ap.add_argument("--iters", type=int, default=iters)
+    return ap
+
+
 def pick(ap, text, known, what="bench"):
     """The comma-separated subset `text` of `known`; an unknown name is a usage error."""
     chosen = [s for s in text.split(",") if s]

@@ -39,7 +39,7 @@ import os
 import subprocess
 import sys
 
-from common import B, C_IN, CLIP, LR, OUT, T, pick, reference_models, stats_ms, threads_list, time_it
+from common import B, CLIP, C_IN, LR, OUT, T, bench_args, pick, reference_models, stats_ms, threads_list, time_it
 
 BETA1, BETA2, EPS_ADAM = 0.9, 0.999, 1e-8
 BN_EPS, BN_MOMENTUM = 1e-5, 0.1
@@ -181,11 +181,7 @@ def run_one(threads, benches, warmup, iters, unroll):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--threads", default="1,2", help="comma-separated thread counts (one process each)")
-    ap.add_argument("--bench", default=",".join(BENCHES), help="comma-separated subset of " + ", ".join(BENCHES))
-    ap.add_argument("--warmup", type=int, default=10)
-    ap.add_argument("--iters", type=int, default=50)
+    ap = bench_args(__doc__, "comma-separated thread counts (one process each)", BENCHES, 10, 50)
     ap.add_argument("--unroll", type=int, default=1, help="lax.scan unroll factor of the LSTM loops")
     ap.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()

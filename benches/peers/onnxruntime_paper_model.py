@@ -20,7 +20,6 @@ Prints one JSON line per (bench, threads): median, min and max wall time in ms o
 ``--iters`` timed runs after ``--warmup`` untimed ones.
 """
 
-import argparse
 import json
 import os
 import tempfile
@@ -29,7 +28,7 @@ import numpy as np
 import onnxruntime as ort
 import torch
 
-from common import C_IN, OUT, T, pick, reference_models, stats_ms, threads_list, time_it
+from common import C_IN, OUT, T, bench_args, pick, reference_models, stats_ms, threads_list, time_it
 
 PaperNet = reference_models().PaperNet
 BENCHES = {"infer_b1": 1, "infer_b6": 6}
@@ -57,11 +56,7 @@ def session(path, threads):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--threads", default="1,2", help="comma-separated intra_op_num_threads values")
-    ap.add_argument("--bench", default=",".join(BENCHES), help="comma-separated subset of " + ", ".join(BENCHES))
-    ap.add_argument("--warmup", type=int, default=20)
-    ap.add_argument("--iters", type=int, default=200)
+    ap = bench_args(__doc__, "comma-separated intra_op_num_threads values", BENCHES, 20, 200)
     args = ap.parse_args()
     benches = pick(ap, args.bench, BENCHES)
     with tempfile.TemporaryDirectory() as tmp:

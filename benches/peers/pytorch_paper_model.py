@@ -19,12 +19,12 @@ Prints one JSON line per (bench, threads): median, min and max wall time in ms o
 ``--iters`` timed runs after ``--warmup`` untimed ones.
 """
 
-import argparse
 import json
 
 import torch
 
-from common import B, C_IN, OUT, T, adam, pick, reference_models, stats_ms, threads_list, time_it, train_step_fn
+from common import (B, C_IN, OUT, T, adam, bench_args, pick, reference_models, stats_ms, threads_list, time_it,
+                    train_step_fn)
 
 PaperNet = reference_models().PaperNet
 BENCHES = ("train_step", "infer_b1", "infer_b6")
@@ -54,11 +54,7 @@ def step_fn(bench, model, opt, x1, x6, y6):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--threads", default="1,2", help="comma-separated torch.set_num_threads values")
-    ap.add_argument("--bench", default=",".join(BENCHES), help="comma-separated subset of " + ", ".join(BENCHES))
-    ap.add_argument("--warmup", type=int, default=10)
-    ap.add_argument("--iters", type=int, default=50)
+    ap = bench_args(__doc__, "comma-separated torch.set_num_threads values", BENCHES, 10, 50)
     args = ap.parse_args()
     benches = pick(ap, args.bench, BENCHES)
     n_params = sum(p.numel() for p in PaperNet(c_in=C_IN, out=OUT).parameters())
