@@ -1,4 +1,4 @@
-//! Evaluation: the paper's experiment end to end (Baek 2026, sections 3-6),
+//! Evaluation: the paper's experiment end to end (`src/doc/PAPER.md` sections 3-7),
 //! its tables, reports and figures.
 //!
 //! [`reproduce()`] simulates (or reuses) the training set and the test draws,
