@@ -1,5 +1,6 @@
 //! PyTorch's default initialisation, seeded (ChaCha8, portable across platforms
-//! and rand versions).
+//! and rand versions), walking the model's tensor registry
+//! ([`crate::nn::layout`]): each tensor's [`Init`] was recorded by its layer.
 //!
 //! - Conv1d / Linear weight: `kaiming_uniform_(a = sqrt(5))`, i.e. gain
 //!   `sqrt(2 / (1 + 5))` times `sqrt(3 / fan_in)` = `U(-1/sqrt(fan_in), 1/sqrt(fan_in))`
@@ -10,106 +11,62 @@
 //! Tensors are drawn in `state_dict` order from one stream, each value as
 //! `-bound + 2 bound u` with `u` uniform in `[0, 1)` (an f64, then rounded to T).
 
-use super::layout::Store;
-use super::model::Model;
+use super::layout::{Init, Store, TensorInfo};
 use crate::Real;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// The `U(-bound, bound)` bound of a tensor, or `None` for BatchNorm tensors
-/// (constants, set by [`Model::zeroed`]).
-pub fn bound(name: &str, cfg: &super::model::ModelConfig) -> Option<f64> {
-    let module = name.split('.').next().unwrap_or("");
-    let index = |prefix: &str| -> Option<usize> {
-        module
-            .strip_prefix(prefix)?
-            .parse::<usize>()
-            .ok()?
-            .checked_sub(1)
-    };
-    let fan_in = if let Some(i) = index("conv") {
-        cfg.conv_in(i) * cfg.conv.get(i)?.kernel
-    } else if let Some(i) = index("fc") {
-        cfg.fc_dims().get(i)?.0
-    } else if let Some(r) = cfg.recurrent.filter(|r| r.kind.module() == module) {
-        r.hidden
-    } else {
-        return None;
-    };
-    Some(1.0 / (fan_in as f64).sqrt())
-}
-
-/// Overwrites the trainable parameters of `model` (except BatchNorm's) with
-/// PyTorch-default draws from `seed`; BatchNorm tensors and state are reset.
-pub fn pytorch_default<T: Real>(model: &mut Model<T>, seed: u64) {
+/// Overwrites every tensor of `tensors` in `params` and `state` (their
+/// buffers) with its initial values: the uniform ones drawn from `seed`, in
+/// order, the constant ones set.
+pub fn pytorch_default<T: Real>(
+    tensors: &[TensorInfo],
+    params: &mut [T],
+    state: &mut [T],
+    seed: u64,
+) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    for info in model.tensors() {
-        if info.store != Store::Param {
-            continue;
-        }
-        let vals = &mut model.params[info.range.clone()];
-        match bound(&info.name, &model.cfg) {
-            Some(b) => {
+    for info in tensors {
+        let vals = match info.store {
+            Store::Param => &mut params[info.range.clone()],
+            Store::State => &mut state[info.range.clone()],
+        };
+        match info.init {
+            Init::Uniform { bound: b } => {
                 for v in vals {
                     *v = T::from_f64(-b + 2.0 * b * rng.gen::<f64>());
                 }
             }
-            None => {
-                let one = if info.name.ends_with(".weight") {
-                    T::ONE
-                } else {
-                    T::ZERO
-                };
-                vals.fill(one);
-            }
+            Init::Const(c) => vals.fill(T::from_f64(c)),
         }
     }
-    for info in model.tensors() {
-        if info.store == Store::State {
-            let v = if info.name.ends_with("running_var") {
-                T::ONE
-            } else {
-                T::ZERO
-            };
-            model.state[info.range].fill(v);
-        }
-    }
-    model.num_batches_tracked = 0;
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nn::model::ModelConfig;
+    use crate::nn::layout::LayoutBuilder;
 
     #[test]
-    fn draws_respect_pytorch_bounds_and_seed() {
-        let cfg = ModelConfig::default();
-        let a = Model::<f64>::new(cfg.clone(), 7);
-        let b = Model::<f64>::new(cfg.clone(), 7);
-        let c = Model::<f64>::new(cfg, 8);
-        assert_eq!(a.params, b.params);
-        assert_ne!(a.params, c.params);
-        for info in a.tensor_infos().iter().filter(|t| t.store == Store::Param) {
-            let v = a.values(info);
-            let max = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-            match bound(&info.name, &a.cfg) {
-                Some(bd) => {
-                    assert!(max <= bd, "{} exceeds {bd}", info.name);
-                    // Enough draws to come near the bound: the range is really used.
-                    if v.len() > 200 {
-                        assert!(max > 0.9 * bd, "{}: max {max} vs bound {bd}", info.name);
-                    }
-                }
-                None => assert!(v.iter().all(|&x| x
-                    == if info.name.ends_with("weight") {
-                        1.0
-                    } else {
-                        0.0
-                    })),
-            }
-        }
-        assert!((bound("conv1.weight", &a.cfg).unwrap() - 1.0 / 60f64.sqrt()).abs() < 1e-15);
-        assert!((bound("lstm.bias_hh_l0", &a.cfg).unwrap() - 0.125).abs() < 1e-15);
+    fn draws_respect_the_bounds_and_the_seed() {
+        let mut l = LayoutBuilder::new();
+        l.param("w", &[300], Init::uniform(16));
+        l.param("gamma", &[3], Init::Const(1.0));
+        l.state("var", &[3], Init::Const(1.0));
+        l.param("b", &[2], Init::uniform(4));
+        let draw = |seed| {
+            let (mut p, mut s) = (vec![0.0f64; l.num_params()], vec![0.0; l.num_state()]);
+            pytorch_default(&l.tensors, &mut p, &mut s, seed);
+            (p, s)
+        };
+        let (a, sa) = draw(7);
+        assert_eq!((a.clone(), sa.clone()), draw(7));
+        assert_ne!(a, draw(8).0);
+        let max = a[..300].iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        // Enough draws to come near the bound: the range is really used.
+        assert!(max <= 0.25 && max > 0.9 * 0.25, "{max}");
+        assert_eq!(a[300..303], [1.0; 3]);
+        assert!(a[303..].iter().all(|x| x.abs() <= 0.5));
+        assert_eq!(sa, [1.0; 3]);
     }
 }

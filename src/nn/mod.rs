@@ -27,7 +27,7 @@ pub mod weights;
 pub mod window;
 
 pub use kinematic::KinematicParams;
-pub use layout::{Store, TensorInfo};
+pub use layout::{Init, Store, TensorInfo};
 pub use loss::{mse_backward, mse_forward};
 pub use model::{
     ConvBlock, HeadKind, Mode, Model, ModelConfig, Recurrent, RecurrentKind, Workspace,

@@ -43,7 +43,7 @@ use super::batchnorm::BatchNorm1d;
 use super::conv1d::Conv1d;
 use super::gru::{Gru, GruCache};
 use super::kinematic::{KinematicCache, KinematicHead, KinematicParams};
-use super::layout::{LayoutBuilder, Store, TensorInfo};
+use super::layout::{Init, LayoutBuilder, Store, TensorInfo};
 use super::linear::Linear;
 use super::lstm::{Lstm, LstmCache};
 use super::relu;
@@ -903,13 +903,13 @@ impl<T: Real> Model<T> {
     #[cfg(feature = "full")]
     pub fn try_new(cfg: ModelConfig, seed: u64) -> Result<Self, ConfigError> {
         let mut m = Self::zeroed(cfg)?;
-        super::init::pytorch_default(&mut m, seed);
+        super::init::pytorch_default(&m.layout, &mut m.params, &mut m.state, seed);
         Ok(m)
     }
 
-    /// A model with all weights and biases zero, BatchNorm weights one and the
-    /// running statistics at PyTorch's initial values (mean 0, var 1): the shell
-    /// a weight file is loaded into.
+    /// A model whose drawn tensors (weights and biases) are zero and whose
+    /// constant ones are at their initial values (BatchNorm weight 1, running
+    /// mean 0, var 1): the shell a weight file is loaded into.
     pub fn zeroed(cfg: ModelConfig) -> Result<Self, ConfigError> {
         cfg.validate()?;
         let mut l = LayoutBuilder::new();
@@ -921,8 +921,9 @@ impl<T: Real> Model<T> {
         let mut bns = Vec::new();
         for (i, block) in cfg.conv.iter().enumerate() {
             let (c_in, f, k) = (cfg.conv_in(i), block.filters, block.kernel);
-            let w = l.param(&format!("conv{}.weight", i + 1), &[f, c_in, k]);
-            let b = l.param(&format!("conv{}.bias", i + 1), &[f]);
+            let fan_in = Init::uniform(c_in * k);
+            let w = l.param(&format!("conv{}.weight", i + 1), &[f, c_in, k], fan_in);
+            let b = l.param(&format!("conv{}.bias", i + 1), &[f], fan_in);
             convs.push(Conv1d {
                 c_in,
                 c_out: f,
@@ -930,10 +931,11 @@ impl<T: Real> Model<T> {
                 w,
                 b,
             });
-            let gamma = l.param(&format!("bn{}.weight", i + 1), &[f]);
-            let beta = l.param(&format!("bn{}.bias", i + 1), &[f]);
-            let running_mean = l.state(&format!("bn{}.running_mean", i + 1), &[f]);
-            let running_var = l.state(&format!("bn{}.running_var", i + 1), &[f]);
+            let (zero, one) = (Init::Const(0.0), Init::Const(1.0));
+            let gamma = l.param(&format!("bn{}.weight", i + 1), &[f], one);
+            let beta = l.param(&format!("bn{}.bias", i + 1), &[f], zero);
+            let running_mean = l.state(&format!("bn{}.running_mean", i + 1), &[f], zero);
+            let running_var = l.state(&format!("bn{}.running_var", i + 1), &[f], one);
             bns.push(BatchNorm1d {
                 c: f,
                 gamma,
@@ -950,7 +952,8 @@ impl<T: Real> Model<T> {
                 for (name, shape, range) in layer.tensors() {
                     // The layer names itself as layer 0; PyTorch numbers the stack.
                     let name = name.replacen("_l0", &format!("_l{k}"), 1);
-                    let at = l.param(&format!("{}.{name}", r.kind.module()), &shape);
+                    let name = format!("{}.{name}", r.kind.module());
+                    let at = l.param(&name, &shape, Init::uniform(r.hidden));
                     debug_assert_eq!(at, range.start);
                 }
                 c_in = layer.out_dim();
@@ -964,8 +967,12 @@ impl<T: Real> Model<T> {
             .map(|(i, (d_in, d_out))| Linear {
                 d_in,
                 d_out,
-                w: l.param(&format!("fc{}.weight", i + 1), &[d_out, d_in]),
-                b: l.param(&format!("fc{}.bias", i + 1), &[d_out]),
+                w: l.param(
+                    &format!("fc{}.weight", i + 1),
+                    &[d_out, d_in],
+                    Init::uniform(d_in),
+                ),
+                b: l.param(&format!("fc{}.bias", i + 1), &[d_out], Init::uniform(d_in)),
             })
             .collect();
         let head = match cfg.head {
@@ -976,12 +983,8 @@ impl<T: Real> Model<T> {
                     .expect("validated: the kinematic head has its description"),
             }),
         };
-        let mut params = vec![T::ZERO; l.num_params()];
-        let mut state = vec![T::ZERO; l.num_state()];
-        for bn in &bns {
-            params[bn.gamma..bn.gamma + bn.c].fill(T::ONE);
-            state[bn.running_var..bn.running_var + bn.c].fill(T::ONE);
-        }
+        let (params, state) = super::layout::constants::<T>(&l.tensors);
+        debug_assert_eq!((params.len(), state.len()), (l.num_params(), l.num_state()));
         let grads = vec![T::ZERO; params.len()];
         Ok(Self {
             cfg,
@@ -1531,6 +1534,36 @@ mod tests {
             ..ModelConfig::default()
         };
         assert_eq!(Model::<f32>::zeroed(bare).unwrap().num_params(), 12 * 2 + 2);
+    }
+
+    #[test]
+    fn initial_values_follow_the_registry() {
+        let cfg = ModelConfig::default();
+        let a = Model::<f64>::new(cfg.clone(), 7);
+        let b = Model::<f64>::new(cfg.clone(), 7);
+        let c = Model::<f64>::new(cfg, 8);
+        assert_eq!(a.params, b.params);
+        assert_ne!(a.params, c.params);
+        for info in a.tensor_infos() {
+            let v = a.values(info);
+            match info.init {
+                Init::Uniform { bound } => {
+                    let max = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                    assert!(max <= bound, "{} exceeds {bound}", info.name);
+                    // Enough draws to come near the bound: the range is really used.
+                    if v.len() > 200 {
+                        assert!(max > 0.9 * bound, "{}: max {max} vs {bound}", info.name);
+                    }
+                }
+                Init::Const(k) => assert!(v.iter().all(|&x| x == k), "{}", info.name),
+            }
+        }
+        let init = |name: &str| a.tensor(name).unwrap().init;
+        assert_eq!(init("conv1.weight"), Init::uniform(60));
+        assert_eq!(init("lstm.bias_hh_l0"), Init::Uniform { bound: 0.125 });
+        assert_eq!(init("fc2.bias"), Init::uniform(64));
+        assert_eq!(init("bn2.weight"), Init::Const(1.0));
+        assert_eq!(init("bn2.running_mean"), Init::Const(0.0));
     }
 
     #[test]

@@ -64,6 +64,7 @@ mod tests {
             shape: vec![r.len()],
             range: r,
             store,
+            init: crate::nn::Init::Const(0.0),
         };
         vec![
             t("a", 0..2, Store::Param),
