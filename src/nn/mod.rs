@@ -7,6 +7,7 @@
 //! `backward` (adds into the parameter gradients and the input gradient).
 
 pub mod batchnorm;
+pub mod config;
 pub mod conv1d;
 pub mod flops;
 pub mod gradcheck;
@@ -26,9 +27,8 @@ pub mod rnn;
 pub mod weights;
 pub mod window;
 
+pub use config::{ConfigError, ConvBlock, HeadKind, ModelConfig, Recurrent, RecurrentKind};
 pub use kinematic::KinematicParams;
 pub use layout::{Init, Store, TensorInfo};
 pub use loss::{mse_backward, mse_forward};
-pub use model::{
-    ConvBlock, HeadKind, Mode, Model, ModelConfig, Recurrent, RecurrentKind, Workspace,
-};
+pub use model::{Mode, Model, Workspace};

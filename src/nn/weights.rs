@@ -13,10 +13,9 @@
 //! shape) and the first wrong one is named; a tensor the model does not have is
 //! an error too (a foreign file).
 
+use super::config::{ConfigError, ConvBlock, HeadKind, ModelConfig, Recurrent, RecurrentKind};
 use super::layout::Store;
-use super::model::{
-    ConfigError, ConvBlock, HeadKind, Model, ModelConfig, Recurrent, RecurrentKind,
-};
+use super::model::Model;
 use crate::fsio::{self, FileError};
 use crate::Real;
 use safetensors::tensor::{Dtype, SafeTensors};

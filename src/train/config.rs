@@ -9,28 +9,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::data::dataset::{Preprocess, OUTPUTS};
 use crate::data::features::FeatureSet;
-use crate::nn::{ConvBlock, HeadKind, ModelConfig, Recurrent, RecurrentKind};
-
-/// Why a configuration could not be read.
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    #[error(transparent)]
-    Io(#[from] crate::fsio::FileError),
-    #[error("{path}: not valid UTF-8")]
-    Utf8 { path: String },
-    #[error("{path}")]
-    Toml {
-        path: String,
-        #[source]
-        source: toml::de::Error,
-    },
-    #[error("{path}: {field} {problem}")]
-    Invalid {
-        path: String,
-        field: &'static str,
-        problem: String,
-    },
-}
+/// The `[model]` section and the errors of a configuration live with the
+/// model's description.
+pub use crate::nn::config::{Arch, ConfigError, PRESETS};
+use crate::nn::HeadKind;
 
 /// How gradients are clipped before each Adam step.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -90,282 +72,6 @@ impl Default for Optim {
             clip: ClipMode::PerTensor,
             lr_drop_factor: 0.5,
             lr_drop_period: 25,
-        }
-    }
-}
-
-/// The network, described (the input width follows from the feature set, the
-/// output is X, Y): the `[model]` section. `Default` is the paper's CNN-BiLSTM.
-/// [`Arch::describe`] turns it into the engine's [`ModelConfig`], which the model
-/// file records.
-///
-/// In TOML every key is optional and the conv blocks are either all alike
-/// (`conv_layers`, `filters`, `kernel`) or listed (`conv = [{ filters = 36,
-/// kernel = 5 }, ...]`); `preset = "<name>"` starts from one of [`PRESETS`]
-/// (the other keys then change it); `fc` is one width or a list of them.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(try_from = "ArchToml", into = "ArchToml")]
-pub struct Arch {
-    /// Conv1D(kernel, padding same) -> BatchNorm -> ReLU blocks (paper: 2 x 36
-    /// filters, kernel 5); empty for none.
-    pub conv: Vec<ConvBlock>,
-    /// Recurrent layer kind (paper: LSTM), `None` for none (the conv blocks feed
-    /// the FC layers step by step).
-    pub recurrent: Option<RecurrentKind>,
-    /// Two directions (paper: a BiLSTM).
-    pub bidirectional: bool,
-    /// Stacked recurrent layers (PyTorch `num_layers`; paper: 1).
-    pub layers: usize,
-    /// Hidden units per direction (paper: 64).
-    pub hidden: usize,
-    /// Centred input window per step, odd (1 = none; the MLP baseline's 9).
-    pub window: usize,
-    /// Hidden FC layer widths, each followed by ReLU; one more FC maps to X, Y
-    /// **(ours: one of 64)**.
-    pub fc: Vec<usize>,
-    /// How the last FC's output becomes the prediction (paper: directly).
-    pub head: HeadKind,
-}
-
-impl Default for Arch {
-    fn default() -> Self {
-        Arch {
-            conv: ConvBlock::repeat(2, 36, 5),
-            recurrent: Some(RecurrentKind::Lstm),
-            bidirectional: true,
-            layers: 1,
-            hidden: 64,
-            window: 1,
-            fc: vec![64],
-            head: HeadKind::Direct,
-        }
-    }
-}
-
-/// The model kinds of the comparison table (Table 3), by their config name:
-/// `preset = "<name>"` in `[model]`. Each changes one thing of the paper's
-/// CNN-BiLSTM (`cnn-bilstm`), except the MLP.
-pub const PRESETS: [&str; 7] = [
-    "cnn-bilstm",
-    "cnn-bigru",
-    "cnn-birnn",
-    "cnn-lstm",
-    "bilstm",
-    "cnn-bilstm-2layer",
-    "mlp",
-];
-
-impl Arch {
-    /// The model kind called `name` (one of [`PRESETS`]):
-    /// - `cnn-bilstm`: the paper's network ([`Arch::default`]);
-    /// - `cnn-bigru`, `cnn-birnn`: the same with a bidirectional GRU / tanh RNN
-    ///   of the same hidden size;
-    /// - `cnn-lstm`: one direction only (same hidden size, so half the
-    ///   recurrent width: what the reverse direction adds);
-    /// - `bilstm`: no conv blocks, the BiLSTM reads the features;
-    /// - `cnn-bilstm-2layer`: two stacked BiLSTM layers;
-    /// - `mlp`: no conv blocks and no recurrence: per step, two hidden FC layers
-    ///   (256, 128) over a centred window of 9 steps of the features. The window
-    ///   is the paper network's local view, the receptive field of its two
-    ///   kernel-5 conv blocks (1 + 4 + 4 = 9 steps, also the MA feature's
-    ///   window), so the MLP sees per step what the CNN-BiLSTM's conv front end
-    ///   sees and lacks only the sequence context; the widths give it about the
-    ///   paper model's size (61,058 parameters at 12 inputs against 69,466).
-    pub fn preset(name: &str) -> Option<Arch> {
-        let paper = Arch::default();
-        Some(match name {
-            "cnn-bilstm" => paper,
-            "cnn-bigru" => Arch {
-                recurrent: Some(RecurrentKind::Gru),
-                ..paper
-            },
-            "cnn-birnn" => Arch {
-                recurrent: Some(RecurrentKind::Rnn),
-                ..paper
-            },
-            "cnn-lstm" => Arch {
-                bidirectional: false,
-                ..paper
-            },
-            "bilstm" => Arch {
-                conv: Vec::new(),
-                ..paper
-            },
-            "cnn-bilstm-2layer" => Arch { layers: 2, ..paper },
-            "mlp" => Arch {
-                conv: Vec::new(),
-                recurrent: None,
-                window: 9,
-                fc: vec![256, 128],
-                ..paper
-            },
-            _ => return None,
-        })
-    }
-
-    /// The table label of preset `name` ("CNN-BiLSTM (paper)", ..., "MLP").
-    pub fn preset_label(name: &str) -> Option<&'static str> {
-        Some(match name {
-            "cnn-bilstm" => "CNN-BiLSTM (paper)",
-            "cnn-bigru" => "CNN-BiGRU",
-            "cnn-birnn" => "CNN-BiRNN",
-            "cnn-lstm" => "CNN-LSTM (one-way)",
-            "bilstm" => "BiLSTM (no conv blocks)",
-            "cnn-bilstm-2layer" => "CNN-BiLSTM, 2 layers",
-            "mlp" => "MLP (window 9)",
-            _ => return None,
-        })
-    }
-
-    /// The name of the preset this description is, if it is one.
-    pub fn preset_name(&self) -> Option<&'static str> {
-        PRESETS
-            .into_iter()
-            .find(|n| Arch::preset(n).as_ref() == Some(self))
-    }
-
-    /// The engine's description for `c_in` input channels and `out` outputs.
-    pub fn describe(&self, c_in: usize, out: usize) -> ModelConfig {
-        ModelConfig {
-            c_in,
-            window: self.window,
-            conv: self.conv.clone(),
-            recurrent: self.recurrent.map(|kind| Recurrent {
-                kind,
-                bidirectional: self.bidirectional,
-                layers: self.layers,
-                hidden: self.hidden,
-            }),
-            fc: self.fc.clone(),
-            out,
-            head: self.head,
-            // The robot and the target scale: the paper's until the trainer
-            // sets the data's (see `trainer::model_config`).
-            kinematic: (self.head == HeadKind::Kinematic).then(crate::nn::KinematicParams::default),
-        }
-    }
-}
-
-/// One FC width or a list of them.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(untagged)]
-enum Widths {
-    One(usize),
-    Many(Vec<usize>),
-}
-
-/// The TOML (and JSON) form of [`Arch`]: every key optional, a preset to
-/// start from, two ways to give the conv blocks.
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ArchToml {
-    #[serde(skip_serializing_if = "Option::is_none")]
-    preset: Option<String>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    conv_layers: Option<usize>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    filters: Option<usize>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    kernel: Option<usize>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    recurrent: Option<String>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    bidirectional: Option<bool>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    layers: Option<usize>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    hidden: Option<usize>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    window: Option<usize>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    fc: Option<Widths>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    head: Option<HeadKind>,
-    // Last: TOML writes arrays of tables after the plain keys.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    conv: Option<Vec<ConvBlock>>,
-}
-
-impl TryFrom<ArchToml> for Arch {
-    type Error = String;
-    fn try_from(t: ArchToml) -> Result<Self, String> {
-        let mut a = match &t.preset {
-            Some(name) => Arch::preset(name).ok_or_else(|| {
-                format!(
-                    "preset `{name}` is not a model kind (one of {})",
-                    PRESETS.join(", ")
-                )
-            })?,
-            None => Arch::default(),
-        };
-        let uniform = t.conv_layers.is_some() || t.filters.is_some() || t.kernel.is_some();
-        match t.conv {
-            Some(_) if uniform => {
-                return Err(
-                    "give the conv blocks either as `conv = [...]` or as `conv_layers`, `filters` and `kernel`, not both"
-                        .into(),
-                )
-            }
-            Some(list) => a.conv = list,
-            None if uniform => {
-                let first = a.conv.first().copied().unwrap_or(ConvBlock {
-                    filters: 36,
-                    kernel: 5,
-                });
-                a.conv = ConvBlock::repeat(
-                    t.conv_layers.unwrap_or(a.conv.len()),
-                    t.filters.unwrap_or(first.filters),
-                    t.kernel.unwrap_or(first.kernel),
-                );
-            }
-            None => {}
-        }
-        if let Some(r) = t.recurrent {
-            a.recurrent = match r.as_str() {
-                "none" => None,
-                other => Some(
-                    RecurrentKind::ALL
-                        .into_iter()
-                        .find(|k| k.module() == other)
-                        .ok_or_else(|| {
-                            format!("recurrent `{other}` is not one of lstm, gru, rnn, none")
-                        })?,
-                ),
-            };
-        }
-        a.bidirectional = t.bidirectional.unwrap_or(a.bidirectional);
-        a.layers = t.layers.unwrap_or(a.layers);
-        a.hidden = t.hidden.unwrap_or(a.hidden);
-        a.window = t.window.unwrap_or(a.window);
-        match t.fc {
-            Some(Widths::One(w)) => a.fc = vec![w],
-            Some(Widths::Many(ws)) => a.fc = ws,
-            None => {}
-        }
-        a.head = t.head.unwrap_or(a.head);
-        Ok(a)
-    }
-}
-
-impl From<Arch> for ArchToml {
-    fn from(a: Arch) -> Self {
-        ArchToml {
-            preset: None,
-            conv_layers: None,
-            filters: None,
-            kernel: None,
-            recurrent: Some(
-                a.recurrent
-                    .map_or("none", RecurrentKind::module)
-                    .to_string(),
-            ),
-            bidirectional: Some(a.bidirectional),
-            layers: Some(a.layers),
-            hidden: Some(a.hidden),
-            window: Some(a.window),
-            fc: Some(Widths::Many(a.fc)),
-            head: Some(a.head),
-            conv: Some(a.conv),
         }
     }
 }
@@ -444,7 +150,7 @@ impl TrainConfig {
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
         let cfg: TrainConfig = toml::from_str(text).map_err(|source| ConfigError::Toml {
             path: origin.to_string(),
-            source,
+            source: Box::new(source),
         })?;
         cfg.validate(origin)?;
         Ok(cfg)
@@ -469,13 +175,7 @@ impl TrainConfig {
 
     /// Checks the values make sense together.
     pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
-        let bad = |field: &'static str, problem: &str| {
-            Err(ConfigError::Invalid {
-                path: origin.to_string(),
-                field,
-                problem: problem.to_string(),
-            })
-        };
+        let bad = |field: &str, problem: &str| Err(ConfigError::invalid(field, problem).at(origin));
         let o = &self.optim;
         if self.epochs == 0 {
             return bad("epochs", "must be at least 1");
@@ -508,39 +208,9 @@ impl TrainConfig {
             return bad("data.ma_window", "must be at least 1");
         }
         let m = &self.model;
-        if m.conv.iter().any(|c| c.filters == 0) {
-            return bad("model.filters", "must be at least 1");
-        }
-        if let Some(c) = m.conv.iter().find(|c| c.kernel.is_multiple_of(2)) {
-            return bad(
-                "model.kernel",
-                &format!("must be odd (padding \"same\"), got {}", c.kernel),
-            );
-        }
-        if m.recurrent.is_some() && m.hidden == 0 {
-            return bad("model.hidden", "must be at least 1");
-        }
-        if m.recurrent.is_some() && m.layers == 0 {
-            return bad("model.layers", "must be at least 1");
-        }
-        if m.window.is_multiple_of(2) {
-            return bad(
-                "model.window",
-                &format!("must be odd (centred on its step), got {}", m.window),
-            );
-        }
-        if m.fc.contains(&0) {
-            return bad("model.fc", "every width must be at least 1");
-        }
-        if !m.head.available() {
-            return bad(
-                "model.head",
-                &format!(
-                    "`{}` is not built into this version of fivebar",
-                    m.head.name()
-                ),
-            );
-        }
+        m.describe(self.data.features.c_in(), OUTPUTS)
+            .validate()
+            .map_err(|e| e.within("model").at(origin))?;
         if m.head == HeadKind::Kinematic && self.data.features == FeatureSet::Two {
             return bad(
                 "model.head",
@@ -549,11 +219,6 @@ impl TrainConfig {
                  or head = \"direct\"",
             );
         }
-        let described = m.describe(self.data.features.c_in(), OUTPUTS);
-        if let Err(e) = described.validate() {
-            let e = e.to_string();
-            return bad("model", e.trim_start_matches("model config: "));
-        }
         Ok(())
     }
 }
@@ -561,6 +226,7 @@ impl TrainConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nn::{ConvBlock, ModelConfig};
 
     #[test]
     fn fixture_is_the_documented_default() {

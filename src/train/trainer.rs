@@ -16,6 +16,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use crate::data::dataset::{self, batches, epoch_order, Tensors, TrialSource, OUTPUTS};
 use crate::data::normalise::Normaliser;
+use crate::nn::config::HeadData;
 use crate::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
 use crate::runlock::RunLock;
 use crate::train::adam::Adam;
@@ -49,16 +50,16 @@ pub enum TrainError {
         #[source]
         source: std::io::Error,
     },
-    #[error("model config")]
-    Model(#[from] crate::nn::model::ConfigError),
+    #[error("the training config's model cannot be built")]
+    Model(#[from] crate::nn::ConfigError),
     #[error(transparent)]
     Lock(#[from] crate::runlock::LockError),
     #[error(transparent)]
     Prepare(#[from] dataset::PrepareError),
     #[error("the loss became non-finite at epoch {epoch}, step {step}: training stopped; the checkpoint of the last finished epoch is kept (lower the learning rate, or check the data)")]
     Diverged { epoch: usize, step: usize },
-    #[error("the kinematic head's robot: {0}")]
-    Robot(String),
+    #[error("the kinematic head's robot")]
+    Robot(#[source] crate::robot::profile::ProfileError),
     #[error("{path}: nothing to resume from (no checkpoint)")]
     NoCheckpoint { path: PathBuf },
     #[error("{path}: the checkpoint was made with a different config (only `epochs` may change on resume)")]
@@ -100,34 +101,26 @@ pub struct TrainRun {
     pub model_path: PathBuf,
 }
 
-/// The engine's model description for a config. A kinematic head takes the
-/// fitted target scale from `normaliser` and its robot (link lengths, working
-/// and assembly modes) from the data's simulator profile `profile_toml` (the
-/// paper profile's when the data carry none, e.g. imported logs).
+/// The engine's model description for a config ([`crate::nn::config::Arch::for_data`]).
+/// A kinematic head takes the fitted target scale from `normaliser` and its
+/// robot (link lengths, working and assembly modes) from the data's simulator
+/// profile `profile_toml` (the paper profile's when the data carry none, e.g.
+/// imported logs).
 pub fn model_config(
     cfg: &TrainConfig,
     normaliser: Option<&Normaliser>,
     profile_toml: Option<&str>,
 ) -> Result<ModelConfig, TrainError> {
-    let mut m = cfg.model.describe(cfg.data.features.c_in(), OUTPUTS);
-    if let Some(k) = m.kinematic.as_mut() {
-        if let Some(n) = normaliser {
-            k.target_mean_mm = [n.outputs.mean[0], n.outputs.mean[1]];
-            k.target_std_mm = [n.outputs.std[0], n.outputs.std[1]];
-        }
-        if let Some(text) = profile_toml {
-            let p = crate::robot::profile::Profile::from_toml_str(text, "the data set's profile")
-                .map_err(|e| TrainError::Robot(e.to_string()))?;
-            k.geometry = p.kinematic_geometry();
-            k.working_mode = p
-                .working_mode()
-                .map_err(|e| TrainError::Robot(e.to_string()))?;
-            k.assembly_mode = p
-                .assembly_mode()
-                .map_err(|e| TrainError::Robot(e.to_string()))?;
-        }
-    }
-    Ok(m)
+    let data = HeadData {
+        target_scale: normaliser.map(|n| {
+            let s = &n.outputs;
+            ([s.mean[0], s.mean[1]], [s.std[0], s.std[1]])
+        }),
+        profile_toml,
+    };
+    cfg.model
+        .for_data(cfg.data.features.c_in(), OUTPUTS, &data)
+        .map_err(TrainError::Robot)
 }
 
 fn clip_method(cfg: &TrainConfig) -> ClipMethod {
