@@ -507,21 +507,21 @@ mod tests {
     fn model_bytes_round_trip_and_bad_metadata_is_named() {
         let p = predictor(16);
         let meta = metadata(&p);
-        let bytes = model_to_bytes(&p.model, &meta);
+        let bytes = model_to_bytes(&p.model, &meta).unwrap();
         let back = Predictor::from_bytes(&bytes, Path::new("m.safetensors")).unwrap();
         assert_eq!(back.model.params, p.model.params);
         assert_eq!(back.normaliser, p.normaliser);
         assert_eq!(back.preprocess, p.preprocess);
         let mut m = meta.clone();
         m.insert("version".into(), "2".into());
-        let e = Predictor::from_bytes(&model_to_bytes(&p.model, &m), Path::new("v.st"))
+        let e = Predictor::from_bytes(&model_to_bytes(&p.model, &m).unwrap(), Path::new("v.st"))
             .unwrap_err()
             .to_string();
         assert!(e.contains("v.st") && e.contains("version 2"), "{e}");
         let mut m = meta.clone();
         m.remove("normaliser");
-        let e =
-            Predictor::from_bytes(&model_to_bytes(&p.model, &m), Path::new("n.st")).unwrap_err();
+        let e = Predictor::from_bytes(&model_to_bytes(&p.model, &m).unwrap(), Path::new("n.st"))
+            .unwrap_err();
         assert!(
             matches!(
                 e,
@@ -534,7 +534,7 @@ mod tests {
         );
         let mut m = meta.clone();
         m.insert("preprocess".into(), "{\"seq_len\": 100000000000}".into());
-        let e = Predictor::from_bytes(&model_to_bytes(&p.model, &m), Path::new("t.st"))
+        let e = Predictor::from_bytes(&model_to_bytes(&p.model, &m).unwrap(), Path::new("t.st"))
             .unwrap_err()
             .to_string();
         assert!(
@@ -543,7 +543,7 @@ mod tests {
         );
         let mut m = meta;
         m.insert("preprocess".into(), "{\"features\": 4}".into());
-        let e = Predictor::from_bytes(&model_to_bytes(&p.model, &m), Path::new("f.st"))
+        let e = Predictor::from_bytes(&model_to_bytes(&p.model, &m).unwrap(), Path::new("f.st"))
             .unwrap_err()
             .to_string();
         assert!(

@@ -66,12 +66,22 @@ pub enum WeightsError {
         origin: &'static str,
         source: ConfigError,
     },
+    /// The description has no JSON form.
+    #[error("the model's description cannot be written as JSON")]
+    Encode {
+        #[source]
+        source: serde_json::Error,
+    },
 }
 
 /// Serialises `model` (values in its own dtype) with `metadata`, to which the
 /// model's description is added as `model_config` unless it has one; the same
-/// model and metadata always give the same bytes.
-pub fn model_to_bytes<T: Real>(model: &Model<T>, metadata: &BTreeMap<String, String>) -> Vec<u8> {
+/// model and metadata always give the same bytes. An error if the description
+/// has no JSON form.
+pub fn model_to_bytes<T: Real>(
+    model: &Model<T>,
+    metadata: &BTreeMap<String, String>,
+) -> Result<Vec<u8>, WeightsError> {
     let mut blobs: Vec<(String, &'static str, Vec<usize>, Vec<u8>)> = Vec::new();
     for info in model.tensor_infos() {
         let mut bytes = Vec::with_capacity(info.len() * T::SIZE);
@@ -99,10 +109,12 @@ pub fn model_to_bytes<T: Real>(model: &Model<T>, metadata: &BTreeMap<String, Str
         })
         .collect();
     let mut metadata = metadata.clone();
-    metadata
-        .entry(CONFIG_KEY.to_string())
-        .or_insert_with(|| serde_json::to_string(&model.cfg).unwrap_or_default());
-    crate::st::serialize(&entries, &metadata)
+    if !metadata.contains_key(CONFIG_KEY) {
+        let json =
+            serde_json::to_string(&model.cfg).map_err(|source| WeightsError::Encode { source })?;
+        metadata.insert(CONFIG_KEY.to_string(), json);
+    }
+    Ok(crate::st::serialize(&entries, &metadata))
 }
 
 /// The metadata key of the model's description.
@@ -114,7 +126,7 @@ pub fn save_model<T: Real>(
     metadata: &BTreeMap<String, String>,
     path: &Path,
 ) -> Result<(), WeightsError> {
-    fsio::write_atomic(path, &model_to_bytes(model, metadata))?;
+    fsio::write_atomic(path, &model_to_bytes(model, metadata)?)?;
     Ok(())
 }
 
@@ -408,7 +420,7 @@ mod tests {
     fn round_trip_keeps_everything() {
         let m = small();
         let meta: BTreeMap<String, String> = [("epoch".to_string(), "3".to_string())].into();
-        let bytes = model_to_bytes(&m, &meta);
+        let bytes = model_to_bytes(&m, &meta).unwrap();
         let (back, meta2) = model_from_bytes::<f32>(&bytes, Path::new("w.safetensors")).unwrap();
         assert_eq!(back.cfg, m.cfg);
         assert_eq!(back.params, m.params);
@@ -501,7 +513,7 @@ mod tests {
             ..small_cfg()
         };
         let m = with_values(mlp.clone());
-        let bytes = model_to_bytes(&m, &BTreeMap::new());
+        let bytes = model_to_bytes(&m, &BTreeMap::new()).unwrap();
         let (back, _) = model_from_bytes::<f32>(&bytes, Path::new("m.st")).unwrap();
         assert_eq!(back.cfg, mlp);
         // Without the description the window cannot be told from fc1's width.
@@ -517,12 +529,14 @@ mod tests {
             serde_json::to_string(&wrong).unwrap(),
         )]
         .into();
-        let e = model_from_bytes::<f32>(&model_to_bytes(&m, &meta), Path::new("w.st")).unwrap_err();
+        let e = model_from_bytes::<f32>(&model_to_bytes(&m, &meta).unwrap(), Path::new("w.st"))
+            .unwrap_err();
         assert!(matches!(e, WeightsError::Shape { .. }), "{e}");
         assert!(e.to_string().contains("fc1.weight"), "{e}");
         let meta: BTreeMap<String, String> =
             [(CONFIG_KEY.to_string(), "{\"c_in\": 3}".to_string())].into();
-        let e = model_from_bytes::<f32>(&model_to_bytes(&m, &meta), Path::new("d.st")).unwrap_err();
+        let e = model_from_bytes::<f32>(&model_to_bytes(&m, &meta).unwrap(), Path::new("d.st"))
+            .unwrap_err();
         assert!(
             matches!(e, WeightsError::Description { .. }) && e.to_string().contains("d.st"),
             "{e}"
@@ -537,7 +551,8 @@ mod tests {
             serde_json::to_string(&huge).unwrap(),
         )]
         .into();
-        let e = model_from_bytes::<f32>(&model_to_bytes(&m, &meta), Path::new("h.st")).unwrap_err();
+        let e = model_from_bytes::<f32>(&model_to_bytes(&m, &meta).unwrap(), Path::new("h.st"))
+            .unwrap_err();
         assert!(e.to_string().contains("more than the file"), "{e}");
     }
 
@@ -547,7 +562,8 @@ mod tests {
         let old = r#"{"c_in":3,"conv_layers":2,"filters":4,"kernel":3,"hidden":5,"fc":6,"out":2}"#;
         let meta: BTreeMap<String, String> = [(CONFIG_KEY.to_string(), old.to_string())].into();
         let (back, _) =
-            model_from_bytes::<f32>(&model_to_bytes(&m, &meta), Path::new("o.st")).unwrap();
+            model_from_bytes::<f32>(&model_to_bytes(&m, &meta).unwrap(), Path::new("o.st"))
+                .unwrap();
         assert_eq!(back.cfg, m.cfg);
         assert_eq!(back.params, m.params);
     }
@@ -568,7 +584,7 @@ mod tests {
     #[test]
     fn truncated_and_foreign_files_are_rejected() {
         let m = small();
-        let bytes = model_to_bytes(&m, &BTreeMap::new());
+        let bytes = model_to_bytes(&m, &BTreeMap::new()).unwrap();
         let e = model_from_bytes::<f32>(&bytes[..bytes.len() - 3], Path::new("t.st")).unwrap_err();
         assert!(matches!(e, WeightsError::Format { .. }), "{e}");
         let e = model_from_bytes::<f32>(b"hello world, no header", Path::new("f.st")).unwrap_err();

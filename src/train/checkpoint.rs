@@ -46,6 +46,13 @@ pub enum CheckpointError {
     },
     #[error("{path}: {message}")]
     Format { path: PathBuf, message: String },
+    /// A metadata value has no JSON form.
+    #[error("metadata `{key}` cannot be written as JSON")]
+    Encode {
+        key: &'static str,
+        #[source]
+        source: serde_json::Error,
+    },
     #[error(transparent)]
     Infer(#[from] crate::infer::InferError),
     #[error(transparent)]
@@ -68,9 +75,9 @@ pub struct TrainedModel {
     pub profile: Option<ProfileStamp>,
 }
 
-fn json<T: serde::Serialize>(v: &T) -> String {
-    // Plain data structs of numbers and strings always serialise.
-    serde_json::to_string(v).unwrap_or_default()
+/// `v` as the JSON of metadata entry `key`.
+fn json<T: serde::Serialize>(key: &'static str, v: &T) -> Result<String, CheckpointError> {
+    serde_json::to_string(v).map_err(|source| CheckpointError::Encode { key, source })
 }
 
 fn get<'a>(
@@ -99,27 +106,30 @@ fn parse<T: serde::de::DeserializeOwned>(
 }
 
 impl TrainedModel {
-    /// The metadata stored with the weights.
-    pub fn metadata(&self, format: &str) -> BTreeMap<String, String> {
+    /// The metadata stored with the weights; an error if a value has no JSON form.
+    pub fn metadata(&self, format: &str) -> Result<BTreeMap<String, String>, CheckpointError> {
         let mut m = BTreeMap::new();
         m.insert("format".into(), format.into());
         m.insert("version".into(), FORMAT_VERSION.into());
         // Which fivebar wrote the file (informational; `version` is what loading checks).
         m.insert("crate_version".into(), env!("CARGO_PKG_VERSION").into());
-        m.insert("model_config".into(), json(&self.model.cfg));
+        m.insert(
+            "model_config".into(),
+            json("model_config", &self.model.cfg)?,
+        );
         m.insert("features".into(), self.preprocess.features.to_string());
-        m.insert("preprocess".into(), json(&self.preprocess));
-        m.insert("normaliser".into(), json(&self.normaliser));
-        m.insert("train_config".into(), json(&self.config));
-        m.insert("loss_history".into(), json(&self.losses));
+        m.insert("preprocess".into(), json("preprocess", &self.preprocess)?);
+        m.insert("normaliser".into(), json("normaliser", &self.normaliser)?);
+        m.insert("train_config".into(), json("train_config", &self.config)?);
+        m.insert("loss_history".into(), json("loss_history", &self.losses)?);
         if let Some(p) = &self.profile {
-            m.insert("profile_stamp".into(), json(p));
+            m.insert("profile_stamp".into(), json("profile_stamp", p)?);
         }
         m.insert(
             "num_batches_tracked".into(),
             self.model.num_batches_tracked.to_string(),
         );
-        m
+        Ok(m)
     }
 
     fn from_parts(
@@ -144,7 +154,7 @@ impl TrainedModel {
 
     /// Writes the trained-model file (atomically).
     pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {
-        save_model(&self.model, &self.metadata(MODEL_FORMAT), path)?;
+        save_model(&self.model, &self.metadata(MODEL_FORMAT)?, path)?;
         Ok(())
     }
 
@@ -214,7 +224,7 @@ impl Checkpoint {
         ));
         let mut meta: BTreeMap<String, String> = self
             .trained
-            .metadata(CHECKPOINT_FORMAT)
+            .metadata(CHECKPOINT_FORMAT)?
             .into_iter()
             .collect();
         meta.insert("next_epoch".into(), self.next_epoch.to_string());
