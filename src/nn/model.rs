@@ -1,5 +1,6 @@
-//! The model as a description: a [`ModelConfig`] says which layers a network
-//! has, and [`Model`] builds them over one flat parameter buffer. In order:
+//! The model as a description: a [`ModelConfig`] (`src/nn/config.rs`) says
+//! which layers a network has, and [`Model`] builds them over one flat
+//! parameter buffer. In order:
 //!
 //! ```text
 //! x (B, T, c_in)
@@ -40,10 +41,11 @@
 //! directions side by side (see [`crate::nn::lstm`]).
 
 use super::batchnorm::BatchNorm1d;
+pub use super::config::{ConfigError, ConvBlock, HeadKind, ModelConfig, Recurrent, RecurrentKind};
 use super::conv1d::Conv1d;
 use super::gru::{Gru, GruCache};
-use super::kinematic::{KinematicCache, KinematicHead, KinematicParams};
-use super::layout::{LayoutBuilder, Store, TensorInfo};
+use super::kinematic::{KinematicCache, KinematicHead};
+use super::layout::{Init, LayoutBuilder, Store, TensorInfo};
 use super::linear::Linear;
 use super::lstm::{Lstm, LstmCache};
 use super::relu;
@@ -52,449 +54,6 @@ use super::window::Window;
 use crate::Real;
 use core::ops::Range;
 use serde::{Deserialize, Serialize};
-
-/// One `Conv1D -> BatchNorm -> ReLU` block.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ConvBlock {
-    /// Conv1D output channels.
-    pub filters: usize,
-    /// Kernel width K (odd, "same" padding K/2).
-    pub kernel: usize,
-}
-
-impl ConvBlock {
-    /// `n` identical blocks.
-    pub fn repeat(n: usize, filters: usize, kernel: usize) -> Vec<ConvBlock> {
-        vec![ConvBlock { filters, kernel }; n]
-    }
-}
-
-/// Which recurrent layer, with PyTorch's semantics (`nn.LSTM`, `nn.GRU`,
-/// `nn.RNN(nonlinearity="tanh")`, `batch_first=True`, zero initial state).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum RecurrentKind {
-    /// Gates i, f, g, o.
-    Lstm,
-    /// Gates r, z, n.
-    Gru,
-    /// Elman RNN, tanh.
-    Rnn,
-}
-
-impl RecurrentKind {
-    /// Every kind, in the order the docs list them.
-    pub const ALL: [RecurrentKind; 3] =
-        [RecurrentKind::Lstm, RecurrentKind::Gru, RecurrentKind::Rnn];
-
-    /// The PyTorch module name, which prefixes the tensor names (`lstm.`).
-    pub fn module(self) -> &'static str {
-        match self {
-            RecurrentKind::Lstm => "lstm",
-            RecurrentKind::Gru => "gru",
-            RecurrentKind::Rnn => "rnn",
-        }
-    }
-
-    /// Gate blocks per direction: the first dimension of `weight_ih` is
-    /// `gates * H` (4 for the LSTM, 3 for the GRU, 1 for the RNN).
-    pub fn gates(self) -> usize {
-        match self {
-            RecurrentKind::Lstm => 4,
-            RecurrentKind::Gru => 3,
-            RecurrentKind::Rnn => 1,
-        }
-    }
-}
-
-impl core::fmt::Display for RecurrentKind {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.write_str(self.module())
-    }
-}
-
-/// A stack of recurrent layers (PyTorch `num_layers`): layer 0 reads the conv
-/// blocks' output, layer `k > 0` the `D*H` outputs of layer `k - 1` (both
-/// directions side by side, as PyTorch stacks them; no dropout between layers).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Recurrent {
-    /// The layer kind.
-    pub kind: RecurrentKind,
-    /// Two directions (output `2H` per step) instead of one.
-    pub bidirectional: bool,
-    /// Stacked layers (PyTorch `num_layers`).
-    pub layers: usize,
-    /// Hidden units H per direction.
-    pub hidden: usize,
-}
-
-impl Recurrent {
-    /// The paper's: one bidirectional LSTM layer of `hidden` units per direction.
-    pub fn bilstm(hidden: usize) -> Self {
-        Recurrent {
-            kind: RecurrentKind::Lstm,
-            bidirectional: true,
-            layers: 1,
-            hidden,
-        }
-    }
-
-    /// Directions D (1 or 2).
-    pub fn directions(&self) -> usize {
-        if self.bidirectional {
-            2
-        } else {
-            1
-        }
-    }
-
-    /// Output width per step, `D*H`.
-    pub fn out_dim(&self) -> usize {
-        self.directions() * self.hidden
-    }
-}
-
-/// What maps the last FC layer's per-step output to the model's output.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum HeadKind {
-    /// The FC output is the prediction (the paper).
-    #[default]
-    Direct,
-    /// The FC output, pooled into a start estimate per sequence and carried
-    /// along by the trial's relative encoder angles through the kinematics
-    /// (`src/nn/kinematic.rs`); needs [`ModelConfig::kinematic`].
-    Kinematic,
-}
-
-impl HeadKind {
-    /// Channels per step of the side input the head reads (see
-    /// [`Model::forward_with_side`]): none for the direct head, the two
-    /// relative encoder angles `dq (B, T, 2)` in rad for the kinematic one.
-    pub fn side_channels(self) -> usize {
-        match self {
-            HeadKind::Direct => 0,
-            HeadKind::Kinematic => 2,
-        }
-    }
-
-    /// Whether this build has the head (both heads are built in).
-    pub fn available(self) -> bool {
-        matches!(self, HeadKind::Direct | HeadKind::Kinematic)
-    }
-
-    /// The config name (`direct`, `kinematic`).
-    pub fn name(self) -> &'static str {
-        match self {
-            HeadKind::Direct => "direct",
-            HeadKind::Kinematic => "kinematic",
-        }
-    }
-}
-
-/// The description of a network (see the module docs). `Default` is the
-/// paper's CNN-BiLSTM: 69,466 parameters.
-///
-/// Serialised as JSON into every model file (`model_config` metadata). Files
-/// written before the description existed hold the paper-shaped form
-/// `{"c_in", "conv_layers", "filters", "kernel", "hidden", "fc", "out"}`, which
-/// still reads (as that CNN-BiLSTM).
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct ModelConfig {
-    /// Input channels (the paper's 12 features).
-    pub c_in: usize,
-    /// Centred input window per step (odd; 1 = no window layer).
-    pub window: usize,
-    /// Conv1D -> BatchNorm -> ReLU blocks, in order (may be empty).
-    pub conv: Vec<ConvBlock>,
-    /// The recurrent stack, or `None` for none (conv blocks straight to the FC).
-    pub recurrent: Option<Recurrent>,
-    /// Widths of the hidden FC layers (each followed by ReLU); one more FC maps
-    /// to `out`. The paper's is `[64]` **(ours)**.
-    pub fc: Vec<usize>,
-    /// Outputs per time step (x, y).
-    pub out: usize,
-    /// The head.
-    pub head: HeadKind,
-    /// The robot and target scale of the kinematic head (`None` for the
-    /// direct head; required by the kinematic one).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub kinematic: Option<KinematicParams>,
-}
-
-impl Default for ModelConfig {
-    fn default() -> Self {
-        Self {
-            c_in: 12,
-            window: 1,
-            conv: ConvBlock::repeat(2, 36, 5),
-            recurrent: Some(Recurrent::bilstm(64)),
-            fc: vec![64],
-            out: 2,
-            head: HeadKind::Direct,
-            kinematic: None,
-        }
-    }
-}
-
-/// The JSON form of a description.
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ConfigRepr {
-    c_in: usize,
-    #[serde(default = "one")]
-    window: usize,
-    conv: Vec<ConvBlock>,
-    recurrent: Option<Recurrent>,
-    fc: Vec<usize>,
-    out: usize,
-    #[serde(default)]
-    head: HeadKind,
-    #[serde(default)]
-    kinematic: Option<KinematicParams>,
-}
-
-fn one() -> usize {
-    1
-}
-
-/// The form model files had before descriptions: always a CNN-BiLSTM.
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct LegacyConfig {
-    c_in: usize,
-    conv_layers: usize,
-    filters: usize,
-    kernel: usize,
-    hidden: usize,
-    fc: usize,
-    out: usize,
-}
-
-impl<'de> Deserialize<'de> for ModelConfig {
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        use serde::de::Error;
-        let v = serde_json::Value::deserialize(d)?;
-        if v.get("conv_layers").is_some() {
-            let l = LegacyConfig::deserialize(v).map_err(D::Error::custom)?;
-            return Ok(ModelConfig {
-                c_in: l.c_in,
-                window: 1,
-                conv: ConvBlock::repeat(l.conv_layers, l.filters, l.kernel),
-                recurrent: Some(Recurrent::bilstm(l.hidden)),
-                fc: vec![l.fc],
-                out: l.out,
-                head: HeadKind::Direct,
-                kinematic: None,
-            });
-        }
-        let r = ConfigRepr::deserialize(v).map_err(D::Error::custom)?;
-        Ok(ModelConfig {
-            c_in: r.c_in,
-            window: r.window,
-            conv: r.conv,
-            recurrent: r.recurrent,
-            fc: r.fc,
-            out: r.out,
-            head: r.head,
-            kinematic: r.kinematic,
-        })
-    }
-}
-
-/// A description the model cannot be built from.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum ConfigError {
-    /// A size that must be positive is zero.
-    #[error("model config: {field} must be at least 1 (got 0)")]
-    Zero { field: String },
-    /// "same" padding needs an odd kernel.
-    #[error("model config: kernel of conv block {block} must be odd for \"same\" padding (got {kernel})")]
-    EvenKernel { block: usize, kernel: usize },
-    /// A centred window needs an odd width.
-    #[error("model config: window must be odd, centred on its step (got {window})")]
-    EvenWindow { window: usize },
-    /// The description names a head this build does not have.
-    #[error("model config: {what} is not built into this version of fivebar")]
-    Unavailable { what: String },
-    /// The kinematic head's description is missing, invalid or misplaced.
-    #[error("model config: {reason}")]
-    Kinematic { reason: String },
-    /// The sizes overflow the address space.
-    #[error("model config: the sizes describe more parameters than memory can address")]
-    TooLarge,
-}
-
-impl ModelConfig {
-    /// Checks that every size is usable and every layer exists in this build.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        let zero = |field: String| Err(ConfigError::Zero { field });
-        for (field, v) in [
-            ("c_in", self.c_in),
-            ("window", self.window),
-            ("out", self.out),
-        ] {
-            if v == 0 {
-                return zero(field.to_string());
-            }
-        }
-        if self.window.is_multiple_of(2) {
-            return Err(ConfigError::EvenWindow {
-                window: self.window,
-            });
-        }
-        for (i, c) in self.conv.iter().enumerate() {
-            if c.filters == 0 {
-                return zero(format!("conv[{i}].filters"));
-            }
-            if c.kernel == 0 {
-                return zero(format!("conv[{i}].kernel"));
-            }
-            if c.kernel.is_multiple_of(2) {
-                return Err(ConfigError::EvenKernel {
-                    block: i + 1,
-                    kernel: c.kernel,
-                });
-            }
-        }
-        if let Some(r) = &self.recurrent {
-            if r.layers == 0 {
-                return zero("recurrent.layers".into());
-            }
-            if r.hidden == 0 {
-                return zero("recurrent.hidden".into());
-            }
-        }
-        if let Some(i) = self.fc.iter().position(|&w| w == 0) {
-            return zero(format!("fc[{i}]"));
-        }
-        if !self.head.available() {
-            return Err(ConfigError::Unavailable {
-                what: format!("head {}", self.head.name()),
-            });
-        }
-        match (self.head, &self.kinematic) {
-            (HeadKind::Kinematic, None) => {
-                return Err(ConfigError::Kinematic {
-                    reason: "the kinematic head needs its robot description (`kinematic`)".into(),
-                })
-            }
-            (HeadKind::Kinematic, Some(k)) => {
-                if self.out != 2 {
-                    return Err(ConfigError::Kinematic {
-                        reason: format!(
-                            "the kinematic head maps to (X, Y): out must be 2 (got {})",
-                            self.out
-                        ),
-                    });
-                }
-                k.validate()
-                    .map_err(|reason| ConfigError::Kinematic { reason })?;
-            }
-            (HeadKind::Direct, Some(_)) => {
-                return Err(ConfigError::Kinematic {
-                    reason: "a robot description (`kinematic`) is given but the head is direct"
-                        .into(),
-                })
-            }
-            (HeadKind::Direct, None) => {}
-        }
-        if self.num_values().is_none() {
-            return Err(ConfigError::TooLarge);
-        }
-        Ok(())
-    }
-
-    /// Input channels of conv block `i` (the window's output for the first).
-    pub fn conv_in(&self, i: usize) -> usize {
-        match i {
-            0 => self.c_in * self.window,
-            _ => self.conv[i - 1].filters,
-        }
-    }
-
-    /// Channels per step after the conv blocks (the recurrent stack's input).
-    pub fn trunk_width(&self) -> usize {
-        self.conv
-            .last()
-            .map_or(self.c_in * self.window, |c| c.filters)
-    }
-
-    /// Channels per step entering the FC layers.
-    pub fn features_width(&self) -> usize {
-        self.recurrent
-            .as_ref()
-            .map_or(self.trunk_width(), Recurrent::out_dim)
-    }
-
-    /// `(in, out)` of every FC layer, `fc1` first; the last maps to `out`.
-    pub fn fc_dims(&self) -> Vec<(usize, usize)> {
-        let mut d_in = self.features_width();
-        let mut dims = Vec::with_capacity(self.fc.len() + 1);
-        for &w in self.fc.iter().chain(core::iter::once(&self.out)) {
-            dims.push((d_in, w));
-            d_in = w;
-        }
-        dims
-    }
-
-    /// Channels per step of the head's side input (0 unless the head needs one).
-    pub fn side_channels(&self) -> usize {
-        self.head.side_channels()
-    }
-
-    /// Trainable parameters the description implies, or `None` on overflow.
-    pub fn num_params(&self) -> Option<usize> {
-        // Running mean and variance per BatchNorm channel are state, not parameters.
-        let state = self.conv.iter().map(|c| 2 * c.filters).sum::<usize>();
-        self.num_values()?.checked_sub(state)
-    }
-
-    /// Trainable parameters plus running statistics the description implies,
-    /// or `None` on overflow. Closed form in the number of stacked layers, so a
-    /// crafted description cannot make this loop long.
-    pub fn num_values(&self) -> Option<usize> {
-        let mut n = 0usize;
-        for (i, c) in self.conv.iter().enumerate() {
-            let cin = self.c_in.checked_mul(self.window)?;
-            let cin = if i == 0 {
-                cin
-            } else {
-                self.conv[i - 1].filters
-            };
-            // Conv weight (F, C, K) and bias, BatchNorm weight, bias, mean, var.
-            let block = c
-                .filters
-                .checked_mul(cin)?
-                .checked_mul(c.kernel)?
-                .checked_add(c.filters.checked_mul(5)?)?;
-            n = n.checked_add(block)?;
-        }
-        let mut width = match self.conv.last() {
-            Some(c) => c.filters,
-            None => self.c_in.checked_mul(self.window)?,
-        };
-        if let Some(r) = &self.recurrent {
-            // Per direction: W_ih (G H, C), W_hh (G H, H), two biases (G H).
-            let (h, d) = (r.hidden, r.directions());
-            let gh = h.checked_mul(r.kind.gates())?;
-            let dir = |c_in: usize| gh.checked_mul(c_in.checked_add(h)?.checked_add(2)?);
-            let first = dir(width)?.checked_mul(d)?;
-            let later = dir(h.checked_mul(d)?)?.checked_mul(d)?;
-            n = n
-                .checked_add(first)?
-                .checked_add(later.checked_mul(r.layers.checked_sub(1)?)?)?;
-            width = h.checked_mul(d)?;
-        }
-        for &w in self.fc.iter().chain(core::iter::once(&self.out)) {
-            n = n.checked_add(w.checked_mul(width.checked_add(1)?)?)?;
-            width = w;
-        }
-        Some(n)
-    }
-}
 
 /// BatchNorm behaviour of a forward pass.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -903,13 +462,13 @@ impl<T: Real> Model<T> {
     #[cfg(feature = "full")]
     pub fn try_new(cfg: ModelConfig, seed: u64) -> Result<Self, ConfigError> {
         let mut m = Self::zeroed(cfg)?;
-        super::init::pytorch_default(&mut m, seed);
+        super::init::pytorch_default(&m.layout, &mut m.params, &mut m.state, seed);
         Ok(m)
     }
 
-    /// A model with all weights and biases zero, BatchNorm weights one and the
-    /// running statistics at PyTorch's initial values (mean 0, var 1): the shell
-    /// a weight file is loaded into.
+    /// A model whose drawn tensors (weights and biases) are zero and whose
+    /// constant ones are at their initial values (BatchNorm weight 1, running
+    /// mean 0, var 1): the shell a weight file is loaded into.
     pub fn zeroed(cfg: ModelConfig) -> Result<Self, ConfigError> {
         cfg.validate()?;
         let mut l = LayoutBuilder::new();
@@ -921,8 +480,9 @@ impl<T: Real> Model<T> {
         let mut bns = Vec::new();
         for (i, block) in cfg.conv.iter().enumerate() {
             let (c_in, f, k) = (cfg.conv_in(i), block.filters, block.kernel);
-            let w = l.param(&format!("conv{}.weight", i + 1), &[f, c_in, k]);
-            let b = l.param(&format!("conv{}.bias", i + 1), &[f]);
+            let fan_in = Init::uniform(c_in * k);
+            let w = l.param(&format!("conv{}.weight", i + 1), &[f, c_in, k], fan_in);
+            let b = l.param(&format!("conv{}.bias", i + 1), &[f], fan_in);
             convs.push(Conv1d {
                 c_in,
                 c_out: f,
@@ -930,10 +490,11 @@ impl<T: Real> Model<T> {
                 w,
                 b,
             });
-            let gamma = l.param(&format!("bn{}.weight", i + 1), &[f]);
-            let beta = l.param(&format!("bn{}.bias", i + 1), &[f]);
-            let running_mean = l.state(&format!("bn{}.running_mean", i + 1), &[f]);
-            let running_var = l.state(&format!("bn{}.running_var", i + 1), &[f]);
+            let (zero, one) = (Init::Const(0.0), Init::Const(1.0));
+            let gamma = l.param(&format!("bn{}.weight", i + 1), &[f], one);
+            let beta = l.param(&format!("bn{}.bias", i + 1), &[f], zero);
+            let running_mean = l.state(&format!("bn{}.running_mean", i + 1), &[f], zero);
+            let running_var = l.state(&format!("bn{}.running_var", i + 1), &[f], one);
             bns.push(BatchNorm1d {
                 c: f,
                 gamma,
@@ -950,7 +511,8 @@ impl<T: Real> Model<T> {
                 for (name, shape, range) in layer.tensors() {
                     // The layer names itself as layer 0; PyTorch numbers the stack.
                     let name = name.replacen("_l0", &format!("_l{k}"), 1);
-                    let at = l.param(&format!("{}.{name}", r.kind.module()), &shape);
+                    let name = format!("{}.{name}", r.kind.module());
+                    let at = l.param(&name, &shape, Init::uniform(r.hidden));
                     debug_assert_eq!(at, range.start);
                 }
                 c_in = layer.out_dim();
@@ -964,8 +526,12 @@ impl<T: Real> Model<T> {
             .map(|(i, (d_in, d_out))| Linear {
                 d_in,
                 d_out,
-                w: l.param(&format!("fc{}.weight", i + 1), &[d_out, d_in]),
-                b: l.param(&format!("fc{}.bias", i + 1), &[d_out]),
+                w: l.param(
+                    &format!("fc{}.weight", i + 1),
+                    &[d_out, d_in],
+                    Init::uniform(d_in),
+                ),
+                b: l.param(&format!("fc{}.bias", i + 1), &[d_out], Init::uniform(d_in)),
             })
             .collect();
         let head = match cfg.head {
@@ -976,12 +542,8 @@ impl<T: Real> Model<T> {
                     .expect("validated: the kinematic head has its description"),
             }),
         };
-        let mut params = vec![T::ZERO; l.num_params()];
-        let mut state = vec![T::ZERO; l.num_state()];
-        for bn in &bns {
-            params[bn.gamma..bn.gamma + bn.c].fill(T::ONE);
-            state[bn.running_var..bn.running_var + bn.c].fill(T::ONE);
-        }
+        let (params, state) = super::layout::constants::<T>(&l.tensors);
+        debug_assert_eq!((params.len(), state.len()), (l.num_params(), l.num_state()));
         let grads = vec![T::ZERO; params.len()];
         Ok(Self {
             cfg,
@@ -1534,90 +1096,32 @@ mod tests {
     }
 
     #[test]
-    fn invalid_configs_are_named() {
-        let cfg = ModelConfig {
-            conv: vec![
-                ConvBlock {
-                    filters: 3,
-                    kernel: 3,
-                },
-                ConvBlock {
-                    filters: 3,
-                    kernel: 4,
-                },
-            ],
-            ..ModelConfig::default()
-        };
-        assert_eq!(
-            Model::<f32>::zeroed(cfg).unwrap_err(),
-            ConfigError::EvenKernel {
-                block: 2,
-                kernel: 4
+    fn initial_values_follow_the_registry() {
+        let cfg = ModelConfig::default();
+        let a = Model::<f64>::new(cfg.clone(), 7);
+        let b = Model::<f64>::new(cfg.clone(), 7);
+        let c = Model::<f64>::new(cfg, 8);
+        assert_eq!(a.params, b.params);
+        assert_ne!(a.params, c.params);
+        for info in a.tensor_infos() {
+            let v = a.values(info);
+            match info.init {
+                Init::Uniform { bound } => {
+                    let max = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                    assert!(max <= bound, "{} exceeds {bound}", info.name);
+                    // Enough draws to come near the bound: the range is really used.
+                    if v.len() > 200 {
+                        assert!(max > 0.9 * bound, "{}: max {max} vs {bound}", info.name);
+                    }
+                }
+                Init::Const(k) => assert!(v.iter().all(|&x| x == k), "{}", info.name),
             }
-        );
-        let cfg = ModelConfig {
-            recurrent: Some(Recurrent::bilstm(0)),
-            ..ModelConfig::default()
-        };
-        assert!(Model::<f32>::zeroed(cfg)
-            .unwrap_err()
-            .to_string()
-            .contains("hidden"));
-        let cfg = ModelConfig {
-            window: 4,
-            ..ModelConfig::default()
-        };
-        assert!(matches!(
-            cfg.validate(),
-            Err(ConfigError::EvenWindow { window: 4 })
-        ));
-        let cfg = ModelConfig {
-            fc: vec![8, 0],
-            ..ModelConfig::default()
-        };
-        assert!(cfg.validate().unwrap_err().to_string().contains("fc[1]"));
-        let huge = ModelConfig {
-            recurrent: Some(Recurrent {
-                layers: usize::MAX,
-                ..Recurrent::bilstm(64)
-            }),
-            ..ModelConfig::default()
-        };
-        assert_eq!(huge.validate(), Err(ConfigError::TooLarge));
-    }
-
-    #[test]
-    fn descriptions_round_trip_and_old_files_read_as_the_cnn_bilstm() {
-        let cfg = ModelConfig {
-            window: 3,
-            recurrent: Some(Recurrent {
-                kind: RecurrentKind::Lstm,
-                bidirectional: false,
-                layers: 2,
-                hidden: 5,
-            }),
-            fc: vec![7, 6],
-            ..ModelConfig::default()
-        };
-        let text = serde_json::to_string(&cfg).unwrap();
-        assert_eq!(serde_json::from_str::<ModelConfig>(&text).unwrap(), cfg);
-        let none = ModelConfig {
-            recurrent: None,
-            ..ModelConfig::default()
-        };
-        let text = serde_json::to_string(&none).unwrap();
-        assert!(text.contains("\"recurrent\":null"), "{text}");
-        assert_eq!(serde_json::from_str::<ModelConfig>(&text).unwrap(), none);
-        // What every model file before the description held.
-        let old =
-            r#"{"c_in":12,"conv_layers":2,"filters":36,"kernel":5,"hidden":64,"fc":64,"out":2}"#;
-        assert_eq!(
-            serde_json::from_str::<ModelConfig>(old).unwrap(),
-            ModelConfig::default()
-        );
-        let typo =
-            r#"{"c_in":12,"conv_layers":2,"filters":36,"kernel":5,"hiden":64,"fc":64,"out":2}"#;
-        let e = serde_json::from_str::<ModelConfig>(typo).unwrap_err();
-        assert!(e.to_string().contains("hiden"), "{e}");
+        }
+        let init = |name: &str| a.tensor(name).unwrap().init;
+        assert_eq!(init("conv1.weight"), Init::uniform(60));
+        assert_eq!(init("lstm.bias_hh_l0"), Init::Uniform { bound: 0.125 });
+        assert_eq!(init("fc2.bias"), Init::uniform(64));
+        assert_eq!(init("bn2.weight"), Init::Const(1.0));
+        assert_eq!(init("bn2.running_mean"), Init::Const(0.0));
     }
 }
