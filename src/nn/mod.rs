@@ -10,7 +10,6 @@ pub mod batchnorm;
 pub mod conv1d;
 pub mod flops;
 pub mod gradcheck;
-pub mod gru;
 #[cfg(feature = "full")]
 pub mod init;
 #[allow(clippy::needless_range_loop)]
@@ -18,11 +17,9 @@ pub mod kinematic;
 pub mod layout;
 pub mod linear;
 pub mod loss;
-pub mod lstm;
 pub mod model;
-mod recurrent;
+pub mod recurrent;
 pub mod relu;
-pub mod rnn;
 pub mod weights;
 pub mod window;
 
@@ -32,3 +29,4 @@ pub use loss::{mse_backward, mse_forward};
 pub use model::{
     ConvBlock, HeadKind, Mode, Model, ModelConfig, Recurrent, RecurrentKind, Workspace,
 };
+pub use recurrent::{gru, lstm, rnn};

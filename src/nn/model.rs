@@ -41,13 +41,10 @@
 
 use super::batchnorm::BatchNorm1d;
 use super::conv1d::Conv1d;
-use super::gru::{Gru, GruCache};
 use super::kinematic::{KinematicCache, KinematicHead, KinematicParams};
 use super::layout::{LayoutBuilder, Store, TensorInfo};
 use super::linear::Linear;
-use super::lstm::{Lstm, LstmCache};
 use super::relu;
-use super::rnn::{Rnn, RnnCache};
 use super::window::Window;
 use crate::Real;
 use core::ops::Range;
@@ -505,102 +502,24 @@ pub enum Mode {
     Eval,
 }
 
-/// One recurrent layer of the stack, whatever its kind. A kind plugs in with a
-/// variant here and in [`RecCache`] and one arm in each method below; the
-/// layer's own type has the shape of [`Lstm`]'s API (`new(c_in, hidden,
-/// bidirectional, offset)`, `tensors()` named `..._l0[_reverse]`, `forward`,
-/// `backward` with a cache allocated once per `(B, T)`).
-#[derive(Clone, Debug)]
-enum RecLayer {
-    Lstm(Lstm),
-    Gru(Gru),
-    Rnn(Rnn),
-}
+/// One recurrent layer of the stack, whatever its kind: the shared core
+/// [`crate::nn::recurrent::RecurrentLayer`] over the kind's cell, one dynamic
+/// call per pass.
+type RecLayer<T> = std::sync::Arc<dyn super::recurrent::DynRecurrent<T>>;
 
-/// Forward cache and backward scratch of a [`RecLayer`].
-#[derive(Clone, Debug)]
-enum RecCache<T> {
-    Lstm(LstmCache<T>),
-    Gru(GruCache<T>),
-    Rnn(RnnCache<T>),
-}
-
-impl RecLayer {
-    fn new(
-        kind: RecurrentKind,
-        c_in: usize,
-        hidden: usize,
-        bidirectional: bool,
-        offset: usize,
-    ) -> Self {
-        match kind {
-            RecurrentKind::Lstm => RecLayer::Lstm(Lstm::new(c_in, hidden, bidirectional, offset)),
-            RecurrentKind::Gru => RecLayer::Gru(Gru::new(c_in, hidden, bidirectional, offset)),
-            RecurrentKind::Rnn => RecLayer::Rnn(Rnn::new(c_in, hidden, bidirectional, offset)),
-        }
-    }
-
-    /// `(name suffix as for layer 0, shape, range)` of every tensor.
-    fn tensors(&self) -> Vec<(String, Vec<usize>, Range<usize>)> {
-        match self {
-            RecLayer::Lstm(l) => l.tensors(),
-            RecLayer::Gru(l) => l.tensors(),
-            RecLayer::Rnn(l) => l.tensors(),
-        }
-    }
-
-    fn out_dim(&self) -> usize {
-        match self {
-            RecLayer::Lstm(l) => l.out_dim(),
-            RecLayer::Gru(l) => l.out_dim(),
-            RecLayer::Rnn(l) => l.out_dim(),
-        }
-    }
-
-    fn cache<T: Real>(&self, b: usize, t: usize) -> RecCache<T> {
-        match self {
-            RecLayer::Lstm(l) => RecCache::Lstm(LstmCache::new(l, b, t)),
-            RecLayer::Gru(l) => RecCache::Gru(GruCache::new(l, b, t)),
-            RecLayer::Rnn(l) => RecCache::Rnn(RnnCache::new(l, b, t)),
-        }
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn forward<T: Real>(
-        &self,
-        p: &[T],
-        x: &[T],
-        y: &mut [T],
-        cache: &mut RecCache<T>,
-        b: usize,
-        t: usize,
-    ) {
-        match (self, cache) {
-            (RecLayer::Lstm(l), RecCache::Lstm(c)) => l.forward(p, x, y, c, b, t),
-            (RecLayer::Gru(l), RecCache::Gru(c)) => l.forward(p, x, y, c, b, t),
-            (RecLayer::Rnn(l), RecCache::Rnn(c)) => l.forward(p, x, y, c, b, t),
-            _ => unreachable!("a recurrent layer's cache is made by its own `cache`"),
-        }
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn backward<T: Real>(
-        &self,
-        p: &[T],
-        x: &[T],
-        dy: &[T],
-        cache: &mut RecCache<T>,
-        g: &mut [T],
-        dx: Option<&mut [T]>,
-        b: usize,
-        t: usize,
-    ) {
-        match (self, cache) {
-            (RecLayer::Lstm(l), RecCache::Lstm(c)) => l.backward(p, x, dy, c, g, dx, b, t),
-            (RecLayer::Gru(l), RecCache::Gru(c)) => l.backward(p, x, dy, c, g, dx, b, t),
-            (RecLayer::Rnn(l), RecCache::Rnn(c)) => l.backward(p, x, dy, c, g, dx, b, t),
-            _ => unreachable!("a recurrent layer's cache is made by its own `cache`"),
-        }
+/// The layer of `kind` reading `c_in` channels whose parameters start at `offset`.
+fn rec_layer<T: Real>(
+    kind: RecurrentKind,
+    c_in: usize,
+    hidden: usize,
+    bidirectional: bool,
+    offset: usize,
+) -> RecLayer<T> {
+    use super::{gru::Gru, lstm::Lstm, rnn::Rnn};
+    match kind {
+        RecurrentKind::Lstm => std::sync::Arc::new(Lstm::new(c_in, hidden, bidirectional, offset)),
+        RecurrentKind::Gru => std::sync::Arc::new(Gru::new(c_in, hidden, bidirectional, offset)),
+        RecurrentKind::Rnn => std::sync::Arc::new(Rnn::new(c_in, hidden, bidirectional, offset)),
     }
 }
 
@@ -687,7 +606,7 @@ pub struct Model<T: Real> {
     window: Option<Window>,
     convs: Vec<Conv1d>,
     bns: Vec<BatchNorm1d>,
-    rec: Vec<RecLayer>,
+    rec: Vec<RecLayer<T>>,
     fcs: Vec<Linear>,
     head: Head,
     layout: Vec<TensorInfo>,
@@ -710,7 +629,7 @@ struct ConvWs<T> {
 /// Per-recurrent-layer output, its gradient and the layer's cache.
 #[derive(Clone, Debug)]
 struct RecWs<T> {
-    cache: RecCache<T>,
+    cache: Box<dyn super::recurrent::DynCache<T>>,
     y: Vec<T>,  // (B, T, D*H)
     dy: Vec<T>, // (B, T, D*H)
 }
@@ -946,7 +865,7 @@ impl<T: Real> Model<T> {
         if let Some(r) = &cfg.recurrent {
             let mut c_in = cfg.trunk_width();
             for k in 0..r.layers {
-                let layer = RecLayer::new(r.kind, c_in, r.hidden, r.bidirectional, l.num_params());
+                let layer = rec_layer(r.kind, c_in, r.hidden, r.bidirectional, l.num_params());
                 for (name, shape, range) in layer.tensors() {
                     // The layer names itself as layer 0; PyTorch numbers the stack.
                     let name = name.replacen("_l0", &format!("_l{k}"), 1);
@@ -1232,7 +1151,7 @@ impl<T: Real> Model<T> {
                 0 => stage_out(trunk, x, &ws.win, &ws.convs, &[]),
                 _ => &before[k - 1].y,
             };
-            self.rec[k].forward(p, input, &mut rw.y, &mut rw.cache, b, t);
+            self.rec[k].forward(p, input, &mut rw.y, &mut *rw.cache, b, t);
         }
         let features = self.features();
         let nfc = self.fcs.len();
@@ -1374,7 +1293,16 @@ impl<T: Real> Model<T> {
                     (&y[..], &mut dy[..])
                 }
             };
-            self.rec[k].backward(p, input, dy, cache, &mut self.grads, Some(dinput), b, t);
+            self.rec[k].backward(
+                p,
+                input,
+                dy,
+                &mut **cache,
+                &mut self.grads,
+                Some(dinput),
+                b,
+                t,
+            );
         }
         let train = ws.mode == Mode::Train;
         let pre_conv = self.pre_conv();

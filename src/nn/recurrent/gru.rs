@@ -1,0 +1,244 @@
+//! One GRU layer with PyTorch `nn.GRU(c_in, hidden, batch_first=True,
+//! bidirectional=..)` semantics: sequence output, `h0 = 0`, gate order
+//! `r, z, n`, two bias vectors per direction.
+//!
+//! Per direction and time step (`W_ih` (3H, C), `W_hh` (3H, H), rows `r | z | n`):
+//! ```text
+//! xi = x_t W_ih^T + b_ih,   hg = h_prev W_hh^T + b_hh          (3H each)
+//! r = sigmoid(xi_r + hg_r),  z = sigmoid(xi_z + hg_z)
+//! n = tanh(xi_n + r * hg_n)                 (PyTorch: W_in x + b_in + r * (W_hn h + b_hn))
+//! h_t = (1 - z) * n + z * h_prev
+//! ```
+//! Directions, parameter layout (`G = 3`, rows `r | z | n`) and API: [`super`],
+//! the core shared with the LSTM and the RNN; this file is the GRU's [`Cell`].
+//!
+//! Where it differs from the LSTM: the recurrent part of `n` is multiplied by `r`,
+//! so it cannot be summed into the gate row before the cell. Each step's recurrent
+//! product `h_prev W_hh^T` (all three gates) goes into its own `(B, 3H)` row and the
+//! cell combines it (adding `b_hn` inside `r * (.)`); `b_hr` and `b_hz` are folded
+//! into the input projection like the LSTM's biases. In backward the gradient of
+//! the input-side pre-activations (`d_in`, feeding `W_ih`, `b_ih`, `dx`) and of the
+//! recurrent ones (`d_rec`, feeding `W_hh`, `b_hh`, `dh_prev`) differ in the `n`
+//! rows by the factor `r`, so both are kept.
+//!
+//! Cost structure: per direction, the input projection of all `B*T` rows is one
+//! GEMM `(B*T, C) x (C, 3H)`; each step is one recurrent GEMM `(B, H) x (H, 3H)`
+//! plus the fused cell (`fivebar_kernels::gru_cell`). Backward runs the per-step
+//! recurrence (cell backward and `dh_prev += d_rec W_hh`, one `(B, 3H) x (3H, H)`
+//! GEMM) and then the weight gradients in a few big GEMMs over all steps.
+
+use super::{prev_and_cur, transpose_into, Cell, Dir, DirCache, DirParams};
+use super::{RecurrentCache, RecurrentLayer};
+use crate::kernels::{gemm, gru_cell, Mat, MatMut, Op};
+use crate::Real;
+
+/// The GRU's gate math (gates `r, z, n`; the recurrent part of `n` scaled by `r`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GruCell;
+
+/// A GRU layer: sizes and parameter offset (see [`RecurrentLayer`]).
+pub type Gru = RecurrentLayer<GruCell>;
+
+/// Forward cache and backward scratch of a [`Gru`] for one `(B, T)`.
+pub type GruCache<T> = RecurrentCache<GruCell, T>;
+
+/// What one GRU direction keeps besides the shifted hidden states.
+#[derive(Clone, Debug)]
+pub struct GruState<T> {
+    /// (B, T, 3H) `r z n`: input projection plus biases, then (after the
+    /// cell) the gate activations.
+    pub gates: Vec<T>,
+    /// (B, T, H) the recurrent part of `n`: `h_prev W_hn^T + b_hn`.
+    pub hn: Vec<T>,
+    /// (H, 3H) forward scratch: `W_hh` transposed.
+    pub w_hh_t: Vec<T>,
+    /// (B, 3H) forward scratch: one step's `h_prev W_hh^T`.
+    pub hg: Vec<T>,
+    /// (B, T, 3H) backward: gradient of the input-side pre-activations.
+    pub d_in: Vec<T>,
+    /// (B, T, 3H) backward: gradient of the recurrent pre-activations.
+    pub d_rec: Vec<T>,
+    /// (B, H) backward: recurrent part of the gradient reaching `h_t`.
+    pub dh: Vec<T>,
+}
+
+impl Cell for GruCell {
+    const NAME: &'static str = "gru";
+    const GATES: usize = 3;
+    const SEPARATE_REC_GRAD: bool = true;
+    type State<T: Real> = GruState<T>;
+
+    fn state<T: Real>(_c_in: usize, hidden: usize, b: usize, t: usize) -> GruState<T> {
+        let h = hidden;
+        GruState {
+            gates: vec![T::ZERO; b * t * 3 * h],
+            hn: vec![T::ZERO; b * t * h],
+            w_hh_t: vec![T::ZERO; 3 * h * h],
+            hg: vec![T::ZERO; b * 3 * h],
+            d_in: vec![T::ZERO; b * t * 3 * h],
+            d_rec: vec![T::ZERO; b * t * 3 * h],
+            dh: vec![T::ZERO; b * h],
+        }
+    }
+
+    fn forward_dir<T: Real>(
+        l: &Gru,
+        dir: Dir,
+        w: &DirParams<&[T]>,
+        x: &[T],
+        dc: &mut DirCache<T, GruState<T>>,
+        b: usize,
+        t: usize,
+    ) {
+        let (c, h, g3) = (l.c_in, l.hidden, 3 * l.hidden);
+        let DirCache { h: hs, cell: s, .. } = dc;
+        // Input projection for all steps at once: gates = x W_ih^T + b_ih, with
+        // b_hr and b_hz folded in (they enter r and z additively); b_hn is added
+        // in the cell, inside r * (.).
+        for row in s.gates.chunks_exact_mut(g3) {
+            let (rz, n) = row.split_at_mut(2 * h);
+            for ((v, &bi), &bh) in rz.iter_mut().zip(w.b_ih).zip(w.b_hh) {
+                *v = bi + bh;
+            }
+            n.copy_from_slice(&w.b_ih[2 * h..]);
+        }
+        gemm(
+            MatMut::new(&mut s.gates, b * t, g3),
+            true,
+            Mat::new(x, b * t, c),
+            Op::N,
+            Mat::new(w.w_ih, g3, c),
+            Op::T,
+            T::ONE,
+        );
+        transpose_into(w.w_hh, g3, h, &mut s.w_hh_t);
+        let b_hn = &w.b_hh[2 * h..];
+        for step in 0..t {
+            let ti = dir.time(step, t);
+            let (prev, cur) = (ti + dir.shift(), dir.cur_slot(ti));
+            // hg = h_prev W_hh^T, zero on the first step where h_prev = 0.
+            if step > 0 {
+                gemm(
+                    MatMut::new(&mut s.hg, b, g3),
+                    false,
+                    Mat::strided(&hs[prev * h..], b, h, /* ld = */ (t + 1) * h),
+                    Op::N,
+                    Mat::new(&s.w_hh_t, h, g3),
+                    Op::N,
+                    T::ONE,
+                );
+            } else {
+                s.hg.fill(T::ZERO);
+            }
+            for bi in 0..b {
+                let row = bi * (t + 1) * h;
+                let (h_prev, h_cur) = prev_and_cur(&mut hs[row..row + (t + 1) * h], prev, cur, h);
+                let gi = (bi * t + ti) * g3;
+                let si = (bi * t + ti) * h;
+                gru_cell::forward(
+                    &mut s.gates[gi..gi + g3],
+                    &s.hg[bi * g3..(bi + 1) * g3],
+                    b_hn,
+                    h_prev,
+                    &mut s.hn[si..si + h],
+                    h_cur,
+                );
+            }
+        }
+    }
+
+    fn backward_steps<T: Real>(
+        l: &Gru,
+        dir: Dir,
+        w: &DirParams<&[T]>,
+        dy: &[T],
+        dc: &mut DirCache<T, GruState<T>>,
+        b: usize,
+        t: usize,
+    ) {
+        let (h, g3) = (l.hidden, 3 * l.hidden);
+        let (dw, col) = l.out_columns(dir);
+        let DirCache { h: hs, cell: s, .. } = dc;
+        // Walk the steps in the opposite order of forward. dh carries the
+        // recurrent part of dL/dh_t (zero after the last step): the cell turns
+        // it into its direct share of dL/dh_prev (dh_total z), and the GEMM adds
+        // the share through W_hh.
+        s.dh.fill(T::ZERO);
+        for step in (0..t).rev() {
+            let ti = dir.time(step, t);
+            let prev = ti + dir.shift();
+            for bi in 0..b {
+                let yo = (bi * t + ti) * dw + col;
+                let gi = (bi * t + ti) * g3;
+                let si = (bi * t + ti) * h;
+                let hp = (bi * (t + 1) + prev) * h;
+                gru_cell::backward(
+                    &s.gates[gi..gi + g3],
+                    &s.hn[si..si + h],
+                    &hs[hp..hp + h],
+                    &dy[yo..yo + h],
+                    &mut s.dh[bi * h..(bi + 1) * h],
+                    &mut s.d_in[gi..gi + g3],
+                    &mut s.d_rec[gi..gi + g3],
+                );
+            }
+            // hg_t = h_prev W_hh^T + b_hh, so dh_prev += d_rec_t W_hh. Not needed
+            // after the first forward step (h_prev = h0 is a constant).
+            if step > 0 {
+                gemm(
+                    MatMut::new(&mut s.dh, b, h),
+                    true,
+                    Mat::strided(&s.d_rec[ti * g3..], b, g3, /* ld = */ t * g3),
+                    Op::N,
+                    Mat::new(w.w_hh, g3, h),
+                    Op::N,
+                    T::ONE,
+                );
+            }
+        }
+    }
+
+    fn d_in<T: Real>(s: &GruState<T>) -> &[T] {
+        &s.d_in
+    }
+
+    fn d_rec<T: Real>(s: &GruState<T>) -> &[T] {
+        &s.d_rec
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tensors_tile_the_range_with_pytorch_names() {
+        let l = Gru::new(36, 64, true, 100);
+        let ts = l.tensors();
+        let names: Vec<&str> = ts.iter().map(|(n, _, _)| n.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "weight_ih_l0",
+                "weight_hh_l0",
+                "bias_ih_l0",
+                "bias_hh_l0",
+                "weight_ih_l0_reverse",
+                "weight_hh_l0_reverse",
+                "bias_ih_l0_reverse",
+                "bias_hh_l0_reverse"
+            ]
+        );
+        assert_eq!(ts[0].1, vec![192, 36]);
+        assert_eq!(ts[1].1, vec![192, 64]);
+        assert_eq!(ts[2].1, vec![192]);
+        assert_eq!(ts[0].2.start, 100);
+        for w in ts.windows(2) {
+            assert_eq!(w[0].2.end, w[1].2.start);
+        }
+        assert_eq!(ts[7].2.end, l.range().end);
+        // nn.GRU(36, 64, bidirectional=True): 2 * (192*36 + 192*64 + 2*192) = 39,168.
+        assert_eq!(l.num_params(), 39_168);
+        assert_eq!(Gru::new(36, 64, false, 0).num_params(), 19_584);
+    }
+}

@@ -1,0 +1,316 @@
+//! One LSTM layer with PyTorch `nn.LSTM(c_in, hidden, batch_first=True,
+//! bidirectional=..)` semantics: sequence output, `h0 = c0 = 0`, gate order
+//! `i, f, g, o`, two bias vectors per direction.
+//!
+//! Per direction and time step (`W_ih` (4H, C), `W_hh` (4H, H)):
+//! ```text
+//! pre_t = x_t W_ih^T + b_ih + h_prev W_hh^T + b_hh          (4H) = [i f g o]
+//! i, f, o = sigmoid(.), g = tanh(.)
+//! c_t = f * c_prev + i * g,   h_t = o * tanh(c_t)
+//! ```
+//! Directions, parameter layout (`G = 4`) and API: [`super`], the core shared
+//! with the GRU and the RNN; this file is the LSTM's [`Cell`].
+//!
+//! Cost structure (what makes it fast): per direction, the input projection of
+//! all `B*T` rows is one GEMM `(B*T, C) x (C, 4H)`; each step is one recurrent
+//! GEMM `(B, H) x (H, 4H)` plus the fused cell. Backward runs the per-step
+//! recurrence (cell backward and `dh_prev = d_pre W_hh`) and then does the weight
+//! gradients in a few big GEMMs over all steps. The whole recurrence is one
+//! call of `kernels::lstm_seq` where the CPU has it, with the same bits as the
+//! per-step loop here.
+
+use super::{prev_and_cur, transpose_into, zero_start, Cell, Dir, DirCache, DirParams};
+use super::{RecurrentCache, RecurrentLayer};
+use crate::kernels::{gemm, gemm_bias, lstm_cell, lstm_seq, AlignedVec, Mat, MatMut, Op};
+use crate::Real;
+
+/// The LSTM's gate math (gates `i, f, g, o`; cell state `c`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LstmCell;
+
+/// An LSTM layer: sizes and parameter offset (see [`RecurrentLayer`]).
+pub type Lstm = RecurrentLayer<LstmCell>;
+
+/// Forward cache and backward scratch of an [`Lstm`] for one `(B, T)`.
+pub type LstmCache<T> = RecurrentCache<LstmCell, T>;
+
+/// What one LSTM direction keeps besides the shifted hidden states. The cell
+/// states `c` are shifted like `h` (see [`super`]): slot `prev(t)` holds
+/// `c_prev` and the zero start is stored like any other slot.
+#[derive(Clone, Debug)]
+pub struct LstmState<T> {
+    /// (B, T, 4H) `i f g o`: input projection plus biases, then the
+    /// recurrent term, then (after the cell) the gate activations.
+    pub gates: AlignedVec<T>,
+    /// (B, T+1, H) shifted cell states.
+    pub c: Vec<T>,
+    /// (B, T, H) `tanh(c_t)`.
+    pub tanh_c: Vec<T>,
+    /// Scratch for `W_hh` in the layout the recurrence streams: transposed
+    /// `(H, 4H)` forward, as is `(4H, H)` backward; padded and aligned for the
+    /// fused kernels (`kernels::lstm_seq`), dense for the per-step path.
+    pub pack: Vec<T>,
+    /// (B, T, 4H) backward: gradient of the gate pre-activations.
+    pub d_pre: AlignedVec<T>,
+    /// (B, H) backward: total gradient reaching `h_t` at the current step.
+    pub dh: Vec<T>,
+    /// (B, H) backward: recurrent part of the gradient reaching `h_t`.
+    pub dh_rec: Vec<T>,
+    /// (B, H) backward: gradient reaching `c_t`, then `c_prev`.
+    pub dc: Vec<T>,
+    /// (4H) forward: `b_ih + b_hh`, the row every step's pre-activation starts from.
+    pub bias: Vec<T>,
+    /// (C, 4H) backward: `dW_ih` transposed, before it is added to the gradient.
+    pub dw_ih_t: Vec<T>,
+}
+
+impl Cell for LstmCell {
+    const NAME: &'static str = "lstm";
+    const GATES: usize = 4;
+    type State<T: Real> = LstmState<T>;
+
+    fn state<T: Real>(c_in: usize, hidden: usize, b: usize, t: usize) -> LstmState<T> {
+        let (c, h) = (c_in, hidden);
+        LstmState {
+            gates: AlignedVec::zeroed(b * t * 4 * h),
+            c: vec![T::ZERO; b * (t + 1) * h],
+            tanh_c: vec![T::ZERO; b * t * h],
+            pack: vec![T::ZERO; lstm_seq::forward_pack_len(h).max(lstm_seq::backward_pack_len(h))],
+            d_pre: AlignedVec::zeroed(b * t * 4 * h),
+            dh: vec![T::ZERO; b * h],
+            dh_rec: vec![T::ZERO; b * h],
+            dc: vec![T::ZERO; b * h],
+            bias: vec![T::ZERO; 4 * h],
+            dw_ih_t: vec![T::ZERO; c * 4 * h],
+        }
+    }
+
+    fn forward_dir<T: Real>(
+        l: &Lstm,
+        dir: Dir,
+        w: &DirParams<&[T]>,
+        x: &[T],
+        dc: &mut DirCache<T, LstmState<T>>,
+        b: usize,
+        t: usize,
+    ) {
+        let (c, h, g4) = (l.c_in, l.hidden, 4 * l.hidden);
+        let DirCache { h: hs, cell: s, .. } = dc;
+        // Input projection for all steps at once: pre = (b_ih + b_hh) + x W_ih^T.
+        for ((r, &bi), &bh) in s.bias.iter_mut().zip(w.b_ih).zip(w.b_hh) {
+            *r = bi + bh;
+        }
+        gemm_bias(
+            MatMut::new(&mut s.gates, b * t, g4),
+            &s.bias,
+            Mat::new(x, b * t, c),
+            Op::N,
+            Mat::new(w.w_ih, g4, c),
+            Op::T,
+        );
+        zero_start(&mut s.c, dir, b, t, h);
+        // The whole recurrence in one kernel call where the CPU has it (same
+        // bits as the per-step loop below, see `kernels::lstm_seq`).
+        let shape = lstm_seq::Shape {
+            b,
+            t,
+            hidden: h,
+            reverse: dir == Dir::Reverse,
+        };
+        if lstm_seq::forward(
+            w.w_hh,
+            &mut s.pack,
+            &mut s.gates,
+            &mut s.c,
+            hs,
+            &mut s.tanh_c,
+            shape,
+        ) {
+            return;
+        }
+        // W_hh^T (H, 4H) row-major, once per call: as the right operand of the
+        // per-step GEMM this is the layout the GEMM reads without repacking it
+        // at each of the T steps.
+        transpose_into(w.w_hh, g4, h, &mut s.pack[..h * g4]);
+        for step in 0..t {
+            let ti = dir.time(step, t);
+            let (prev, cur) = (ti + dir.shift(), dir.cur_slot(ti));
+            // pre_t += h_prev W_hh^T; skipped on the first step where h_prev = 0.
+            if step > 0 {
+                gemm(
+                    MatMut::strided(&mut s.gates[ti * g4..], b, g4, /* ld = */ t * g4),
+                    true,
+                    Mat::strided(&hs[prev * h..], b, h, /* ld = */ (t + 1) * h),
+                    Op::N,
+                    Mat::new(&s.pack[..h * g4], h, g4),
+                    Op::N,
+                    T::ONE,
+                );
+            }
+            for bi in 0..b {
+                let row = bi * (t + 1) * h;
+                let (c_prev, c_cur) = prev_and_cur(&mut s.c[row..row + (t + 1) * h], prev, cur, h);
+                let gi = (bi * t + ti) * g4;
+                let si = (bi * t + ti) * h;
+                lstm_cell::forward(
+                    &mut s.gates[gi..gi + g4],
+                    c_prev,
+                    c_cur,
+                    &mut s.tanh_c[si..si + h],
+                    &mut hs[row + cur * h..row + (cur + 1) * h],
+                );
+            }
+        }
+    }
+
+    /// The fused [`lstm_seq::backward`] where the CPU has it, else the per-step
+    /// recurrence (same bits): fills `d_pre`.
+    fn backward_steps<T: Real>(
+        l: &Lstm,
+        dir: Dir,
+        w: &DirParams<&[T]>,
+        dy: &[T],
+        dc: &mut DirCache<T, LstmState<T>>,
+        b: usize,
+        t: usize,
+    ) {
+        let (h, g4) = (l.hidden, 4 * l.hidden);
+        let (dw, col) = l.out_columns(dir);
+        let s = &mut dc.cell;
+        let shape = lstm_seq::Shape {
+            b,
+            t,
+            hidden: h,
+            reverse: dir == Dir::Reverse,
+        };
+        if lstm_seq::backward(
+            w.w_hh,
+            &mut s.pack,
+            &s.gates,
+            &s.c,
+            &s.tanh_c,
+            dy,
+            (dw, col),
+            &mut s.dh,
+            &mut s.dh_rec,
+            &mut s.dc,
+            &mut s.d_pre,
+            shape,
+        ) {
+            return;
+        }
+        // Walk the steps in the opposite order of forward. dc carries dL/dc_t
+        // from the later step (zero after the last one); dh_rec carries the
+        // recurrent part of dL/dh_t, i.e. d_pre_{next} W_hh.
+        s.dc.fill(T::ZERO);
+        s.dh_rec.fill(T::ZERO);
+        for step in (0..t).rev() {
+            let ti = dir.time(step, t);
+            let prev = ti + dir.shift();
+            for bi in 0..b {
+                let dh = &mut s.dh[bi * h..(bi + 1) * h];
+                let yo = (bi * t + ti) * dw + col;
+                for ((d, &a), &r) in dh
+                    .iter_mut()
+                    .zip(&dy[yo..yo + h])
+                    .zip(&s.dh_rec[bi * h..(bi + 1) * h])
+                {
+                    *d = a + r;
+                }
+                let gi = (bi * t + ti) * g4;
+                let si = (bi * t + ti) * h;
+                let ci = (bi * (t + 1) + prev) * h;
+                lstm_cell::backward(
+                    &s.gates[gi..gi + g4],
+                    &s.c[ci..ci + h],
+                    &s.tanh_c[si..si + h],
+                    dh,
+                    &mut s.dc[bi * h..(bi + 1) * h],
+                    &mut s.d_pre[gi..gi + g4],
+                );
+            }
+            // pre_t = .. + h_prev W_hh^T, so dh_prev = d_pre_t W_hh. Not needed
+            // after the first forward step (h_prev = h0 is a constant).
+            if step > 0 {
+                gemm(
+                    MatMut::new(&mut s.dh_rec, b, h),
+                    false,
+                    Mat::strided(&s.d_pre[ti * g4..], b, g4, /* ld = */ t * g4),
+                    Op::N,
+                    Mat::new(w.w_hh, g4, h),
+                    Op::N,
+                    T::ONE,
+                );
+            }
+        }
+    }
+
+    fn d_in<T: Real>(s: &LstmState<T>) -> &[T] {
+        &s.d_pre
+    }
+
+    /// `dW_ih += d_pre^T x` over all steps, computed transposed: `dW_ih^T (C, 4H)
+    /// = x^T d_pre` has rows 4H = 256 wide, where (4H, C) rows of C = 36 fill
+    /// only 36 of the 48 lanes of three vectors. Each element is the same
+    /// chain over the B*T rows either way, so the bits are those of the
+    /// direct product.
+    fn w_ih_grad<T: Real>(
+        l: &Lstm,
+        x: &[T],
+        dc: &mut DirCache<T, LstmState<T>>,
+        dw_ih: &mut [T],
+        b: usize,
+        t: usize,
+    ) {
+        let (c, g4) = (l.c_in, 4 * l.hidden);
+        let s = &mut dc.cell;
+        gemm(
+            MatMut::new(&mut s.dw_ih_t, c, g4),
+            false,
+            Mat::new(x, b * t, c),
+            Op::T,
+            Mat::new(&s.d_pre, b * t, g4),
+            Op::N,
+            T::ONE,
+        );
+        for (j, row) in dw_ih.chunks_exact_mut(c).enumerate() {
+            for (k, v) in row.iter_mut().enumerate() {
+                *v += s.dw_ih_t[k * g4 + j];
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tensors_tile_the_range_with_pytorch_names() {
+        let l = Lstm::new(36, 64, true, 100);
+        let ts = l.tensors();
+        let names: Vec<&str> = ts.iter().map(|(n, _, _)| n.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "weight_ih_l0",
+                "weight_hh_l0",
+                "bias_ih_l0",
+                "bias_hh_l0",
+                "weight_ih_l0_reverse",
+                "weight_hh_l0_reverse",
+                "bias_ih_l0_reverse",
+                "bias_hh_l0_reverse"
+            ]
+        );
+        assert_eq!(ts[0].1, vec![256, 36]);
+        assert_eq!(ts[1].1, vec![256, 64]);
+        assert_eq!(ts[0].2.start, 100);
+        for w in ts.windows(2) {
+            assert_eq!(w[0].2.end, w[1].2.start);
+        }
+        assert_eq!(ts[7].2.end, l.range().end);
+        // The paper's BiLSTM: 2 * (256*36 + 256*64 + 2*256) = 52,224.
+        assert_eq!(l.num_params(), 52_224);
+    }
+}
