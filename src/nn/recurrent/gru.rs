@@ -118,14 +118,14 @@ impl Cell for GruCell {
             let (prev, cur) = (ti + dir.shift(), dir.cur_slot(ti));
             // hg = h_prev W_hh^T, zero on the first step where h_prev = 0.
             if step > 0 {
-                gemm(
+                l.step_gemm(
                     MatMut::new(&mut s.hg, b, g3),
                     false,
-                    Mat::strided(&hs[prev * h..], b, h, /* ld = */ (t + 1) * h),
-                    Op::N,
-                    Mat::new(&s.w_hh_t, h, g3),
-                    Op::N,
-                    T::ONE,
+                    hs,
+                    prev,
+                    &s.w_hh_t,
+                    b,
+                    t,
                 );
             } else {
                 s.hg.fill(T::ZERO);
@@ -185,15 +185,7 @@ impl Cell for GruCell {
             // hg_t = h_prev W_hh^T + b_hh, so dh_prev += d_rec_t W_hh. Not needed
             // after the first forward step (h_prev = h0 is a constant).
             if step > 0 {
-                gemm(
-                    MatMut::new(&mut s.dh, b, h),
-                    true,
-                    Mat::strided(&s.d_rec[ti * g3..], b, g3, /* ld = */ t * g3),
-                    Op::N,
-                    Mat::new(w.w_hh, g3, h),
-                    Op::N,
-                    T::ONE,
-                );
+                l.dh_prev_gemm(&mut s.dh, true, &s.d_rec, w.w_hh, ti, b, t);
             }
         }
     }
@@ -204,41 +196,5 @@ impl Cell for GruCell {
 
     fn d_rec<T: Real>(s: &GruState<T>) -> &[T] {
         &s.d_rec
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn tensors_tile_the_range_with_pytorch_names() {
-        let l = Gru::new(36, 64, true, 100);
-        let ts = l.tensors();
-        let names: Vec<&str> = ts.iter().map(|(n, _, _)| n.as_str()).collect();
-        assert_eq!(
-            names,
-            [
-                "weight_ih_l0",
-                "weight_hh_l0",
-                "bias_ih_l0",
-                "bias_hh_l0",
-                "weight_ih_l0_reverse",
-                "weight_hh_l0_reverse",
-                "bias_ih_l0_reverse",
-                "bias_hh_l0_reverse"
-            ]
-        );
-        assert_eq!(ts[0].1, vec![192, 36]);
-        assert_eq!(ts[1].1, vec![192, 64]);
-        assert_eq!(ts[2].1, vec![192]);
-        assert_eq!(ts[0].2.start, 100);
-        for w in ts.windows(2) {
-            assert_eq!(w[0].2.end, w[1].2.start);
-        }
-        assert_eq!(ts[7].2.end, l.range().end);
-        // nn.GRU(36, 64, bidirectional=True): 2 * (192*36 + 192*64 + 2*192) = 39,168.
-        assert_eq!(l.num_params(), 39_168);
-        assert_eq!(Gru::new(36, 64, false, 0).num_params(), 19_584);
     }
 }

@@ -137,15 +137,8 @@ impl Cell for LstmCell {
             let (prev, cur) = (ti + dir.shift(), dir.cur_slot(ti));
             // pre_t += h_prev W_hh^T; skipped on the first step where h_prev = 0.
             if step > 0 {
-                gemm(
-                    MatMut::strided(&mut s.gates[ti * g4..], b, g4, /* ld = */ t * g4),
-                    true,
-                    Mat::strided(&hs[prev * h..], b, h, /* ld = */ (t + 1) * h),
-                    Op::N,
-                    Mat::new(&s.pack[..h * g4], h, g4),
-                    Op::N,
-                    T::ONE,
-                );
+                let out = MatMut::strided(&mut s.gates[ti * g4..], b, g4, /* ld = */ t * g4);
+                l.step_gemm(out, true, hs, prev, &s.pack[..h * g4], b, t);
             }
             for bi in 0..b {
                 let row = bi * (t + 1) * h;
@@ -232,15 +225,7 @@ impl Cell for LstmCell {
             // pre_t = .. + h_prev W_hh^T, so dh_prev = d_pre_t W_hh. Not needed
             // after the first forward step (h_prev = h0 is a constant).
             if step > 0 {
-                gemm(
-                    MatMut::new(&mut s.dh_rec, b, h),
-                    false,
-                    Mat::strided(&s.d_pre[ti * g4..], b, g4, /* ld = */ t * g4),
-                    Op::N,
-                    Mat::new(w.w_hh, g4, h),
-                    Op::N,
-                    T::ONE,
-                );
+                l.dh_prev_gemm(&mut s.dh_rec, false, &s.d_pre, w.w_hh, ti, b, t);
             }
         }
     }
@@ -278,39 +263,5 @@ impl Cell for LstmCell {
                 *v += s.dw_ih_t[k * g4 + j];
             }
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn tensors_tile_the_range_with_pytorch_names() {
-        let l = Lstm::new(36, 64, true, 100);
-        let ts = l.tensors();
-        let names: Vec<&str> = ts.iter().map(|(n, _, _)| n.as_str()).collect();
-        assert_eq!(
-            names,
-            [
-                "weight_ih_l0",
-                "weight_hh_l0",
-                "bias_ih_l0",
-                "bias_hh_l0",
-                "weight_ih_l0_reverse",
-                "weight_hh_l0_reverse",
-                "bias_ih_l0_reverse",
-                "bias_hh_l0_reverse"
-            ]
-        );
-        assert_eq!(ts[0].1, vec![256, 36]);
-        assert_eq!(ts[1].1, vec![256, 64]);
-        assert_eq!(ts[0].2.start, 100);
-        for w in ts.windows(2) {
-            assert_eq!(w[0].2.end, w[1].2.start);
-        }
-        assert_eq!(ts[7].2.end, l.range().end);
-        // The paper's BiLSTM: 2 * (256*36 + 256*64 + 2*256) = 52,224.
-        assert_eq!(l.num_params(), 52_224);
     }
 }

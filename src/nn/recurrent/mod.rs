@@ -295,6 +295,57 @@ impl<C: Cell> RecurrentLayer<C> {
         (self.out_dim(), col)
     }
 
+    /// One forward step's recurrent product `out (B, G H) (+)= h_prev W_hh^T`,
+    /// `h_prev` the `prev` slot of every batch row of the shifted states `hs`
+    /// and `w_hh_t` the transposed `W_hh (H, G H)`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_gemm<T: Real>(
+        &self,
+        out: MatMut<'_, T>,
+        acc: bool,
+        hs: &[T],
+        prev: usize,
+        w_hh_t: &[T],
+        b: usize,
+        t: usize,
+    ) {
+        let (h, gh) = (self.hidden, self.gate_rows());
+        gemm(
+            out,
+            acc,
+            Mat::strided(&hs[prev * h..], b, h, /* ld = */ (t + 1) * h),
+            Op::N,
+            Mat::new(w_hh_t, h, gh),
+            Op::N,
+            T::ONE,
+        );
+    }
+
+    /// One backward step's share through `W_hh`: `dh (B, H) (+)= d_rec_t W_hh`,
+    /// `d_rec_t` the rows of time `ti` of `d_rec (B, T, G H)`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn dh_prev_gemm<T: Real>(
+        &self,
+        dh: &mut [T],
+        acc: bool,
+        d_rec: &[T],
+        w_hh: &[T],
+        ti: usize,
+        b: usize,
+        t: usize,
+    ) {
+        let (h, gh) = (self.hidden, self.gate_rows());
+        gemm(
+            MatMut::new(dh, b, h),
+            acc,
+            Mat::strided(&d_rec[ti * gh..], b, gh, /* ld = */ t * gh),
+            Op::N,
+            Mat::new(w_hh, gh, h),
+            Op::N,
+            T::ONE,
+        );
+    }
+
     fn split_params<'a, T>(&self, p: &'a [T]) -> DirParams<&'a [T]> {
         let (c, h, gh) = (self.c_in, self.hidden, self.gate_rows());
         let (w_ih, rest) = p.split_at(gh * c);
@@ -763,6 +814,50 @@ mod tests {
                 assert_eq!(prev, expect_prev, "{dir:?} t={ti}");
             }
         }
+    }
+
+    /// PyTorch's names, shapes and counts for every kind: the tensors tile the
+    /// layer's range from its offset.
+    #[test]
+    fn tensors_tile_the_range_with_pytorch_names() {
+        fn case<C: Cell>(offset: usize, params_bi: usize, params_uni: usize) {
+            let l = RecurrentLayer::<C>::new(36, 64, true, offset);
+            let ts = l.tensors();
+            let names: Vec<&str> = ts.iter().map(|(n, _, _)| n.as_str()).collect();
+            assert_eq!(
+                names,
+                [
+                    "weight_ih_l0",
+                    "weight_hh_l0",
+                    "bias_ih_l0",
+                    "bias_hh_l0",
+                    "weight_ih_l0_reverse",
+                    "weight_hh_l0_reverse",
+                    "bias_ih_l0_reverse",
+                    "bias_hh_l0_reverse"
+                ]
+            );
+            let gh = C::GATES * 64;
+            assert_eq!(ts[0].1, vec![gh, 36], "{}", C::NAME);
+            assert_eq!(ts[1].1, vec![gh, 64]);
+            assert_eq!(ts[2].1, vec![gh]);
+            assert_eq!(ts[0].2.start, offset);
+            for w in ts.windows(2) {
+                assert_eq!(w[0].2.end, w[1].2.start);
+            }
+            assert_eq!(ts[7].2.end, l.range().end);
+            assert_eq!(l.num_params(), params_bi);
+            assert_eq!(
+                RecurrentLayer::<C>::new(36, 64, false, 0).num_params(),
+                params_uni
+            );
+        }
+        // The paper's BiLSTM: 2 * (256*36 + 256*64 + 2*256) = 52,224.
+        case::<lstm::LstmCell>(100, 52_224, 26_112);
+        // nn.GRU(36, 64, bidirectional=True): 2 * (192*36 + 192*64 + 2*192) = 39,168.
+        case::<gru::GruCell>(100, 39_168, 19_584);
+        // nn.RNN(36, 64, bidirectional=True): 2 * (64*36 + 64*64 + 2*64) = 13,056.
+        case::<rnn::RnnCell>(7, 13_056, 6_528);
     }
 
     #[test]

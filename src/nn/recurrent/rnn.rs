@@ -90,15 +90,8 @@ impl Cell for RnnCell {
             let (prev, cur) = (ti + dir.shift(), dir.cur_slot(ti));
             // pre_t += h_prev W_hh^T; skipped on the first step where h_prev = 0.
             if step > 0 {
-                gemm(
-                    MatMut::strided(&mut s.pre[ti * h..], b, h, /* ld = */ t * h),
-                    true,
-                    Mat::strided(&hs[prev * h..], b, h, /* ld = */ (t + 1) * h),
-                    Op::N,
-                    Mat::new(&s.w_hh_t, h, h),
-                    Op::N,
-                    T::ONE,
-                );
+                let out = MatMut::strided(&mut s.pre[ti * h..], b, h, /* ld = */ t * h);
+                l.step_gemm(out, true, hs, prev, &s.w_hh_t, b, t);
             }
             for bi in 0..b {
                 let si = (bi * t + ti) * h;
@@ -143,54 +136,12 @@ impl Cell for RnnCell {
             // pre_t = .. + h_prev W_hh^T, so dh_prev = d_pre_t W_hh. Not needed
             // after the first forward step (h_prev = h0 is a constant).
             if step > 0 {
-                gemm(
-                    MatMut::new(&mut s.dh_rec, b, h),
-                    false,
-                    Mat::strided(&s.pre[ti * h..], b, h, /* ld = */ t * h),
-                    Op::N,
-                    Mat::new(w.w_hh, h, h),
-                    Op::N,
-                    T::ONE,
-                );
+                l.dh_prev_gemm(&mut s.dh_rec, false, &s.pre, w.w_hh, ti, b, t);
             }
         }
     }
 
     fn d_in<T: Real>(s: &RnnState<T>) -> &[T] {
         &s.pre
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn tensors_tile_the_range_with_pytorch_names() {
-        let l = Rnn::new(36, 64, true, 7);
-        let ts = l.tensors();
-        let names: Vec<&str> = ts.iter().map(|(n, _, _)| n.as_str()).collect();
-        assert_eq!(
-            names,
-            [
-                "weight_ih_l0",
-                "weight_hh_l0",
-                "bias_ih_l0",
-                "bias_hh_l0",
-                "weight_ih_l0_reverse",
-                "weight_hh_l0_reverse",
-                "bias_ih_l0_reverse",
-                "bias_hh_l0_reverse"
-            ]
-        );
-        assert_eq!(ts[0].1, vec![64, 36]);
-        assert_eq!(ts[1].1, vec![64, 64]);
-        assert_eq!(ts[0].2.start, 7);
-        for w in ts.windows(2) {
-            assert_eq!(w[0].2.end, w[1].2.start);
-        }
-        assert_eq!(ts[7].2.end, l.range().end);
-        // nn.RNN(36, 64, bidirectional=True): 2 * (64*36 + 64*64 + 2*64) = 13,056.
-        assert_eq!(l.num_params(), 13_056);
     }
 }
