@@ -539,16 +539,36 @@ mod tests {
         assert_eq!(back.model.params, p.model.params);
         assert_eq!(back.normaliser, p.normaliser);
         assert_eq!(back.preprocess, p.preprocess);
-        let mut m = meta.clone();
-        m.insert("version".into(), "2".into());
-        let e = Predictor::from_bytes(&model_to_bytes(&p.model, &m), Path::new("v.st"))
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("v.st") && e.contains("version 2"), "{e}");
-        let mut m = meta.clone();
-        m.remove("normaliser");
-        let e =
-            Predictor::from_bytes(&model_to_bytes(&p.model, &m), Path::new("n.st")).unwrap_err();
+        // The metadata with `key` set to `value` (removed for `None`), read as `name`.
+        let with = |key: &str, value: Option<&str>, name: &str| {
+            let mut m = meta.clone();
+            match value {
+                Some(v) => m.insert(key.into(), v.into()),
+                None => m.remove(key),
+            };
+            Predictor::from_bytes(&model_to_bytes(&p.model, &m), Path::new(name)).unwrap_err()
+        };
+        // (key, value, file name, what the message must say)
+        let named = [
+            ("version", "2", "v.st", ["v.st", "version 2"]),
+            (
+                "preprocess",
+                "{\"seq_len\": 100000000000}",
+                "t.st",
+                ["t.st", "seq_len 100000000000"],
+            ),
+            (
+                "preprocess",
+                "{\"features\": 4}",
+                "f.st",
+                ["feature set 4", "12 inputs"],
+            ),
+        ];
+        for (key, value, name, says) in named {
+            let e = with(key, Some(value), name).to_string();
+            assert!(says.iter().all(|w| e.contains(w)), "{e}");
+        }
+        let e = with("normaliser", None, "n.st");
         assert!(
             matches!(
                 e,
@@ -557,24 +577,6 @@ mod tests {
                     ..
                 }
             ),
-            "{e}"
-        );
-        let mut m = meta.clone();
-        m.insert("preprocess".into(), "{\"seq_len\": 100000000000}".into());
-        let e = Predictor::from_bytes(&model_to_bytes(&p.model, &m), Path::new("t.st"))
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("t.st") && e.contains("seq_len 100000000000"),
-            "{e}"
-        );
-        let mut m = meta;
-        m.insert("preprocess".into(), "{\"features\": 4}".into());
-        let e = Predictor::from_bytes(&model_to_bytes(&p.model, &m), Path::new("f.st"))
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("feature set 4") && e.contains("12 inputs"),
             "{e}"
         );
     }

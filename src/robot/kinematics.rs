@@ -260,25 +260,18 @@ impl WorkingMode {
     /// Elbows out: (s1, s2) = (-, +). With the end-effector below the motors, s = -1
     /// turns the left proximal link clockwise from the motor-to-joint line, putting
     /// the left elbow on the outside (left); checked numerically in the tests.
-    pub const ELBOWS_OUT: WorkingMode = WorkingMode {
-        s1: Sign::Minus,
-        s2: Sign::Plus,
-    };
+    pub const ELBOWS_OUT: WorkingMode = WorkingMode::new(Sign::Minus, Sign::Plus);
     /// Elbows in: (+, -).
-    pub const ELBOWS_IN: WorkingMode = WorkingMode {
-        s1: Sign::Plus,
-        s2: Sign::Minus,
-    };
+    pub const ELBOWS_IN: WorkingMode = WorkingMode::new(Sign::Plus, Sign::Minus);
     /// Both elbows to the left: (-, -).
-    pub const BOTH_LEFT: WorkingMode = WorkingMode {
-        s1: Sign::Minus,
-        s2: Sign::Minus,
-    };
+    pub const BOTH_LEFT: WorkingMode = WorkingMode::new(Sign::Minus, Sign::Minus);
     /// Both elbows to the right: (+, +).
-    pub const BOTH_RIGHT: WorkingMode = WorkingMode {
-        s1: Sign::Plus,
-        s2: Sign::Plus,
-    };
+    pub const BOTH_RIGHT: WorkingMode = WorkingMode::new(Sign::Plus, Sign::Plus);
+
+    /// The working mode with branch `s1` for the left leg, `s2` for the right.
+    pub const fn new(s1: Sign, s2: Sign) -> WorkingMode {
+        WorkingMode { s1, s2 }
+    }
     /// All four working modes.
     pub const ALL: [WorkingMode; 4] = [
         Self::ELBOWS_OUT,
