@@ -369,15 +369,16 @@ fn fivebar(args: &[&str]) -> std::process::Output {
         .expect("running the fivebar binary")
 }
 
+/// The JSON `fivebar` prints for the command line `line` (words split at
+/// spaces), which must succeed.
+fn fivebar_json(line: &str) -> serde_json::Value {
+    let out = common::run_ok(&mut common::fivebar(line.split(' ')));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 #[test]
 fn cli_ik_json_has_the_documented_fields() {
-    let out = fivebar(&["kinematics", "ik", "--x", "0", "--y", "-0.30", "--json"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = fivebar_json("kinematics ik --x 0 --y -0.30 --json");
     let num = |k: &str| {
         v[k].as_f64()
             .unwrap_or_else(|| panic!("{k} missing in {v}"))
@@ -401,21 +402,7 @@ fn cli_ik_json_has_the_documented_fields() {
 
 #[test]
 fn cli_fk_inverts_ik_and_bad_inputs_fail_with_a_cause() {
-    let out = fivebar(&[
-        "kinematics",
-        "fk",
-        "--theta1",
-        "-2.142065",
-        "--theta4",
-        "-0.249515",
-        "--json",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = fivebar_json("kinematics fk --theta1 -2.142065 --theta4 -0.249515 --json");
     assert!(
         (v["x"].as_f64().unwrap() - 0.1).abs() < 1e-5
             && (v["y"].as_f64().unwrap() + 0.3).abs() < 1e-5
@@ -454,17 +441,10 @@ fn cli_fk_inverts_ik_and_bad_inputs_fail_with_a_cause() {
 fn cli_manipulability_writes_the_figures() {
     let dir = tempfile::tempdir().unwrap();
     let out_dir = dir.path().join("figs");
-    let out = fivebar(&[
-        "manipulability",
-        "--out",
-        out_dir.to_str().unwrap(),
-        "--map-step",
-        "0.01",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    common::run_ok(
+        common::fivebar(["manipulability", "--out"])
+            .arg(&out_dir)
+            .args(["--map-step", "0.01"]),
     );
     for stem in ["fig4_force_ellipses", "manipulability_map"] {
         for suffix in ["", "_paper_approx"] {
@@ -492,35 +472,13 @@ fn paper_profile_and_paper_geometry_agree() {
 #[test]
 fn cli_reads_links_from_a_profile() {
     let profile = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/profiles/paper.toml");
-    let out = fivebar(&[
-        "kinematics",
-        "ik",
-        "--x",
-        "0",
-        "--y",
-        "-0.3",
-        "--profile",
-        profile,
-        "--json",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let ik = "kinematics ik --x 0 --y -0.3 --profile";
+    // The profile's path may hold spaces: it is one argument.
+    let out = common::run_ok(common::fivebar(ik.split(' ')).args([profile, "--json"]));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!((v["w"].as_f64().unwrap() - 0.031278).abs() < 1e-6);
-    let out = fivebar(&[
-        "kinematics",
-        "ik",
-        "--x",
-        "0",
-        "--y",
-        "-0.3",
-        "--profile",
-        "/nonexistent.toml",
-    ]);
-    assert!(
-        !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("/nonexistent.toml")
-    );
+    let err = common::run_err(&mut common::fivebar(
+        format!("{ik} /nonexistent.toml").split(' '),
+    ));
+    assert!(err.contains("/nonexistent.toml"), "{err}");
 }
