@@ -624,37 +624,48 @@ fn cases(f: &Files) -> Vec<Case> {
         &["train.safetensors", "No such file"],
     );
 
-    // Training configs.
-    let p = f.write("typo.toml", "epoch = 3\n");
-    push(
-        "config: unknown key",
-        train_args(&f.p("train.safetensors"), &["--config", &p]),
-        &["typo.toml", "epoch"],
-    );
-    let p = f.write("zero_batch.toml", "batch_size = 0\n");
-    push(
-        "config: zero batch size",
-        train_args(&f.p("train.safetensors"), &["--config", &p]),
-        &["zero_batch.toml", "batch_size", "at least 1"],
-    );
-    let p = f.write("even_kernel.toml", "[model]\nkernel = 4\n");
-    push(
-        "config: even kernel",
-        train_args(&f.p("train.safetensors"), &["--config", &p]),
-        &["even_kernel.toml", "model.kernel", "odd"],
-    );
-    let p = f.write("features.toml", "[data]\nfeatures = 5\n");
-    push(
-        "config: impossible feature set",
-        train_args(&f.p("train.safetensors"), &["--config", &p]),
-        &["features.toml", "2, 4 or 12"],
-    );
-    let p = f.write("lr.toml", "[optim]\nlearning_rate = -1.0\n");
-    push(
-        "config: negative learning rate",
-        train_args(&f.p("train.safetensors"), &["--config", &p]),
-        &["lr.toml", "optim.learning_rate", "positive"],
-    );
+    // Training configs: (case, file, its text, what stderr must say), each
+    // given to `train --config`.
+    let broken_configs: [(&'static str, &str, &str, &[&str]); 5] = [
+        (
+            "config: unknown key",
+            "typo.toml",
+            "epoch = 3\n",
+            &["typo.toml", "epoch"],
+        ),
+        (
+            "config: zero batch size",
+            "zero_batch.toml",
+            "batch_size = 0\n",
+            &["zero_batch.toml", "batch_size", "at least 1"],
+        ),
+        (
+            "config: even kernel",
+            "even_kernel.toml",
+            "[model]\nkernel = 4\n",
+            &["even_kernel.toml", "model.kernel", "odd"],
+        ),
+        (
+            "config: impossible feature set",
+            "features.toml",
+            "[data]\nfeatures = 5\n",
+            &["features.toml", "2, 4 or 12"],
+        ),
+        (
+            "config: negative learning rate",
+            "lr.toml",
+            "[optim]\nlearning_rate = -1.0\n",
+            &["lr.toml", "optim.learning_rate", "positive"],
+        ),
+    ];
+    for (name, file, text, expect) in broken_configs {
+        let p = f.write(file, text);
+        push(
+            name,
+            train_args(&f.p("train.safetensors"), &["--config", &p]),
+            expect,
+        );
+    }
     push(
         "train: --features 5",
         train_args(&f.p("train.safetensors"), &["--features", "5"]),
@@ -690,74 +701,63 @@ fn cases(f: &Files) -> Vec<Case> {
         predict(&f.p("missing_model.safetensors"), &test),
         &["missing_model.safetensors", "No such file"],
     );
-    let p = f.write(
-        "model_trunc.safetensors",
-        &model_bytes[..model_bytes.len() - 5],
-    );
-    push(
-        "model: truncated",
-        predict(&p, &test),
-        &["model_trunc.safetensors", "not a safetensors file"],
-    );
     let mut huge = model_bytes.clone();
     huge[..8].copy_from_slice(&(u64::MAX - 7).to_le_bytes());
-    let p = f.write("model_huge.safetensors", huge);
-    push(
-        "model: huge declared header length",
-        predict(&p, &test),
-        &["model_huge.safetensors", "not a safetensors file"],
-    );
-    let p = f.write(
-        "model_dtype.safetensors",
-        edit_header(&model_bytes, |h| h["conv1.weight"]["dtype"] = "I32".into()),
-    );
-    push(
-        "model: wrong dtype",
-        predict(&p, &test),
-        &["model_dtype.safetensors", "conv1.weight", "dtype I32"],
-    );
-    let p = f.write(
-        "model_shape.safetensors",
-        edit_header(&model_bytes, |h| {
-            h["fc1.bias"]["shape"] = serde_json::json!([2, 2]);
-        }),
-    );
-    push(
-        "model: wrong shape",
-        predict(&p, &test),
-        &["model_shape.safetensors", "fc1.bias", "shape"],
-    );
-    let p = f.write(
-        "model_extra.safetensors",
-        edit_header(&model_bytes, |h| {
-            let fc = h["fc2.bias"].clone();
-            h.as_object_mut().unwrap().remove("fc2.bias");
-            h["head.bias"] = fc;
-        }),
-    );
-    push(
-        "model: a tensor renamed",
-        predict(&p, &test),
-        &["model_extra.safetensors", "fc2.bias", "missing"],
-    );
-    let p = f.write(
-        "model_newer.safetensors",
-        set_meta(&model_bytes, "version", "2"),
-    );
-    push(
-        "model: newer format version",
-        predict(&p, &test),
-        &["model_newer.safetensors", "version", "2"],
-    );
-    let p = f.write(
-        "model_norm.safetensors",
-        set_meta(&model_bytes, "normaliser", "{\"inputs\": 3}"),
-    );
-    push(
-        "model: malformed normaliser",
-        predict(&p, &test),
-        &["model_norm.safetensors", "normaliser"],
-    );
+    // (case, file, its bytes, what stderr must say), each given to `predict`.
+    let broken_models: Vec<(&'static str, &str, Vec<u8>, &[&str])> = vec![
+        (
+            "model: truncated",
+            "model_trunc.safetensors",
+            model_bytes[..model_bytes.len() - 5].to_vec(),
+            &["model_trunc.safetensors", "not a safetensors file"],
+        ),
+        (
+            "model: huge declared header length",
+            "model_huge.safetensors",
+            huge,
+            &["model_huge.safetensors", "not a safetensors file"],
+        ),
+        (
+            "model: wrong dtype",
+            "model_dtype.safetensors",
+            edit_header(&model_bytes, |h| h["conv1.weight"]["dtype"] = "I32".into()),
+            &["model_dtype.safetensors", "conv1.weight", "dtype I32"],
+        ),
+        (
+            "model: wrong shape",
+            "model_shape.safetensors",
+            edit_header(&model_bytes, |h| {
+                h["fc1.bias"]["shape"] = serde_json::json!([2, 2]);
+            }),
+            &["model_shape.safetensors", "fc1.bias", "shape"],
+        ),
+        (
+            "model: a tensor renamed",
+            "model_extra.safetensors",
+            edit_header(&model_bytes, |h| {
+                let fc = h["fc2.bias"].clone();
+                h.as_object_mut().unwrap().remove("fc2.bias");
+                h["head.bias"] = fc;
+            }),
+            &["model_extra.safetensors", "fc2.bias", "missing"],
+        ),
+        (
+            "model: newer format version",
+            "model_newer.safetensors",
+            set_meta(&model_bytes, "version", "2"),
+            &["model_newer.safetensors", "version", "2"],
+        ),
+        (
+            "model: malformed normaliser",
+            "model_norm.safetensors",
+            set_meta(&model_bytes, "normaliser", "{\"inputs\": 3}"),
+            &["model_norm.safetensors", "normaliser"],
+        ),
+    ];
+    for (name, file, bytes, expect) in broken_models {
+        let p = f.write(file, bytes);
+        push(name, predict(&p, &test), expect);
+    }
     push(
         "model: a data set given as the model",
         predict(&test, &test),
