@@ -1,44 +1,19 @@
-//! The engine's promise (DESIGN.md, issue 6): once the workspace exists, a whole
-//! training step (forward in training mode, MSE loss and its gradient, backward,
-//! per-tensor clipping, Adam) allocates nothing, for the paper's model and every
-//! other model kind (issue 12).
+//! The engine's promise: once the workspace exists, a whole training step
+//! (forward in training mode, MSE loss and its gradient, backward, per-tensor
+//! clipping, Adam) allocates nothing, for the paper's model and every other
+//! model kind.
 //!
-//! A counting global allocator wraps `System`; every allocation on every thread
-//! (rayon workers included) increments one counter. This file holds a single test
-//! so no other test allocates concurrently.
+//! A counting global allocator (`tests/counting_alloc`) wraps `System`; every
+//! allocation on every thread (rayon workers included) increments one counter.
+//! This file holds a single test so no other test allocates concurrently.
 
+use counting_alloc::ALLOCATIONS;
 use fivebar::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
 use fivebar::train::config::{Arch, PRESETS};
 use fivebar::train::{clip, Adam, ClipMethod};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::Ordering;
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: every call is forwarded unchanged to `System`; the counter is only
-// a side effect and does not touch the memory handed out.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        System.alloc(layout)
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        System.alloc_zeroed(layout)
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        System.realloc(ptr, layout, new_size)
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        System.dealloc(ptr, layout)
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+mod counting_alloc;
 
 /// Deterministic pseudo-random values in [-1, 1) without an allocating RNG.
 fn fill(buf: &mut [f32], mut s: u64) {

@@ -3,41 +3,16 @@
 //! C=36, H=64, bidirectional, f32) allocate nothing, so a model built on them can
 //! keep a training step allocation-free.
 //!
-//! A counting global allocator wraps `System`; every allocation on every thread
-//! (rayon workers included) increments one counter. This file holds a single test
-//! so no other test allocates concurrently.
+//! A counting global allocator (`tests/counting_alloc`) wraps `System`; every
+//! allocation on every thread (rayon workers included) increments one counter.
+//! This file holds a single test so no other test allocates concurrently.
 
+use counting_alloc::ALLOCATIONS;
 use fivebar::nn::gru::{Gru, GruCache};
 use fivebar::nn::rnn::{Rnn, RnnCache};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::Ordering;
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: every call is forwarded unchanged to `System`; the counter is only
-// a side effect and does not touch the memory handed out.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        System.alloc(layout)
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        System.alloc_zeroed(layout)
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        System.realloc(ptr, layout, new_size)
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        System.dealloc(ptr, layout)
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+mod counting_alloc;
 
 /// Deterministic pseudo-random values in [-s, s) without an allocating RNG.
 fn fill(buf: &mut [f32], mut seed: u64, s: f32) {

@@ -16,8 +16,9 @@
 //! most 1.1e-6 of each tensor's largest value (metadata `f32_vs_f64`), so the floor
 //! leaves room for two exact f32 implementations and nothing more.
 
-use fivebar::nn::gru::{Gru, GruCache};
-use fivebar::nn::rnn::{Rnn, RnnCache};
+use fivebar::nn::gru::GruCell;
+use fivebar::nn::recurrent::{Cell, RecurrentCache, RecurrentLayer};
+use fivebar::nn::rnn::RnnCell;
 use safetensors::{Dtype, SafeTensors};
 use std::collections::HashMap;
 use std::path::Path;
@@ -136,28 +137,14 @@ struct Run {
     exec: Box<dyn Fn(&[f32], &[f32], &[f32], &mut [f32], &mut [f32], &mut [f32])>,
 }
 
-fn gru_run(c: usize, h: usize, bi: bool, b: usize, t: usize) -> Run {
-    let l = Gru::new(c, h, bi, 0);
+fn run<C: Cell>(c: usize, h: usize, bi: bool, b: usize, t: usize) -> Run {
+    let l = RecurrentLayer::<C>::new(c, h, bi, 0);
     Run {
         tensors: l.tensors(),
         num_params: l.num_params(),
         out_dim: l.out_dim(),
         exec: Box::new(move |p, x, dy, y, g, dx| {
-            let mut cache = GruCache::new(&l, b, t);
-            l.forward(p, x, y, &mut cache, b, t);
-            l.backward(p, x, dy, &mut cache, g, Some(dx), b, t);
-        }),
-    }
-}
-
-fn rnn_run(c: usize, h: usize, bi: bool, b: usize, t: usize) -> Run {
-    let l = Rnn::new(c, h, bi, 0);
-    Run {
-        tensors: l.tensors(),
-        num_params: l.num_params(),
-        out_dim: l.out_dim(),
-        exec: Box::new(move |p, x, dy, y, g, dx| {
-            let mut cache = RnnCache::new(&l, b, t);
+            let mut cache = RecurrentCache::<C, f32>::new(&l, b, t);
             l.forward(p, x, y, &mut cache, b, t);
             l.backward(p, x, dy, &mut cache, g, Some(dx), b, t);
         }),
@@ -173,8 +160,8 @@ fn check(kind: &str, case: &str, dirs: &str) {
     let h = ws[1];
     let bi = dirs == "bi";
     let run = match kind {
-        "gru" => gru_run(c, h, bi, b, t),
-        _ => rnn_run(c, h, bi, b, t),
+        "gru" => run::<GruCell>(c, h, bi, b, t),
+        _ => run::<RnnCell>(c, h, bi, b, t),
     };
     // PyTorch's state_dict into the flat buffer, by name, shapes checked.
     let mut p = vec![f32::NAN; run.num_params];
