@@ -17,9 +17,10 @@ use common::CpuTime;
 use criterion::measurement::{Measurement, WallTime};
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use fivebar::kernels::{gru_cell, rnn_cell};
-use fivebar::nn::gru::{Gru, GruCache};
-use fivebar::nn::lstm::{Lstm, LstmCache};
-use fivebar::nn::rnn::{Rnn, RnnCache};
+use fivebar::nn::gru::GruCell;
+use fivebar::nn::lstm::LstmCell;
+use fivebar::nn::recurrent::{Cell, RecurrentCache, RecurrentLayer};
+use fivebar::nn::rnn::RnnCell;
 
 const B: usize = 6;
 const T: usize = 256;
@@ -48,52 +49,50 @@ fn bench_cpu(cr: &mut Criterion<CpuTime>) {
 
 /// Benches `forward`, `backward` and `fwd_bwd` (gradients zeroed, forward,
 /// backward: the layer's share of a training step) of one layer kind.
-macro_rules! bench_layer {
-    ($cr:expr, $tag:expr, $name:literal, $layer:expr, $cache:ident) => {{
-        let layer = $layer;
-        let p = fill(layer.num_params(), 1, layer.init_bound() as f32);
-        let x = fill(B * T * C, 2, 1.0);
-        let dy = fill(B * T * 2 * H, 3, 1.0);
-        let mut cache = $cache::new(&layer, B, T);
-        let mut y = vec![0.0f32; B * T * 2 * H];
-        let mut g = vec![0.0f32; p.len()];
-        let mut dx = vec![0.0f32; x.len()];
-        let id = |what: &str| format!("{}/{}_{what}_b6_t256_c36_h64_bi", $tag, $name);
-        $cr.bench_function(&id("forward"), |bn| {
-            bn.iter(|| layer.forward(&p, black_box(&x), &mut y, &mut cache, B, T))
-        });
-        layer.forward(&p, &x, &mut y, &mut cache, B, T);
-        $cr.bench_function(&id("backward"), |bn| {
-            bn.iter(|| {
-                layer.backward(
-                    &p,
-                    &x,
-                    black_box(&dy),
-                    &mut cache,
-                    &mut g,
-                    Some(&mut dx),
-                    B,
-                    T,
-                )
-            })
-        });
-        $cr.bench_function(&id("fwd_bwd"), |bn| {
-            bn.iter(|| {
-                g.fill(0.0);
-                dx.fill(0.0);
-                layer.forward(&p, black_box(&x), &mut y, &mut cache, B, T);
-                layer.backward(&p, &x, &dy, &mut cache, &mut g, Some(&mut dx), B, T);
-                black_box(g[0])
-            })
-        });
-    }};
+fn bench_layer<K: Cell, M: Measurement + 'static>(cr: &mut Criterion<M>, tag: &str) {
+    let layer = RecurrentLayer::<K>::new(C, H, true, 0);
+    let p = fill(layer.num_params(), 1, layer.init_bound() as f32);
+    let x = fill(B * T * C, 2, 1.0);
+    let dy = fill(B * T * 2 * H, 3, 1.0);
+    let mut cache = RecurrentCache::<K, f32>::new(&layer, B, T);
+    let mut y = vec![0.0f32; B * T * 2 * H];
+    let mut g = vec![0.0f32; p.len()];
+    let mut dx = vec![0.0f32; x.len()];
+    let id = |what: &str| format!("{tag}/{}_{what}_b6_t256_c36_h64_bi", K::NAME);
+    cr.bench_function(&id("forward"), |bn| {
+        bn.iter(|| layer.forward(&p, black_box(&x), &mut y, &mut cache, B, T))
+    });
+    layer.forward(&p, &x, &mut y, &mut cache, B, T);
+    cr.bench_function(&id("backward"), |bn| {
+        bn.iter(|| {
+            layer.backward(
+                &p,
+                &x,
+                black_box(&dy),
+                &mut cache,
+                &mut g,
+                Some(&mut dx),
+                B,
+                T,
+            )
+        })
+    });
+    cr.bench_function(&id("fwd_bwd"), |bn| {
+        bn.iter(|| {
+            g.fill(0.0);
+            dx.fill(0.0);
+            layer.forward(&p, black_box(&x), &mut y, &mut cache, B, T);
+            layer.backward(&p, &x, &dy, &mut cache, &mut g, Some(&mut dx), B, T);
+            black_box(g[0])
+        })
+    });
 }
 
 fn bench_layers<M: Measurement + 'static>(cr: &mut Criterion<M>, tag: &str) {
     fivebar::par::on_every_thread(fivebar::kernels::reserve_scratch);
-    bench_layer!(cr, tag, "gru", Gru::new(C, H, true, 0), GruCache);
-    bench_layer!(cr, tag, "rnn", Rnn::new(C, H, true, 0), RnnCache);
-    bench_layer!(cr, tag, "lstm", Lstm::new(C, H, true, 0), LstmCache);
+    bench_layer::<GruCell, M>(cr, tag);
+    bench_layer::<RnnCell, M>(cr, tag);
+    bench_layer::<LstmCell, M>(cr, tag);
 }
 
 /// The cells alone (sub-microsecond, below the resolution of the CPU-time
