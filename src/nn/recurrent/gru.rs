@@ -28,19 +28,15 @@
 //! GEMM) and then the weight gradients in a few big GEMMs over all steps.
 
 use super::{prev_and_cur, transpose_into, Cell, Dir, DirCache, DirParams};
-use super::{RecurrentCache, RecurrentLayer};
 use crate::kernels::{gemm, gru_cell, Mat, MatMut, Op};
 use crate::Real;
 
-/// The GRU's gate math (gates `r, z, n`; the recurrent part of `n` scaled by `r`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct GruCell;
-
-/// A GRU layer: sizes and parameter offset (see [`RecurrentLayer`]).
-pub type Gru = RecurrentLayer<GruCell>;
-
-/// Forward cache and backward scratch of a [`Gru`] for one `(B, T)`.
-pub type GruCache<T> = RecurrentCache<GruCell, T>;
+kind_types!(
+    /// The GRU's gate math (gates `r, z, n`; the recurrent part of `n` scaled by `r`).
+    GruCell,
+    Gru,
+    GruCache
+);
 
 /// What one GRU direction keeps besides the shifted hidden states.
 #[derive(Clone, Debug)]

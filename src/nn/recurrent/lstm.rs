@@ -20,19 +20,15 @@
 //! per-step loop here.
 
 use super::{prev_and_cur, transpose_into, zero_start, Cell, Dir, DirCache, DirParams};
-use super::{RecurrentCache, RecurrentLayer};
 use crate::kernels::{gemm, gemm_bias, lstm_cell, lstm_seq, AlignedVec, Mat, MatMut, Op};
 use crate::Real;
 
-/// The LSTM's gate math (gates `i, f, g, o`; cell state `c`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct LstmCell;
-
-/// An LSTM layer: sizes and parameter offset (see [`RecurrentLayer`]).
-pub type Lstm = RecurrentLayer<LstmCell>;
-
-/// Forward cache and backward scratch of an [`Lstm`] for one `(B, T)`.
-pub type LstmCache<T> = RecurrentCache<LstmCell, T>;
+kind_types!(
+    /// The LSTM's gate math (gates `i, f, g, o`; cell state `c`).
+    LstmCell,
+    Lstm,
+    LstmCache
+);
 
 /// What one LSTM direction keeps besides the shifted hidden states. The cell
 /// states `c` are shifted like `h` (see [`super`]): slot `prev(t)` holds

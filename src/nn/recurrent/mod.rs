@@ -44,6 +44,23 @@ use std::any::Any;
 use crate::kernels::{gemm, reduce, Mat, MatMut, Op};
 use crate::Real;
 
+/// Declares a kind's marker type `$cell` (its [`Cell`] impl is the kind's
+/// file) and the aliases `$layer` for its [`RecurrentLayer`] and `$cache` for
+/// its [`RecurrentCache`].
+macro_rules! kind_types {
+    ($(#[$doc:meta])* $cell:ident, $layer:ident, $cache:ident) => {
+        $(#[$doc])*
+        #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+        pub struct $cell;
+
+        #[doc = concat!("A layer of [`", stringify!($cell), "`]s: sizes and parameter offset.")]
+        pub type $layer = super::RecurrentLayer<$cell>;
+
+        #[doc = concat!("Forward cache and backward scratch of a [`", stringify!($layer), "`].")]
+        pub type $cache<T> = super::RecurrentCache<$cell, T>;
+    };
+}
+
 pub mod gru;
 pub mod lstm;
 pub mod rnn;

@@ -17,19 +17,15 @@
 //! big GEMMs over all steps.
 
 use super::{transpose_into, Cell, Dir, DirCache, DirParams};
-use super::{RecurrentCache, RecurrentLayer};
 use crate::kernels::{gemm, rnn_cell, Mat, MatMut, Op};
 use crate::Real;
 
-/// The Elman RNN's gate math (`tanh`, one gate block).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct RnnCell;
-
-/// An Elman RNN layer: sizes and parameter offset (see [`RecurrentLayer`]).
-pub type Rnn = RecurrentLayer<RnnCell>;
-
-/// Forward cache and backward scratch of an [`Rnn`] for one `(B, T)`.
-pub type RnnCache<T> = RecurrentCache<RnnCell, T>;
+kind_types!(
+    /// The Elman RNN's gate math (`tanh`, one gate block).
+    RnnCell,
+    Rnn,
+    RnnCache
+);
 
 /// What one RNN direction keeps besides the shifted hidden states (`tanh' =
 /// 1 - h^2` needs nothing else).
