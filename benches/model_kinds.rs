@@ -41,7 +41,7 @@ fn kinds() -> Vec<(String, ModelConfig)> {
 }
 
 fn bench_kinds(cr: &mut Criterion) {
-    fivebar::par::on_every_thread(fivebar::kernels::reserve_scratch);
+    fivebar::on_every_thread(fivebar::kernels::reserve_scratch);
     for (name, cfg) in kinds() {
         let mut model = Model::<f32>::new(cfg.clone(), 1);
         let mut s = TrainStep::new(&model, B, T);

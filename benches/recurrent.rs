@@ -89,7 +89,7 @@ fn bench_layer<K: Cell, M: Measurement + 'static>(cr: &mut Criterion<M>, tag: &s
 }
 
 fn bench_layers<M: Measurement + 'static>(cr: &mut Criterion<M>, tag: &str) {
-    fivebar::par::on_every_thread(fivebar::kernels::reserve_scratch);
+    fivebar::on_every_thread(fivebar::kernels::reserve_scratch);
     bench_layer::<GruCell, M>(cr, tag);
     bench_layer::<RnnCell, M>(cr, tag);
     bench_layer::<LstmCell, M>(cr, tag);

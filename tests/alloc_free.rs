@@ -56,7 +56,7 @@ fn allocations_after_warm_up(name: &str, cfg: &ModelConfig) -> usize {
     // Warm-up: starts rayon's pool, gives every pool thread its GEMM scratch
     // (as the trainer does; which thread runs which product varies between
     // steps) and lets any other lazily created state exist.
-    fivebar::par::on_every_thread(fivebar::kernels::reserve_scratch);
+    fivebar::on_every_thread(fivebar::kernels::reserve_scratch);
     let (l0, _) = step(&mut model);
     let before = ALLOCATIONS.load(Ordering::SeqCst);
     let (l1, norm) = step(&mut model);

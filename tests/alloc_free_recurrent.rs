@@ -58,7 +58,7 @@ fn gru_and_rnn_forward_backward_allocate_nothing() {
 
     // Warm-up: starts rayon's pool and gives every pool thread its GEMM
     // scratch (as the trainer does).
-    fivebar::par::on_every_thread(fivebar::kernels::reserve_scratch);
+    fivebar::on_every_thread(fivebar::kernels::reserve_scratch);
     let s0 = step(&mut g, &mut dx);
     let before = ALLOCATIONS.load(Ordering::SeqCst);
     let s1 = step(&mut g, &mut dx);
