@@ -879,82 +879,93 @@ mod tests {
 
     #[test]
     fn invalid_configs_are_named() {
-        let cfg = ModelConfig {
-            conv: vec![
+        let paper = ModelConfig::default;
+        let blocks = |kernel| {
+            vec![
                 ConvBlock {
                     filters: 3,
                     kernel: 3,
                 },
-                ConvBlock {
-                    filters: 3,
-                    kernel: 4,
-                },
-            ],
-            ..ModelConfig::default()
+                ConvBlock { filters: 3, kernel },
+            ]
         };
-        assert_eq!(
-            cfg.validate().unwrap_err().to_string(),
-            "kernel of conv block 2 must be odd (padding \"same\"), got 4"
-        );
-        let cfg = ModelConfig {
-            recurrent: Some(Recurrent::bilstm(0)),
-            ..ModelConfig::default()
-        };
-        assert!(cfg.validate().unwrap_err().to_string().contains("hidden"));
-        let cfg = ModelConfig {
-            window: 4,
-            ..ModelConfig::default()
-        };
-        assert_eq!(
-            cfg.validate().unwrap_err().to_string(),
-            "window must be odd (centred on its step), got 4"
-        );
-        let cfg = ModelConfig {
-            fc: vec![8, 0],
-            ..ModelConfig::default()
-        };
-        assert!(cfg.validate().unwrap_err().to_string().contains("fc[1]"));
-        let huge = ModelConfig {
-            recurrent: Some(Recurrent {
-                layers: usize::MAX,
-                ..Recurrent::bilstm(64)
-            }),
-            ..ModelConfig::default()
-        };
-        assert!(matches!(huge.validate(), Err(ConfigError::TooLarge)));
-        // The kinematic head needs its robot, the direct one none.
-        let kin = ModelConfig {
-            head: HeadKind::Kinematic,
-            ..ModelConfig::default()
-        };
-        assert!(kin
-            .validate()
-            .unwrap_err()
-            .to_string()
-            .starts_with("kinematic is missing"));
-        let kin = Arch {
+        let kinematic = Arch {
             head: HeadKind::Kinematic,
             ..Arch::default()
-        }
-        .describe(12, 3);
-        assert!(kin
-            .validate()
-            .unwrap_err()
-            .to_string()
-            .starts_with("out must be 2"));
-        let direct = ModelConfig {
-            kinematic: Some(KinematicParams::default()),
-            ..ModelConfig::default()
         };
-        assert!(direct
-            .validate()
-            .unwrap_err()
-            .to_string()
-            .contains("head is direct"));
+        let huge = Recurrent {
+            layers: usize::MAX,
+            ..Recurrent::bilstm(64)
+        };
+        for (cfg, want) in [
+            (
+                ModelConfig {
+                    conv: blocks(4),
+                    ..paper()
+                },
+                "kernel of conv block 2 must be odd (padding \"same\"), got 4",
+            ),
+            (
+                ModelConfig {
+                    conv: blocks(0),
+                    ..paper()
+                },
+                "kernel of conv block 2 must be at least 1",
+            ),
+            (
+                ModelConfig {
+                    recurrent: Some(Recurrent::bilstm(0)),
+                    ..paper()
+                },
+                "hidden must be at least 1",
+            ),
+            (
+                ModelConfig {
+                    window: 4,
+                    ..paper()
+                },
+                "window must be odd (centred on its step), got 4",
+            ),
+            (
+                ModelConfig {
+                    fc: vec![8, 0],
+                    ..paper()
+                },
+                "fc[1] must be at least 1",
+            ),
+            (
+                ModelConfig {
+                    recurrent: Some(huge),
+                    ..paper()
+                },
+                "the model's sizes describe more parameters than memory can address",
+            ),
+            // The kinematic head needs its robot and maps to (X, Y); the direct one has none.
+            (
+                ModelConfig {
+                    head: HeadKind::Kinematic,
+                    ..paper()
+                },
+                "kinematic is missing: the kinematic head needs its robot description",
+            ),
+            (
+                kinematic.describe(12, 3),
+                "out must be 2 for the kinematic head, which maps to (X, Y) (got 3)",
+            ),
+            (
+                ModelConfig {
+                    kinematic: Some(KinematicParams::default()),
+                    ..paper()
+                },
+                "kinematic is given (a robot description) but the head is direct",
+            ),
+        ] {
+            assert_eq!(cfg.validate().unwrap_err().to_string(), want);
+        }
         // Within a training config: the section and the file are named.
         let e = ModelConfig {
             fc: vec![0],
-            ..ModelConfig::default()
+            ..paper()
         }
         .validate()
         .unwrap_err()

@@ -524,19 +524,15 @@ mod tests {
             window: 5,
             ..mlp.clone()
         };
-        let meta: BTreeMap<String, String> = [(
-            CONFIG_KEY.to_string(),
-            serde_json::to_string(&wrong).unwrap(),
-        )]
-        .into();
-        let e = model_from_bytes::<f32>(&model_to_bytes(&m, &meta).unwrap(), Path::new("w.st"))
-            .unwrap_err();
+        // `m` saved with the description `text`, then loaded as file `path`.
+        let load = |text: String, path: &str| {
+            let meta: BTreeMap<String, String> = [(CONFIG_KEY.to_string(), text)].into();
+            model_from_bytes::<f32>(&model_to_bytes(&m, &meta).unwrap(), Path::new(path))
+        };
+        let e = load(serde_json::to_string(&wrong).unwrap(), "w.st").unwrap_err();
         assert!(matches!(e, WeightsError::Shape { .. }), "{e}");
         assert!(e.to_string().contains("fc1.weight"), "{e}");
-        let meta: BTreeMap<String, String> =
-            [(CONFIG_KEY.to_string(), "{\"c_in\": 3}".to_string())].into();
-        let e = model_from_bytes::<f32>(&model_to_bytes(&m, &meta).unwrap(), Path::new("d.st"))
-            .unwrap_err();
+        let e = load("{\"c_in\": 3}".to_string(), "d.st").unwrap_err();
         assert!(
             matches!(e, WeightsError::Description { .. }) && e.to_string().contains("d.st"),
             "{e}"
@@ -546,13 +542,7 @@ mod tests {
             fc: vec![1 << 20, 1 << 20],
             ..mlp
         };
-        let meta: BTreeMap<String, String> = [(
-            CONFIG_KEY.to_string(),
-            serde_json::to_string(&huge).unwrap(),
-        )]
-        .into();
-        let e = model_from_bytes::<f32>(&model_to_bytes(&m, &meta).unwrap(), Path::new("h.st"))
-            .unwrap_err();
+        let e = load(serde_json::to_string(&huge).unwrap(), "h.st").unwrap_err();
         assert!(e.to_string().contains("more than the file"), "{e}");
     }
 
