@@ -20,6 +20,7 @@ use safetensors::tensor::{Dtype, SafeTensors};
 
 use crate::data::dataset::{Preprocess, Sequences};
 use crate::data::normalise::Normaliser;
+use crate::infer::{parse_meta, InferError};
 use crate::nn::weights::{load_model, save_model, WeightsError};
 use crate::nn::{Model, Store};
 use crate::provenance::ProfileStamp;
@@ -36,14 +37,6 @@ pub enum CheckpointError {
     Weights(#[from] WeightsError),
     #[error(transparent)]
     File(#[from] crate::fsio::FileError),
-    #[error("{path}: metadata `{key}` is missing")]
-    MissingKey { path: PathBuf, key: &'static str },
-    #[error("{path}: metadata `{key}`: {message}")]
-    BadKey {
-        path: PathBuf,
-        key: &'static str,
-        message: String,
-    },
     #[error("{path}: {message}")]
     Format { path: PathBuf, message: String },
     /// A metadata value has no JSON form.
@@ -53,8 +46,9 @@ pub enum CheckpointError {
         #[source]
         source: serde_json::Error,
     },
+    /// Includes a missing or malformed metadata key.
     #[error(transparent)]
-    Infer(#[from] crate::infer::InferError),
+    Infer(#[from] InferError),
     #[error(transparent)]
     Normalise(#[from] crate::data::normalise::NormaliseError),
     #[error(transparent)]
@@ -87,21 +81,15 @@ fn get<'a>(
 ) -> Result<&'a str, CheckpointError> {
     meta.get(key)
         .map(String::as_str)
-        .ok_or_else(|| CheckpointError::MissingKey {
-            path: path.to_path_buf(),
-            key,
-        })
+        .ok_or_else(|| missing(path, key))
 }
 
-fn parse<T: serde::de::DeserializeOwned>(
-    meta: &BTreeMap<String, String>,
-    key: &'static str,
-    path: &Path,
-) -> Result<T, CheckpointError> {
-    serde_json::from_str(get(meta, key, path)?).map_err(|e| CheckpointError::BadKey {
+/// Metadata `key` is absent from the file `path` (the error a model file's
+/// reader gives, [`InferError::MissingKey`]).
+fn missing(path: &Path, key: &'static str) -> CheckpointError {
+    CheckpointError::Infer(InferError::MissingKey {
         path: path.to_path_buf(),
         key,
-        message: e.to_string(),
     })
 }
 
@@ -145,8 +133,8 @@ impl TrainedModel {
             model: p.model,
             normaliser: p.normaliser,
             preprocess: p.preprocess,
-            config: parse(meta, "train_config", path)?,
-            losses: parse(meta, "loss_history", path)?,
+            config: parse_meta(meta, "train_config", path)?,
+            losses: parse_meta(meta, "loss_history", path)?,
             profile: p.profile,
         };
         Ok(t)
@@ -274,10 +262,7 @@ impl Checkpoint {
         // The stored description decides the model and must fit the file
         // before anything is allocated; each tensor is then checked against it.
         if !meta.contains_key(crate::nn::weights::CONFIG_KEY) {
-            return Err(CheckpointError::MissingKey {
-                path: path.to_path_buf(),
-                key: "model_config",
-            });
+            return Err(missing(path, "model_config"));
         }
         let cfg = crate::nn::weights::description(&st, &meta, bytes.len(), path)?;
         let mut model = Model::<f32>::zeroed(cfg).map_err(|e| fmt(e.to_string()))?;
@@ -392,8 +377,9 @@ mod tests {
         assert!(matches!(
             Checkpoint::load(&p),
             Err(CheckpointError::Format { .. })
-                | Err(CheckpointError::BadKey { .. })
-                | Err(CheckpointError::MissingKey { .. })
+                | Err(CheckpointError::Infer(
+                    InferError::BadKey { .. } | InferError::MissingKey { .. }
+                ))
         ));
     }
 
