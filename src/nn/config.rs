@@ -12,13 +12,8 @@
 //! ([`HeadData`]), is chosen in [`Arch::for_data`].
 
 use super::kinematic::KinematicParams;
+use crate::data::dataset::{Preprocess, OUTPUTS};
 use serde::{Deserialize, Serialize};
-
-/// Input channels of the paper's network (its 12 features).
-pub const PAPER_INPUTS: usize = 12;
-
-/// Outputs per time step: X, Y.
-pub const OUTPUTS: usize = 2;
 
 /// One `Conv1D -> BatchNorm -> ReLU` block.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -193,9 +188,10 @@ pub struct ModelConfig {
 }
 
 impl Default for ModelConfig {
-    /// The paper's network ([`Arch::default`]) over its 12 inputs.
+    /// The paper's network ([`Arch::default`]) over the paper's features
+    /// (12, [`Preprocess::default`]).
     fn default() -> Self {
-        Arch::default().describe(PAPER_INPUTS, OUTPUTS)
+        Arch::default().describe(Preprocess::default().features.c_in(), OUTPUTS)
     }
 }
 
