@@ -264,32 +264,20 @@ pub trait TrialSource {
     ) -> Result<(), PrepareError>;
 }
 
-impl TrialSource for [RawTrial] {
+/// Trials in memory: a slice, a `Vec`, anything that holds them as a slice.
+impl<T: AsRef<[RawTrial]> + ?Sized> TrialSource for T {
     fn trial_count(&self) -> usize {
-        self.len()
+        self.as_ref().len()
     }
 
     fn for_each_trial(
         &self,
         f: &mut dyn FnMut(usize, &RawTrial) -> Result<(), DatasetError>,
     ) -> Result<(), PrepareError> {
-        for (i, t) in self.iter().enumerate() {
+        for (i, t) in self.as_ref().iter().enumerate() {
             f(i, t).map_err(|source| PrepareError::Dataset { file: None, source })?;
         }
         Ok(())
-    }
-}
-
-impl TrialSource for Vec<RawTrial> {
-    fn trial_count(&self) -> usize {
-        self.len()
-    }
-
-    fn for_each_trial(
-        &self,
-        f: &mut dyn FnMut(usize, &RawTrial) -> Result<(), DatasetError>,
-    ) -> Result<(), PrepareError> {
-        self.as_slice().for_each_trial(f)
     }
 }
 

@@ -42,6 +42,11 @@ pub enum PipelineError {
         dir: PathBuf,
         source: std::io::Error,
     },
+    #[error("{what}: cannot serialise")]
+    Json {
+        what: &'static str,
+        source: serde_json::Error,
+    },
     #[error("protocol: {field} {problem}")]
     Protocol { field: String, problem: String },
     #[error("reference row {name}")]

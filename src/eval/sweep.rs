@@ -89,6 +89,8 @@ pub enum SweepError {
         #[source]
         source: crate::fsio::FileError,
     },
+    #[error("{path}: cannot serialise ({message})")]
+    Serialise { path: PathBuf, message: String },
     #[error("{path}: not a sweep result ({message})")]
     Parse { path: PathBuf, message: String },
     #[error("merge: {missing} job(s) have no result yet ({names}); run their shards first")]
@@ -360,7 +362,10 @@ fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, SweepError>
 }
 
 fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<(), SweepError> {
-    let text = serde_json::to_string_pretty(v).unwrap_or_default();
+    let text = serde_json::to_string_pretty(v).map_err(|e| SweepError::Serialise {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
     crate::fsio::write_atomic(path, text.as_bytes()).map_err(|source| SweepError::Write {
         path: path.to_path_buf(),
         source,
@@ -484,7 +489,7 @@ fn run_condition(
     let profile = c.profile(&spec.base)?;
     if let Ok(mut r) = read_json::<ConditionResult>(&result_path) {
         if r.spec == key && r.condition == c {
-            // A result made before the build had a floor gets it now.
+            // A result without a floor (made by a build without one) gets it here.
             if let (None, Some(f)) = (r.floor_mm, spec.floor) {
                 let t0 = Instant::now();
                 r.floor_mm = Some(f(&profile).map_err(|source| SweepError::Floor {

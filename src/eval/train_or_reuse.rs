@@ -81,7 +81,10 @@ pub fn train_or_reuse<S: TrialSource + ?Sized>(
             seconds_per_epoch: run.seconds / epochs_timed as f64,
             epochs_timed,
         };
-        let json = serde_json::to_string_pretty(&t).unwrap_or_default();
+        let json = serde_json::to_string_pretty(&t).map_err(|source| PipelineError::Json {
+            what: TRAIN_TIME_FILE,
+            source,
+        })?;
         crate::fsio::write_atomic(&dir.join(TRAIN_TIME_FILE), json.as_bytes())?;
         seconds_per_epoch = Some(t.seconds_per_epoch);
     }
