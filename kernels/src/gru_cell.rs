@@ -70,55 +70,15 @@ pub fn forward<T: Real>(
     }
 }
 
-fn forward_f32(
-    gates: &mut [f32],
-    hg: &[f32],
-    b_hn: &[f32],
-    h_prev: &[f32],
-    hn: &mut [f32],
-    h: &mut [f32],
-) {
-    #[cfg(target_arch = "x86_64")]
-    if crate::cpu::avx512f() {
-        // SAFETY: the CPU supports AVX-512F (checked just above), the only
-        // requirement of the target_feature function; it takes the same
-        // borrows as the portable path, so aliasing is unchanged.
-        unsafe { forward_f32_avx512(gates, hg, b_hn, h_prev, hn, h) };
-        return;
-    }
-    #[cfg(target_arch = "x86_64")]
-    if crate::cpu::avx2() {
-        // SAFETY: as above, with AVX2.
-        unsafe { forward_f32_avx2(gates, hg, b_hn, h_prev, hn, h) };
-        return;
-    }
-    forward_f32_body(gates, hg, b_hn, h_prev, hn, h);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn forward_f32_avx512(
-    gates: &mut [f32],
-    hg: &[f32],
-    b_hn: &[f32],
-    h_prev: &[f32],
-    hn: &mut [f32],
-    h: &mut [f32],
-) {
-    forward_f32_body(gates, hg, b_hn, h_prev, hn, h);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn forward_f32_avx2(
-    gates: &mut [f32],
-    hg: &[f32],
-    b_hn: &[f32],
-    h_prev: &[f32],
-    hn: &mut [f32],
-    h: &mut [f32],
-) {
-    forward_f32_body(gates, hg, b_hn, h_prev, hn, h);
+multiversion! {
+    fn forward_f32 / forward_f32_avx512 / forward_f32_avx2(
+        gates: &mut [f32],
+        hg: &[f32],
+        b_hn: &[f32],
+        h_prev: &[f32],
+        hn: &mut [f32],
+        h: &mut [f32],
+    ) => forward_f32_body;
 }
 
 /// Each loop runs over contiguous slices with no calls or branches, so LLVM
@@ -201,58 +161,16 @@ pub fn backward<T: Real>(
     backward_body(gates, hn, h_prev, dy, dh, d_in, d_rec);
 }
 
-fn backward_f32(
-    gates: &[f32],
-    hn: &[f32],
-    h_prev: &[f32],
-    dy: &[f32],
-    dh: &mut [f32],
-    d_in: &mut [f32],
-    d_rec: &mut [f32],
-) {
-    #[cfg(target_arch = "x86_64")]
-    if crate::cpu::avx512f() {
-        // SAFETY: the CPU supports AVX-512F (checked just above), the only
-        // requirement of the target_feature function; same borrows as the
-        // portable path.
-        unsafe { backward_f32_avx512(gates, hn, h_prev, dy, dh, d_in, d_rec) };
-        return;
-    }
-    #[cfg(target_arch = "x86_64")]
-    if crate::cpu::avx2() {
-        // SAFETY: as above, with AVX2.
-        unsafe { backward_f32_avx2(gates, hn, h_prev, dy, dh, d_in, d_rec) };
-        return;
-    }
-    backward_body(gates, hn, h_prev, dy, dh, d_in, d_rec);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn backward_f32_avx512(
-    gates: &[f32],
-    hn: &[f32],
-    h_prev: &[f32],
-    dy: &[f32],
-    dh: &mut [f32],
-    d_in: &mut [f32],
-    d_rec: &mut [f32],
-) {
-    backward_body(gates, hn, h_prev, dy, dh, d_in, d_rec);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn backward_f32_avx2(
-    gates: &[f32],
-    hn: &[f32],
-    h_prev: &[f32],
-    dy: &[f32],
-    dh: &mut [f32],
-    d_in: &mut [f32],
-    d_rec: &mut [f32],
-) {
-    backward_body(gates, hn, h_prev, dy, dh, d_in, d_rec);
+multiversion! {
+    fn backward_f32 / backward_f32_avx512 / backward_f32_avx2(
+        gates: &[f32],
+        hn: &[f32],
+        h_prev: &[f32],
+        dy: &[f32],
+        dh: &mut [f32],
+        d_in: &mut [f32],
+        d_rec: &mut [f32],
+    ) => backward_body;
 }
 
 /// The backward arithmetic (plain multiplies and adds, the same in every

@@ -16,6 +16,9 @@
 //! - [`reduce`]: per-channel sums (BatchNorm) and norms (gradient clipping).
 //! - [`aligned`]: 64-byte aligned buffers for operands the kernels stream.
 
+#[macro_use]
+mod multiversion;
+
 pub mod activation;
 pub mod aligned;
 pub mod cpu;

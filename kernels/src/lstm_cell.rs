@@ -157,22 +157,10 @@ pub fn backward<T: Real>(
     backward_body(gates, c_prev, tanh_c, dh, dc, d_pre);
 }
 
-/// [`backward`] in f32, for the fused recurrence (`lstm_seq`), which inlines it
-/// into its AVX-512 loop: the same expressions, so the same bits.
+/// [`backward`]'s arithmetic, also inlined (in f32) into the fused
+/// recurrence's loops (`lstm_seq`): the same expressions, so the same bits.
 #[inline(always)]
-pub(crate) fn backward_f32_body(
-    gates: &[f32],
-    c_prev: &[f32],
-    tanh_c: &[f32],
-    dh: &[f32],
-    dc: &mut [f32],
-    d_pre: &mut [f32],
-) {
-    backward_body(gates, c_prev, tanh_c, dh, dc, d_pre);
-}
-
-#[inline(always)]
-fn backward_body<T: Real>(
+pub(crate) fn backward_body<T: Real>(
     gates: &[T],
     c_prev: &[T],
     tanh_c: &[T],

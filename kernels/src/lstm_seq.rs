@@ -489,7 +489,7 @@ unsafe fn backward_steps(
             let gi = (bi * t + ti) * g4;
             let si = (bi * t + ti) * hd;
             let ci = (bi * (t + 1) + prev) * hd;
-            crate::lstm_cell::backward_f32_body(
+            crate::lstm_cell::backward_body::<f32>(
                 &gates[gi..gi + g4],
                 &c[ci..ci + hd],
                 &tanh_c[si..si + hd],
@@ -531,81 +531,93 @@ unsafe fn backward_steps(
     }
 }
 
+/// The entry points of one ISA's module, `forward` and `backward` over
+/// `forward_steps` and `backward_steps`, compiled for `$feature` with the
+/// module's `product` and the cell forward `$cell` inlined.
+#[cfg(target_arch = "x86_64")]
+macro_rules! entry_points {
+    ($feature:literal, $cell:expr $(,)?) => {
+        /// See [`super::forward`]; `wt` is the aligned `(H, ld)` packed `W_hh^T`.
+        #[target_feature(enable = $feature)]
+        pub(super) unsafe fn forward(
+            wt: &[f32],
+            ld: usize,
+            gates: &mut [f32],
+            c: &mut [f32],
+            h: &mut [f32],
+            tanh_c: &mut [f32],
+            s: Shape,
+        ) {
+            // SAFETY: the caller's contract (`forward_on`'s asserts) is
+            // `forward_steps`' and `product`'s; the cell gets one row's disjoint
+            // ranges of those buffers.
+            unsafe {
+                super::forward_steps(
+                    wt,
+                    ld,
+                    gates,
+                    c,
+                    h,
+                    tanh_c,
+                    s,
+                    |(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)| {
+                        product(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)
+                    },
+                    $cell,
+                )
+            }
+        }
+
+        /// See [`super::backward`]; `w` is the aligned `(4H, ld)` copy of `W_hh`.
+        #[allow(clippy::too_many_arguments)]
+        #[target_feature(enable = $feature)]
+        pub(super) unsafe fn backward(
+            w: &[f32],
+            ld: usize,
+            gates: &[f32],
+            c: &[f32],
+            tanh_c: &[f32],
+            dy: &[f32],
+            dy_at: (usize, usize),
+            dh: &mut [f32],
+            dh_rec: &mut [f32],
+            dc: &mut [f32],
+            d_pre: &mut [f32],
+            s: Shape,
+        ) {
+            // SAFETY: the caller's contract (`backward_on`'s asserts) is
+            // `backward_steps`' and `product`'s.
+            unsafe {
+                super::backward_steps(
+                    w,
+                    ld,
+                    gates,
+                    c,
+                    tanh_c,
+                    dy,
+                    dy_at,
+                    dh,
+                    dh_rec,
+                    dc,
+                    d_pre,
+                    s,
+                    |(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)| {
+                        product(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)
+                    },
+                )
+            }
+        }
+    };
+}
+
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
     use super::{Shape, STRIP};
     use core::arch::x86_64::*;
 
-    /// See [`super::forward`]; `wt` is the aligned `(H, ld)` packed `W_hh^T`.
-    #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn forward(
-        wt: &[f32],
-        ld: usize,
-        gates: &mut [f32],
-        c: &mut [f32],
-        h: &mut [f32],
-        tanh_c: &mut [f32],
-        s: Shape,
-    ) {
-        // SAFETY: the caller's contract (`forward_on`'s asserts) is
-        // `forward_steps`' and `product`'s; the cell gets one row's disjoint
-        // ranges of those buffers.
-        unsafe {
-            super::forward_steps(
-                wt,
-                ld,
-                gates,
-                c,
-                h,
-                tanh_c,
-                s,
-                |(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)| {
-                    product(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)
-                },
-                |g, cp, cn, tc, h, hd| crate::simd::cell_forward(g, cp, cn, tc, h, hd),
-            )
-        }
-    }
-
-    /// See [`super::backward`]; `w` is the aligned `(4H, ld)` copy of `W_hh`.
-    #[allow(clippy::too_many_arguments)]
-    #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn backward(
-        w: &[f32],
-        ld: usize,
-        gates: &[f32],
-        c: &[f32],
-        tanh_c: &[f32],
-        dy: &[f32],
-        dy_at: (usize, usize),
-        dh: &mut [f32],
-        dh_rec: &mut [f32],
-        dc: &mut [f32],
-        d_pre: &mut [f32],
-        s: Shape,
-    ) {
-        // SAFETY: the caller's contract (`backward_on`'s asserts) is
-        // `backward_steps`' and `product`'s.
-        unsafe {
-            super::backward_steps(
-                w,
-                ld,
-                gates,
-                c,
-                tanh_c,
-                dy,
-                dy_at,
-                dh,
-                dh_rec,
-                dc,
-                d_pre,
-                s,
-                |(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)| {
-                    product(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)
-                },
-            )
-        }
-    }
+    entry_points!("avx512f", |g, cp, cn, tc, h, hd| crate::simd::cell_forward(
+        g, cp, cn, tc, h, hd
+    ));
 
     /// `C (m x n) (+)= A (m x k) W (k x n)` for `m <= ROWS` rows, `W` aligned
     /// with row stride `ldw` (a multiple of 16, zero-padded past `n`), swept in
@@ -747,84 +759,15 @@ mod avx2 {
     use core::arch::x86_64::*;
     use core::slice::{from_raw_parts, from_raw_parts_mut};
 
-    /// See [`super::forward`]; `wt` is the aligned `(H, ld)` packed `W_hh^T`.
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn forward(
-        wt: &[f32],
-        ld: usize,
-        gates: &mut [f32],
-        c: &mut [f32],
-        h: &mut [f32],
-        tanh_c: &mut [f32],
-        s: Shape,
-    ) {
-        // SAFETY: the caller's contract (`forward_on`'s asserts) is
-        // `forward_steps`' and `product`'s; the cell gets one row's disjoint
-        // ranges of those buffers.
-        unsafe {
-            super::forward_steps(
-                wt,
-                ld,
-                gates,
-                c,
-                h,
-                tanh_c,
-                s,
-                |(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)| {
-                    product(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)
-                },
-                |g, cp, cn, tc, h, hd| {
-                    crate::lstm_cell::forward_f32_body(
-                        from_raw_parts_mut(g, 4 * hd),
-                        from_raw_parts(cp, hd),
-                        from_raw_parts_mut(cn, hd),
-                        from_raw_parts_mut(tc, hd),
-                        from_raw_parts_mut(h, hd),
-                    )
-                },
-            )
-        }
-    }
-
-    /// See [`super::backward`]; `w` is the aligned `(4H, ld)` copy of `W_hh`.
-    #[allow(clippy::too_many_arguments)]
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn backward(
-        w: &[f32],
-        ld: usize,
-        gates: &[f32],
-        c: &[f32],
-        tanh_c: &[f32],
-        dy: &[f32],
-        dy_at: (usize, usize),
-        dh: &mut [f32],
-        dh_rec: &mut [f32],
-        dc: &mut [f32],
-        d_pre: &mut [f32],
-        s: Shape,
-    ) {
-        // SAFETY: the caller's contract (`backward_on`'s asserts) is
-        // `backward_steps`' and `product`'s.
-        unsafe {
-            super::backward_steps(
-                w,
-                ld,
-                gates,
-                c,
-                tanh_c,
-                dy,
-                dy_at,
-                dh,
-                dh_rec,
-                dc,
-                d_pre,
-                s,
-                |(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)| {
-                    product(c, ldc, acc, a, lda, cs, w, ldw, mkn, reversed)
-                },
-            )
-        }
-    }
+    entry_points!("avx2,fma", |g, cp, cn, tc, h, hd| {
+        crate::lstm_cell::forward_f32_body(
+            from_raw_parts_mut(g, 4 * hd),
+            from_raw_parts(cp, hd),
+            from_raw_parts_mut(cn, hd),
+            from_raw_parts_mut(tc, hd),
+            from_raw_parts_mut(h, hd),
+        )
+    });
 
     /// `C (m x n) (+)= A (m x k) W (k x n)` for `m <= ROWS` rows, `W` aligned
     /// with row stride `ldw` (a multiple of 16, zero-padded past `n`), swept in

@@ -22,34 +22,11 @@ pub fn forward<T: Real>(pre: &[T], h: &mut [T]) {
     }
 }
 
-fn forward_f32(pre: &[f32], h: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if crate::cpu::avx512f() {
-        // SAFETY: the CPU supports AVX-512F (checked just above), the only
-        // requirement of the target_feature function; it takes the same
-        // borrows as the portable path, so aliasing is unchanged.
-        unsafe { forward_f32_avx512(pre, h) };
-        return;
-    }
-    #[cfg(target_arch = "x86_64")]
-    if crate::cpu::avx2() {
-        // SAFETY: as above, with AVX2.
-        unsafe { forward_f32_avx2(pre, h) };
-        return;
-    }
-    forward_f32_body(pre, h);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn forward_f32_avx512(pre: &[f32], h: &mut [f32]) {
-    forward_f32_body(pre, h);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn forward_f32_avx2(pre: &[f32], h: &mut [f32]) {
-    forward_f32_body(pre, h);
+multiversion! {
+    fn forward_f32 / forward_f32_avx512 / forward_f32_avx2(
+        pre: &[f32],
+        h: &mut [f32],
+    ) => forward_f32_body;
 }
 
 /// A branch-free loop over contiguous slices: SIMD for whatever features the
@@ -80,34 +57,13 @@ pub fn backward<T: Real>(h: &[T], dy: &[T], dh: &[T], d_pre: &mut [T]) {
     backward_body(h, dy, dh, d_pre);
 }
 
-fn backward_f32(h: &[f32], dy: &[f32], dh: &[f32], d_pre: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if crate::cpu::avx512f() {
-        // SAFETY: the CPU supports AVX-512F (checked just above), the only
-        // requirement of the target_feature function; same borrows as the
-        // portable path.
-        unsafe { backward_f32_avx512(h, dy, dh, d_pre) };
-        return;
-    }
-    #[cfg(target_arch = "x86_64")]
-    if crate::cpu::avx2() {
-        // SAFETY: as above, with AVX2.
-        unsafe { backward_f32_avx2(h, dy, dh, d_pre) };
-        return;
-    }
-    backward_body(h, dy, dh, d_pre);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn backward_f32_avx512(h: &[f32], dy: &[f32], dh: &[f32], d_pre: &mut [f32]) {
-    backward_body(h, dy, dh, d_pre);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn backward_f32_avx2(h: &[f32], dy: &[f32], dh: &[f32], d_pre: &mut [f32]) {
-    backward_body(h, dy, dh, d_pre);
+multiversion! {
+    fn backward_f32 / backward_f32_avx512 / backward_f32_avx2(
+        h: &[f32],
+        dy: &[f32],
+        dh: &[f32],
+        d_pre: &mut [f32],
+    ) => backward_body;
 }
 
 #[inline(always)]

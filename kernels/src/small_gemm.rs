@@ -198,47 +198,66 @@ fn rows_from(a: Lhs<'_>, i0: usize) -> Lhs<'_> {
     }
 }
 
+/// One ISA's `gemm`: the rows in blocks of at most 6, each block to that
+/// module's `block::<M, NV>`, compiled for `$feature`; `$nvM` is the strip
+/// width, in vectors, for a block of `M` rows.
+#[cfg(target_arch = "x86_64")]
+macro_rules! row_blocks {
+    ($(#[$meta:meta])* $feature:literal, $nv6:literal, $nv5:literal, $nv4:literal, $nv3:literal, $nv2:literal, $nv1:literal $(,)?) => {
+        $(#[$meta])*
+        #[allow(clippy::too_many_arguments)]
+        #[target_feature(enable = $feature)]
+        pub(super) unsafe fn gemm(
+            c: &mut [f32],
+            ldc: usize,
+            acc: Init<'_>,
+            a: Lhs<'_>,
+            b: &[f32],
+            ldb: usize,
+            m: usize,
+            k: usize,
+            n: usize,
+        ) {
+            let mut i0 = 0;
+            while i0 < m {
+                let mr = (m - i0).min(6);
+                let (cb, ab) = (&mut c[i0 * ldc..], rows_from(a, i0));
+                // SAFETY (all arms): `block` reads rows i0..i0+mr of A and writes the
+                // same rows of C, inside the lengths checked by the caller.
+                unsafe {
+                    match mr {
+                        6 => block::<6, $nv6>(cb, ldc, acc, ab, b, ldb, k, n),
+                        5 => block::<5, $nv5>(cb, ldc, acc, ab, b, ldb, k, n),
+                        4 => block::<4, $nv4>(cb, ldc, acc, ab, b, ldb, k, n),
+                        3 => block::<3, $nv3>(cb, ldc, acc, ab, b, ldb, k, n),
+                        2 => block::<2, $nv2>(cb, ldc, acc, ab, b, ldb, k, n),
+                        _ => block::<1, $nv1>(cb, ldc, acc, ab, b, ldb, k, n),
+                    }
+                }
+                i0 += mr;
+            }
+        }
+    };
+}
+
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::{rows_from, Init, Lhs};
     use core::arch::x86_64::*;
 
-    /// Rows in blocks of at most 6; each block sweeps the columns in strips of
-    /// `8 NV` with `M x NV <= 12` accumulators (of 16 registers, leaving room for
-    /// `NV` loads of `B` and one broadcast of `A`), then strips of 8, then the
-    /// last `n % 8` columns one by one.
-    #[allow(clippy::too_many_arguments)]
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn gemm(
-        c: &mut [f32],
-        ldc: usize,
-        acc: Init<'_>,
-        a: Lhs<'_>,
-        b: &[f32],
-        ldb: usize,
-        m: usize,
-        k: usize,
-        n: usize,
-    ) {
-        let mut i0 = 0;
-        while i0 < m {
-            let mr = (m - i0).min(6);
-            let (cb, ab) = (&mut c[i0 * ldc..], rows_from(a, i0));
-            // SAFETY (all arms): `block` reads rows i0..i0+mr of A and writes the
-            // same rows of C, inside the lengths checked by the caller.
-            unsafe {
-                match mr {
-                    6 => block::<6, 2>(cb, ldc, acc, ab, b, ldb, k, n),
-                    5 => block::<5, 2>(cb, ldc, acc, ab, b, ldb, k, n),
-                    4 => block::<4, 3>(cb, ldc, acc, ab, b, ldb, k, n),
-                    3 => block::<3, 4>(cb, ldc, acc, ab, b, ldb, k, n),
-                    2 => block::<2, 6>(cb, ldc, acc, ab, b, ldb, k, n),
-                    _ => block::<1, 8>(cb, ldc, acc, ab, b, ldb, k, n),
-                }
-            }
-            i0 += mr;
-        }
-    }
+    row_blocks!(
+        /// Rows in blocks of at most 6; each block sweeps the columns in strips of
+        /// `8 NV` with `M x NV <= 12` accumulators (of 16 registers, leaving room for
+        /// `NV` loads of `B` and one broadcast of `A`), then strips of 8, then the
+        /// last `n % 8` columns one by one.
+        "avx2,fma",
+        2,
+        2,
+        3,
+        4,
+        6,
+        8,
+    );
 
     #[allow(clippy::too_many_arguments)]
     #[target_feature(enable = "avx2,fma")]
@@ -323,49 +342,26 @@ mod avx512 {
     use super::{rows_from, Init, Lhs};
     use core::arch::x86_64::*;
 
-    /// As the AVX2 path with 16-lane registers: rows in blocks of at most 6,
-    /// strips of `16 NV` columns with `M x NV <= 24` accumulators (16 for one
-    /// row; of 32 registers); the last strip has the remaining vectors, its last vector
-    /// masked to the columns left (masked lanes load zeros and are not stored).
-    /// A last vector of at most 8 columns runs on a 256-bit register: a CPU
-    /// that issues a 512-bit FMA as two 256-bit halves (AMD Zen 4) does it in
-    /// half the time, and the model's 36-wide products (36 filters) leave 4 of
-    /// 16 lanes in their last vector. Same lanes, same chains, same bits.
-    #[allow(clippy::too_many_arguments)]
-    #[target_feature(enable = "avx512f,avx512vl")]
-    pub(super) unsafe fn gemm(
-        c: &mut [f32],
-        ldc: usize,
-        acc: Init<'_>,
-        a: Lhs<'_>,
-        b: &[f32],
-        ldb: usize,
-        m: usize,
-        k: usize,
-        n: usize,
-    ) {
-        let mut i0 = 0;
-        while i0 < m {
-            let mr = (m - i0).min(6);
-            let (cb, ab) = (&mut c[i0 * ldc..], rows_from(a, i0));
-            // SAFETY (all arms): `block` reads rows i0..i0+mr of A and writes the
-            // same rows of C, inside the lengths checked by the caller.
-            unsafe {
-                match mr {
-                    6 => block::<6, 4>(cb, ldc, acc, ab, b, ldb, k, n),
-                    5 => block::<5, 4>(cb, ldc, acc, ab, b, ldb, k, n),
-                    4 => block::<4, 4>(cb, ldc, acc, ab, b, ldb, k, n),
-                    3 => block::<3, 4>(cb, ldc, acc, ab, b, ldb, k, n),
-                    // Few rows: more columns per strip, so that enough
-                    // independent FMA chains hide the FMA latency (one row:
-                    // 256 columns, the whole B=1 recurrence, in one sweep).
-                    2 => block::<2, 8>(cb, ldc, acc, ab, b, ldb, k, n),
-                    _ => block::<1, 16>(cb, ldc, acc, ab, b, ldb, k, n),
-                }
-            }
-            i0 += mr;
-        }
-    }
+    row_blocks!(
+        /// As the AVX2 path with 16-lane registers: rows in blocks of at most 6,
+        /// strips of `16 NV` columns with `M x NV <= 24` accumulators (16 for one
+        /// row; of 32 registers); the last strip has the remaining vectors, its last vector
+        /// masked to the columns left (masked lanes load zeros and are not stored).
+        /// A last vector of at most 8 columns runs on a 256-bit register: a CPU
+        /// that issues a 512-bit FMA as two 256-bit halves (AMD Zen 4) does it in
+        /// half the time, and the model's 36-wide products (36 filters) leave 4 of
+        /// 16 lanes in their last vector. Same lanes, same chains, same bits.
+        "avx512f,avx512vl",
+        4,
+        4,
+        4,
+        4,
+        // Few rows: more columns per strip, so that enough independent FMA
+        // chains hide the FMA latency (one row: 256 columns, the whole B=1
+        // recurrence, in one sweep).
+        8,
+        16,
+    );
 
     #[allow(clippy::too_many_arguments)]
     #[target_feature(enable = "avx512f,avx512vl")]
