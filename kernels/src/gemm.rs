@@ -188,27 +188,6 @@ enum Dest<'a, T> {
     Bias(&'a [T]),
 }
 
-/// `(m, k, n)` of `C (m x n) = op(A) (m x k) op(B) (k x n)`; panics when the
-/// shapes disagree.
-#[inline(always)]
-fn product_dims<T>(
-    c: &MatMut<'_, T>,
-    a: &Mat<'_, T>,
-    op_a: Op,
-    b: &Mat<'_, T>,
-    op_b: Op,
-) -> (usize, usize, usize) {
-    let (m, k) = a.shape(op_a);
-    let (k2, n) = b.shape(op_b);
-    assert!(
-        k == k2 && c.rows == m && c.cols == n,
-        "gemm shapes: C {}x{} = op(A) {m}x{k} * op(B) {k2}x{n}",
-        c.rows,
-        c.cols
-    );
-    (m, k, n)
-}
-
 fn gemm_dest<T: Real>(
     c: MatMut<'_, T>,
     dest: Dest<'_, T>,
@@ -218,7 +197,14 @@ fn gemm_dest<T: Real>(
     op_b: Op,
     alpha: T,
 ) {
-    let (m, k, n) = product_dims(&c, &a, op_a, &b, op_b);
+    let (m, k) = a.shape(op_a);
+    let (k2, n) = b.shape(op_b);
+    assert!(
+        k == k2 && c.rows == m && c.cols == n,
+        "gemm shapes: C {}x{} = op(A) {m}x{k} * op(B) {k2}x{n}",
+        c.rows,
+        c.cols
+    );
     if m == 0 || n == 0 {
         return;
     }
@@ -406,7 +392,14 @@ pub fn gemm_faer<T: Real>(
     op_b: Op,
     alpha: T,
 ) {
-    let (m, k, n) = product_dims(&c, &a, op_a, &b, op_b);
+    let (m, k) = a.shape(op_a);
+    let (k2, n) = b.shape(op_b);
+    assert!(
+        k == k2 && c.rows == m && c.cols == n,
+        "gemm shapes: C {}x{} = op(A) {m}x{k} * op(B) {k2}x{n}",
+        c.rows,
+        c.cols
+    );
     if m == 0 || n == 0 {
         return;
     }
