@@ -37,13 +37,14 @@ fn edit_header(bytes: &[u8], f: impl FnOnce(&mut serde_json::Value)) -> Vec<u8> 
     let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
     f(&mut header);
     let mut head = serde_json::to_vec(&header).unwrap();
-    while !head.len().is_multiple_of(8) {
-        head.push(b' ');
-    }
-    let mut out = (head.len() as u64).to_le_bytes().to_vec();
-    out.extend(head);
-    out.extend(&bytes[8 + n..]);
-    out
+    // Padded with spaces to a multiple of 8 bytes, as safetensors writes it.
+    head.resize(head.len().next_multiple_of(8), b' ');
+    [
+        &(head.len() as u64).to_le_bytes()[..],
+        &head,
+        &bytes[8 + n..],
+    ]
+    .concat()
 }
 
 /// Sets one string of the `__metadata__` map.
@@ -191,46 +192,39 @@ fn cases(f: &Files) -> Vec<Case> {
         sim(&p),
         &["empty.toml", "missing field"],
     );
-    let p = f.write(
-        "unknown_key.toml",
-        replace(PAPER_TOML, "mass_kg = 1.6", "mass_kg = 1.6\nmas_kg = 2.0"),
-    );
-    push(
-        "profile: unknown key",
-        sim(&p),
-        &["unknown_key.toml", "mas_kg"],
-    );
-    let p = f.write(
-        "negative_length.toml",
-        replace(PAPER_TOML, "l2_m = 0.28", "l2_m = -0.28"),
-    );
-    push(
-        "profile: negative length",
-        sim(&p),
-        &["negative_length.toml", "geometry.l2_m", "positive"],
-    );
-    let p = f.write(
-        "zero_mass.toml",
-        replace(
-            PAPER_TOML,
+    for (name, file, from, to, expect) in [
+        (
+            "profile: unknown key",
+            "unknown_key.toml",
+            "mass_kg = 1.6",
+            "mass_kg = 1.6\nmas_kg = 2.0",
+            &["unknown_key.toml", "mas_kg"][..],
+        ),
+        (
+            "profile: negative length",
+            "negative_length.toml",
+            "l2_m = 0.28",
+            "l2_m = -0.28",
+            &["negative_length.toml", "geometry.l2_m", "positive"],
+        ),
+        (
+            "profile: zero mass",
+            "zero_mass.toml",
             "platform_mass_kg = 0.6",
             "platform_mass_kg = 0.0",
+            &["zero_mass.toml", "bodies.platform_mass_kg"],
         ),
-    );
-    push(
-        "profile: zero mass",
-        sim(&p),
-        &["zero_mass.toml", "bodies.platform_mass_kg"],
-    );
-    let p = f.write(
-        "string_value.toml",
-        replace(PAPER_TOML, "gear_ratio = 10.0", "gear_ratio = \"ten\""),
-    );
-    push(
-        "profile: wrong value type",
-        sim(&p),
-        &["string_value.toml", "gear_ratio"],
-    );
+        (
+            "profile: wrong value type",
+            "string_value.toml",
+            "gear_ratio = 10.0",
+            "gear_ratio = \"ten\"",
+            &["string_value.toml", "gear_ratio"],
+        ),
+    ] {
+        let p = f.write(file, replace(PAPER_TOML, from, to));
+        push(name, sim(&p), expect);
+    }
     let p = f.write("binary.toml", [0xffu8, 0xfe, 0x00, 0x41]);
     push("profile: not UTF-8", sim(&p), &["binary.toml", "UTF-8"]);
 
@@ -261,36 +255,40 @@ fn cases(f: &Files) -> Vec<Case> {
     );
     let mut lines: Vec<String> = csv.lines().map(String::from).collect();
     // lines[0] is the metadata comment, lines[1] the header, data from lines[2].
-    let mut bad = lines.clone();
-    let mut cells: Vec<String> = bad[5].split(',').map(String::from).collect();
-    cells[3] = "125x".into();
-    bad[5] = cells.join(",");
-    let p = f.write("non_numeric.csv", bad.join("\n"));
-    push(
-        "csv: non-numeric cell",
-        import(&p),
-        &["non_numeric.csv:6", "\"Fx\"", "125x", "not a number"],
-    );
-    let mut bad = lines.clone();
-    let mut cells: Vec<String> = bad[7].split(',').map(String::from).collect();
-    cells[4] = "NaN".into();
-    bad[7] = cells.join(",");
-    let p = f.write("nan.csv", bad.join("\n"));
-    push(
-        "csv: NaN cell",
-        import(&p),
-        &["nan.csv:8", "\"Fy\"", "not finite"],
-    );
-    let mut bad = lines.clone();
-    let mut cells: Vec<String> = bad[9].split(',').map(String::from).collect();
-    cells[6] = "inf".into();
-    bad[9] = cells.join(",");
-    let p = f.write("inf.csv", bad.join("\n"));
-    push(
-        "csv: infinite cell",
-        import(&p),
-        &["inf.csv:10", "\"enc2\"", "not finite"],
-    );
+    // One cell of one line replaced: (line, column, text).
+    for (name, file, row, col, value, expect) in [
+        (
+            "csv: non-numeric cell",
+            "non_numeric.csv",
+            5,
+            3,
+            "125x",
+            &["non_numeric.csv:6", "\"Fx\"", "125x", "not a number"][..],
+        ),
+        (
+            "csv: NaN cell",
+            "nan.csv",
+            7,
+            4,
+            "NaN",
+            &["nan.csv:8", "\"Fy\"", "not finite"],
+        ),
+        (
+            "csv: infinite cell",
+            "inf.csv",
+            9,
+            6,
+            "inf",
+            &["inf.csv:10", "\"enc2\"", "not finite"],
+        ),
+    ] {
+        let mut bad = lines.clone();
+        let mut cells: Vec<String> = bad[row].split(',').map(String::from).collect();
+        cells[col] = value.into();
+        bad[row] = cells.join(",");
+        let p = f.write(file, bad.join("\n"));
+        push(name, import(&p), expect);
+    }
     let mut bad = lines.clone();
     let t2: Vec<String> = bad[3].split(',').map(String::from).collect();
     let mut cells: Vec<String> = bad[4].split(',').map(String::from).collect();
@@ -1031,14 +1029,10 @@ fn spreadsheet_and_logger_dialects_are_accepted() {
             c.join(",")
         })
         .collect();
+    // Every cell as `" cell "`.
     let quoted: Vec<String> = body
         .iter()
-        .map(|l| {
-            l.split(',')
-                .map(|c| format!("\" {c} \""))
-                .collect::<Vec<_>>()
-                .join(",")
-        })
+        .map(|l| format!("\" {} \"", l.replace(',', " \",\" ")))
         .collect();
     let variants: Vec<(&str, String, Vec<&str>)> = vec![
         ("bom.csv", format!("\u{feff}{}", join(&body, "\n")), vec![]),

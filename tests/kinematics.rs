@@ -186,6 +186,7 @@ fn simulator_md_test_vector() {
         assert!((got - want).abs() < 1e-5, "{got} vs {want}");
     }
     assert_eq!(AssemblyMode::of(&q), AssemblyMode::default());
+    assert_eq!(AssemblyMode::default(), AssemblyMode::Minus);
     assert_eq!(WorkingMode::of(&q), WorkingMode::default());
     let j = jacobian(&g, &q).unwrap();
     let want = [[0.128789, 0.128789], [-0.121433, 0.121433]];

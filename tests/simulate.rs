@@ -150,34 +150,24 @@ fn malformed_csv_names_file_line_and_column() {
         "{e}"
     );
     assert!(e.to_string().contains("logs/run7.csv"));
-    let e = parse_csv(
-        &format!("{header}\n{ok_row}\n0.001,-0.9,0.9,abc,0.2,0,0,10,-300\n"),
-        f,
-    )
-    .unwrap_err();
+    // The header, a good row and then `row`: line 3 is the bad one.
+    let bad_row = |row: &str| parse_csv(&format!("{header}\n{ok_row}\n{row}\n"), f).unwrap_err();
+    let e = bad_row("0.001,-0.9,0.9,abc,0.2,0,0,10,-300");
     assert!(
         matches!(&e, CsvError::NotNumeric { line: 3, column, .. } if column == "Fx"),
         "{e}"
     );
-    let e = parse_csv(
-        &format!("{header}\n{ok_row}\n0,-0.9,0.9,0.1,0.2,0,0,10,-300\n"),
-        f,
-    )
-    .unwrap_err();
+    let e = bad_row("0,-0.9,0.9,0.1,0.2,0,0,10,-300");
     assert!(
         matches!(&e, CsvError::TimeNotIncreasing { line: 3, column, .. } if column == "time"),
         "{e}"
     );
-    let e = parse_csv(
-        &format!("{header}\n{ok_row}\n0.001,-0.9,0.9,0.1,0.2,NaN,0,10,-300\n"),
-        f,
-    )
-    .unwrap_err();
+    let e = bad_row("0.001,-0.9,0.9,0.1,0.2,NaN,0,10,-300");
     assert!(
         matches!(&e, CsvError::NonFinite { line: 3, column, .. } if column == "enc1"),
         "{e}"
     );
-    let e = parse_csv(&format!("{header}\n{ok_row}\n0.001,-0.9\n"), f).unwrap_err();
+    let e = bad_row("0.001,-0.9");
     assert!(
         matches!(
             &e,

@@ -692,51 +692,24 @@ mod tests {
             time.iter().chain(&xy).all(|&v| v == 7.0),
             "outputs were written"
         );
+        let (sp, tp, xp) = (s.as_ptr(), time.as_mut_ptr(), xy.as_mut_ptr());
         // SAFETY: NULLs are what is tested; the rest is valid.
         unsafe {
+            let predict = |model: *const fivebar_model, samples, time_s, xy_mm| {
+                fivebar_predict(model, samples, 300, time_s, xy_mm, 256)
+            };
             assert_eq!(
-                fivebar_predict(
-                    std::ptr::null(),
-                    s.as_ptr(),
-                    300,
-                    time.as_mut_ptr(),
-                    xy.as_mut_ptr(),
-                    256
-                ),
+                predict(std::ptr::null(), sp, tp, xp),
                 FIVEBAR_NULL_PARAMETER
             );
             assert!(last_error().contains("`model` is NULL"));
+            assert_eq!(predict(m, std::ptr::null(), tp, xp), FIVEBAR_NULL_PARAMETER);
             assert_eq!(
-                fivebar_predict(
-                    m,
-                    std::ptr::null(),
-                    300,
-                    time.as_mut_ptr(),
-                    xy.as_mut_ptr(),
-                    256
-                ),
+                predict(m, sp, tp, std::ptr::null_mut()),
                 FIVEBAR_NULL_PARAMETER
             );
             assert_eq!(
-                fivebar_predict(
-                    m,
-                    s.as_ptr(),
-                    300,
-                    time.as_mut_ptr(),
-                    std::ptr::null_mut(),
-                    256
-                ),
-                FIVEBAR_NULL_PARAMETER
-            );
-            assert_eq!(
-                fivebar_predict(
-                    m,
-                    s.as_ptr(),
-                    300,
-                    std::ptr::null_mut(),
-                    xy.as_mut_ptr(),
-                    256
-                ),
+                predict(m, sp, std::ptr::null_mut(), xp),
                 FIVEBAR_OK,
                 "time_s is optional"
             );

@@ -80,24 +80,20 @@ pub fn run(args: FloorArgs) -> anyhow::Result<()> {
     } else {
         CROSS_CHECK_DRAWS
     });
+    let check = |estimator| {
+        cross_check(
+            &profile,
+            &CROSS_CHECK_POSITIONS_MM,
+            draws,
+            &FitOptions::default(),
+            report.rel_steps[0],
+            estimator,
+        )
+    };
     let t1 = Instant::now();
-    let rows = cross_check(
-        &profile,
-        &CROSS_CHECK_POSITIONS_MM,
-        draws,
-        &FitOptions::default(),
-        report.rel_steps[0],
-        Estimator::Baseline,
-    )?;
+    let rows = check(Estimator::Baseline)?;
     let t_baseline = t1.elapsed().as_secs_f64();
-    let local = cross_check(
-        &profile,
-        &CROSS_CHECK_POSITIONS_MM,
-        draws,
-        &FitOptions::default(),
-        report.rel_steps[0],
-        Estimator::Local,
-    )?;
+    let local = check(Estimator::Local)?;
     let seconds = t0.elapsed().as_secs_f64();
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;

@@ -686,21 +686,16 @@ pub fn read_log_file(path: &Path, fmt: &LogFormat) -> Result<Vec<RawTrial>, CsvE
 mod tests {
     use super::*;
 
+    /// Four samples; signal k of [`SIGNALS`] holds k, k + 1, k + 2, k + 3 (time
+    /// in ms), x and y only when `labelled`.
     fn sample(labelled: bool) -> RawTrial {
-        let n = 4;
-        let v = |a: f64| (0..n).map(|i| a + i as f64).collect::<Vec<f64>>();
-        RawTrial {
-            time: v(0.0).iter().map(|t| t * 0.001).collect(),
-            tau1: v(1.0),
-            tau4: v(2.0),
-            fx: v(3.0),
-            fy: v(4.0),
-            enc1: v(5.0),
-            enc2: v(6.0),
-            x: if labelled { v(7.0) } else { vec![] },
-            y: if labelled { v(8.0) } else { vec![] },
-            ..Default::default()
+        let mut t = RawTrial::default();
+        let present = if labelled { 9 } else { 7 };
+        for (k, sig) in t.signals_mut().into_iter().enumerate().take(present) {
+            *sig = (0..4).map(|i| k as f64 + i as f64).collect();
         }
+        t.time.iter_mut().for_each(|t| *t *= 0.001);
+        t
     }
 
     #[test]

@@ -63,16 +63,22 @@ impl ChannelStats {
         self.mean.len()
     }
 
-    /// z = (v - mean) / std, channel by channel, into `f32` (the training type).
-    pub fn apply(&self, data: &[f64], what: &'static str) -> Result<Vec<f32>, NormaliseError> {
+    /// The channel count, when a buffer of `len` values is whole rows of it.
+    fn check_rows(&self, len: usize, what: &'static str) -> Result<usize, NormaliseError> {
         let c = self.channels();
-        if c == 0 || !data.len().is_multiple_of(c) {
+        if c == 0 || !len.is_multiple_of(c) {
             return Err(NormaliseError::Shape {
                 what,
-                len: data.len(),
+                len,
                 channels: c,
             });
         }
+        Ok(c)
+    }
+
+    /// z = (v - mean) / std, channel by channel, into `f32` (the training type).
+    pub fn apply(&self, data: &[f64], what: &'static str) -> Result<Vec<f32>, NormaliseError> {
+        self.check_rows(data.len(), what)?;
         let mut out = Vec::with_capacity(data.len());
         self.apply_to(data, &mut out);
         Ok(out)
@@ -95,14 +101,7 @@ impl ChannelStats {
 
     /// v = z std + mean: back to physical units.
     pub fn invert(&self, z: &[f32], what: &'static str) -> Result<Vec<f64>, NormaliseError> {
-        let c = self.channels();
-        if c == 0 || !z.len().is_multiple_of(c) {
-            return Err(NormaliseError::Shape {
-                what,
-                len: z.len(),
-                channels: c,
-            });
-        }
+        let c = self.check_rows(z.len(), what)?;
         Ok(z.chunks_exact(c)
             .flat_map(|row| {
                 row.iter()

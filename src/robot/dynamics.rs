@@ -612,6 +612,12 @@ mod tests {
         Mechanism::from_profile(&Profile::paper()).unwrap()
     }
 
+    /// The terms at q + h qdot and at q - h qdot, for central differences along qdot.
+    fn terms_along(m: &Mechanism, q: [f64; 2], qd: [f64; 2], h: f64) -> (Terms, Terms) {
+        let at = |s: f64| m.terms([q[0] + s * qd[0], q[1] + s * qd[1]], qd).unwrap();
+        (at(h), at(-h))
+    }
+
     fn start(p: [f64; 2]) -> [f64; 2] {
         inverse(&Geometry::paper(), p, WorkingMode::ELBOWS_OUT)
             .unwrap()
@@ -645,14 +651,8 @@ mod tests {
         assert!(t2dd.is_finite() && t5dd.is_finite());
         // J_dot qdot by central differences of J along qdot.
         let h = 1e-6;
-        let jp = m
-            .terms([q[0] + h * qd[0], q[1] + h * qd[1]], qd)
-            .unwrap()
-            .jacobian;
-        let jm = m
-            .terms([q[0] - h * qd[0], q[1] - h * qd[1]], qd)
-            .unwrap()
-            .jacobian;
+        let (tp, tm) = terms_along(&m, q, qd, h);
+        let (jp, jm) = (tp.jacobian, tm.jacobian);
         for r in 0..2 {
             let fd = (0..2)
                 .map(|c| (jp[r][c] - jm[r][c]) / (2.0 * h) * qd[c])
@@ -677,14 +677,8 @@ mod tests {
         let t = m.terms(q, qd).unwrap();
         let ke = |q: [f64; 2]| m.kinetic_energy(q, qd).unwrap();
         let eps = 1e-6;
-        let mp = m
-            .terms([q[0] + eps * qd[0], q[1] + eps * qd[1]], qd)
-            .unwrap()
-            .mass;
-        let mm = m
-            .terms([q[0] - eps * qd[0], q[1] - eps * qd[1]], qd)
-            .unwrap()
-            .mass;
+        let (tp, tm) = terms_along(&m, q, qd, eps);
+        let (mp, mm) = (tp.mass, tm.mass);
         for r in 0..2 {
             let mdot_qd: f64 = (0..2)
                 .map(|c| (mp[r][c] - mm[r][c]) / (2.0 * eps) * qd[c])

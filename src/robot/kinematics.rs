@@ -462,6 +462,18 @@ pub fn platform_joint(g: &Geometry, p: [f64; 2], leg: Leg) -> [f64; 2] {
     }
 }
 
+/// One leg's proximal and distal lengths (a, b) and (dx, dy) = Q - O, from its
+/// motor axis O to its platform joint Q for the platform at `p`.
+fn leg_reach(g: &Geometry, p: [f64; 2], leg: Leg) -> (f64, f64, f64, f64) {
+    let (a, b) = g.leg_lengths(leg);
+    let o = match leg {
+        Leg::Left => g.motor_left(),
+        Leg::Right => g.motor_right(),
+    };
+    let q = platform_joint(g, p, leg);
+    (a, b, q[0] - o[0], q[1] - o[1])
+}
+
 /// Elbow points E1 = A0 + L1 e(t1) and E2 = B0 + L4 e(t4).
 pub fn elbows(g: &Geometry, t1: f64, t4: f64) -> ([f64; 2], [f64; 2]) {
     let (a0, b0) = (g.motor_left(), g.motor_right());
@@ -481,13 +493,7 @@ pub fn elbows(g: &Geometry, t1: f64, t4: f64) -> ([f64; 2], [f64; 2]) {
 /// `src/doc/SIMULATOR.md` section "Kinematics") but stays well conditioned when
 /// A + C -> 0.
 pub fn leg_angle(g: &Geometry, p: [f64; 2], leg: Leg, s: Sign) -> Result<f64, KinematicsError> {
-    let (a, b) = g.leg_lengths(leg);
-    let o = match leg {
-        Leg::Left => g.motor_left(),
-        Leg::Right => g.motor_right(),
-    };
-    let q = platform_joint(g, p, leg);
-    let (dx, dy) = (q[0] - o[0], q[1] - o[1]);
+    let (a, b, dx, dy) = leg_reach(g, p, leg);
     let ca = 2.0 * a * dx;
     let cb = 2.0 * a * dy;
     let cc = dx * dx + dy * dy + a * a - b * b;
@@ -765,13 +771,7 @@ fn smooth_floor(u: f64, u0: f64) -> (f64, f64) {
 /// S = sqrt(floor(D)); dD/dr2 = 2(a^2 + b^2) - 2 r2, dC/dr2 = 1, dr2/dQ = 2(dx, dy),
 /// d atan2(S, C) = (C dS - S dC) / (S^2 + C^2).
 pub fn leg_angle_smooth(g: &Geometry, p: [f64; 2], leg: Leg, s: Sign) -> (f64, [f64; 2]) {
-    let (a, b) = g.leg_lengths(leg);
-    let o = match leg {
-        Leg::Left => g.motor_left(),
-        Leg::Right => g.motor_right(),
-    };
-    let q = platform_joint(g, p, leg);
-    let (dx, dy) = (q[0] - o[0], q[1] - o[1]);
+    let (a, b, dx, dy) = leg_reach(g, p, leg);
     let r2 = dx * dx + dy * dy;
     let r2s = r2 + DEGENERATE_M2;
     let cc = r2 + a * a - b * b;
@@ -854,25 +854,6 @@ pub fn forward_smooth(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn test_vector_ik_jacobian() {
-        let g = Geometry::paper();
-        let q = inverse(&g, [0.0, -0.30], WorkingMode::ELBOWS_OUT).unwrap();
-        let want = [-2.57723, -0.81478, -0.56437, -2.32681];
-        for (got, want) in [q.t1, q.t2, q.t4, q.t5].iter().zip(want) {
-            assert!((got - want).abs() < 1e-5, "{got} vs {want}");
-        }
-        let j = jacobian(&g, &q).unwrap();
-        let want = [[0.128789, 0.128789], [-0.121433, 0.121433]];
-        for r in 0..2 {
-            for c in 0..2 {
-                assert!((j[r][c] - want[r][c]).abs() < 1e-6, "J{r}{c} = {}", j[r][c]);
-            }
-        }
-        assert!((det_j(&g, &q).unwrap().abs() - 0.031278).abs() < 1e-6);
-        assert_eq!(AssemblyMode::of(&q), AssemblyMode::Minus);
-    }
 
     #[test]
     fn elbows_out_puts_the_elbows_outside() {

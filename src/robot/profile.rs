@@ -244,6 +244,15 @@ pub struct Profile {
     pub watchdog: WatchdogProfile,
 }
 
+/// Checks fields of one profile section in order, each with its rule
+/// ([`positive`], [`non_negative`], [`fraction`]), naming each as
+/// `section.field`; returns the first failure.
+macro_rules! fields {
+    ($s:expr, $section:literal: $($rule:ident $field:ident),+ $(,)?) => {
+        $( $rule(concat!($section, ".", stringify!($field)), $s.$field)?; )+
+    };
+}
+
 fn check(
     field: &'static str,
     value: f64,
@@ -381,36 +390,20 @@ impl Profile {
                 ),
             });
         }
-        let g = &self.geometry;
-        positive("geometry.l1_m", g.l1_m)?;
-        positive("geometry.l2_m", g.l2_m)?;
-        positive("geometry.l3_m", g.l3_m)?;
-        positive("geometry.l4_m", g.l4_m)?;
-        positive("geometry.l5_m", g.l5_m)?;
-        positive("geometry.l6_m", g.l6_m)?;
+        fields!(self.geometry, "geometry": positive l1_m, positive l2_m, positive l3_m,
+            positive l4_m, positive l5_m, positive l6_m);
         self.working_mode()?;
         self.assembly_mode()?;
-        let b = &self.bodies;
-        positive("bodies.proximal_mass_kg", b.proximal_mass_kg)?;
-        fraction("bodies.proximal_com_fraction", b.proximal_com_fraction)?;
-        non_negative("bodies.proximal_inertia_kg_m2", b.proximal_inertia_kg_m2)?;
-        positive("bodies.distal_mass_kg", b.distal_mass_kg)?;
-        fraction("bodies.distal_com_fraction", b.distal_com_fraction)?;
-        non_negative("bodies.distal_inertia_kg_m2", b.distal_inertia_kg_m2)?;
-        positive("bodies.platform_mass_kg", b.platform_mass_kg)?;
-        let p = &self.payload;
-        non_negative("payload.mass_kg", p.mass_kg)?;
-        positive("payload.sensor_mode_hz", p.sensor_mode_hz)?;
-        non_negative("payload.sensor_damping_ratio", p.sensor_damping_ratio)?;
-        non_negative(
-            "payload.table_friction_coefficient",
-            p.table_friction_coefficient,
-        )?;
-        positive(
-            "payload.table_friction_speed_m_s",
-            p.table_friction_speed_m_s,
-        )?;
-        non_negative("environment.gravity_m_s2", self.environment.gravity_m_s2)?;
+        fields!(self.bodies, "bodies":
+            positive proximal_mass_kg, fraction proximal_com_fraction,
+            non_negative proximal_inertia_kg_m2,
+            positive distal_mass_kg, fraction distal_com_fraction,
+            non_negative distal_inertia_kg_m2,
+            positive platform_mass_kg);
+        fields!(self.payload, "payload":
+            non_negative mass_kg, positive sensor_mode_hz, non_negative sensor_damping_ratio,
+            non_negative table_friction_coefficient, positive table_friction_speed_m_s);
+        fields!(self.environment, "environment": non_negative gravity_m_s2);
         let d = &self.drive;
         positive("drive.gear_ratio", d.gear_ratio)?;
         check(
@@ -419,45 +412,37 @@ impl Profile {
             d.efficiency > 0.0 && d.efficiency <= 1.0,
             "must lie in (0, 1]",
         )?;
-        non_negative("drive.rotor_inertia_kg_m2", d.rotor_inertia_kg_m2)?;
-        non_negative("drive.gear_inertia_kg_m2", d.gear_inertia_kg_m2)?;
-        non_negative("drive.command_torque_nm", d.command_torque_nm)?;
-        non_negative("drive.torque_gain_sigma", d.torque_gain_sigma)?;
-        non_negative("drive.rated_motor_torque_nm", d.rated_motor_torque_nm)?;
-        non_negative("drive.ripple_fraction", d.ripple_fraction)?;
-        non_negative("drive.ripple_periods_per_rev", d.ripple_periods_per_rev)?;
-        let f = &self.friction;
-        non_negative("friction.coulomb_left_nm", f.coulomb_left_nm)?;
-        non_negative("friction.coulomb_right_nm", f.coulomb_right_nm)?;
-        non_negative("friction.coulomb_sigma", f.coulomb_sigma)?;
-        non_negative("friction.stiction_ratio", f.stiction_ratio)?;
-        positive("friction.stribeck_speed_rad_s", f.stribeck_speed_rad_s)?;
-        positive("friction.tanh_speed_rad_s", f.tanh_speed_rad_s)?;
-        non_negative("friction.viscous_nm_s_rad", f.viscous_nm_s_rad)?;
+        fields!(self.drive, "drive":
+            non_negative rotor_inertia_kg_m2, non_negative gear_inertia_kg_m2,
+            non_negative command_torque_nm, non_negative torque_gain_sigma,
+            non_negative rated_motor_torque_nm, non_negative ripple_fraction,
+            non_negative ripple_periods_per_rev);
+        fields!(self.friction, "friction":
+            non_negative coulomb_left_nm, non_negative coulomb_right_nm,
+            non_negative coulomb_sigma, non_negative stiction_ratio,
+            positive stribeck_speed_rad_s, positive tanh_speed_rad_s,
+            non_negative viscous_nm_s_rad);
         let s = &self.force_sensor;
-        non_negative("force_sensor.cross_talk", s.cross_talk)?;
-        positive("force_sensor.filter_cutoff_hz", s.filter_cutoff_hz)?;
-        non_negative("force_sensor.noise_rms_n", s.noise_rms_n)?;
-        non_negative("force_sensor.bias_sigma_n", s.bias_sigma_n)?;
-        let bits = s.bits as f64;
+        fields!(s, "force_sensor":
+            non_negative cross_talk, positive filter_cutoff_hz,
+            non_negative noise_rms_n, non_negative bias_sigma_n);
         check(
             "force_sensor.bits",
-            bits,
+            s.bits as f64,
             (2..=32).contains(&s.bits),
             "must lie in 2..=32",
         )?;
         positive("force_sensor.range_n", s.range_n)?;
-        let eb = self.encoder.bits_per_motor_rev as f64;
+        let eb = self.encoder.bits_per_motor_rev;
         check(
             "encoder.bits_per_motor_rev",
-            eb,
-            (1..=40).contains(&self.encoder.bits_per_motor_rev),
+            eb as f64,
+            (1..=40).contains(&eb),
             "must lie in 1..=40",
         )?;
         let t = &self.trial;
-        positive("trial.duration_s", t.duration_s)?;
-        positive("trial.record_rate_hz", t.record_rate_hz)?;
-        positive("trial.integration_rate_hz", t.integration_rate_hz)?;
+        fields!(t, "trial":
+            positive duration_s, positive record_rate_hz, positive integration_rate_hz);
         let ratio = t.integration_rate_hz / t.record_rate_hz;
         check(
             "trial.integration_rate_hz",
@@ -471,14 +456,10 @@ impl Profile {
             t.substeps >= 1,
             "must be at least 1",
         )?;
-        non_negative(
-            "trial.substep_below_speed_rad_s",
-            t.substep_below_speed_rad_s,
-        )?;
-        non_negative("trial.start_sigma_mm", t.start_sigma_mm)?;
-        let w = &self.watchdog;
-        fraction("watchdog.min_parallel_sin", w.min_parallel_sin)?;
-        fraction("watchdog.min_serial_sin", w.min_serial_sin)?;
+        fields!(t, "trial":
+            non_negative substep_below_speed_rad_s, non_negative start_sigma_mm);
+        fields!(self.watchdog, "watchdog":
+            fraction min_parallel_sin, fraction min_serial_sin);
         Ok(())
     }
 
@@ -535,13 +516,12 @@ mod tests {
 
     #[test]
     fn unknown_keys_and_bad_values_are_named() {
-        let bad = PAPER_TOML.replace("mass_kg = 1.6", "mass_kg = 1.6\nmas_kg = 2.0");
-        let e = Profile::from_toml_str(&bad, "x.toml")
-            .unwrap_err()
-            .to_string();
+        let bad = |from: &str, to: &str| {
+            Profile::from_toml_str(&PAPER_TOML.replace(from, to), "x.toml").unwrap_err()
+        };
+        let e = bad("mass_kg = 1.6", "mass_kg = 1.6\nmas_kg = 2.0").to_string();
         assert!(e.contains("mas_kg") && e.contains("x.toml"), "{e}");
-        let bad = PAPER_TOML.replace("l2_m = 0.28", "l2_m = -0.28");
-        let e = Profile::from_toml_str(&bad, "x.toml").unwrap_err();
+        let e = bad("l2_m = 0.28", "l2_m = -0.28");
         assert!(e.to_string().contains("x.toml"), "{e}");
         assert!(
             matches!(
@@ -553,8 +533,7 @@ mod tests {
             ),
             "{e}"
         );
-        let bad = PAPER_TOML.replace("platform_mass_kg = 0.6", "platform_mass_kg = 0.0");
-        let e = Profile::from_toml_str(&bad, "x.toml").unwrap_err();
+        let e = bad("platform_mass_kg = 0.6", "platform_mass_kg = 0.0");
         assert!(
             matches!(
                 e.innermost(),
@@ -565,17 +544,14 @@ mod tests {
             ),
             "{e}"
         );
-        let bad = PAPER_TOML.replace("name = \"paper\"", "name = \" \"");
-        let e = Profile::from_toml_str(&bad, "x.toml").unwrap_err();
+        let e = bad("name = \"paper\"", "name = \" \"");
         assert!(
             matches!(e.innermost(), ProfileError::Mode { field: "name", .. }),
             "{e}"
         );
-        let bad = PAPER_TOML.replace("revision = 2\n", "");
-        let e = Profile::from_toml_str(&bad, "x.toml").unwrap_err();
+        let e = bad("revision = 2\n", "");
         assert!(e.to_string().contains("revision"), "{e}");
-        let bad = PAPER_TOML.replace("working_mode = \"-+\"", "working_mode = \"up\"");
-        let e = Profile::from_toml_str(&bad, "x.toml").unwrap_err();
+        let e = bad("working_mode = \"-+\"", "working_mode = \"up\"");
         assert!(
             matches!(
                 e.innermost(),
