@@ -234,6 +234,23 @@ unsafe fn clear_model_out(model_out: *mut *mut fivebar_model) -> Result<(), Fail
     Ok(())
 }
 
+/// The body of the `fivebar_model_open*` calls: clears `*model_out`, then
+/// stores there the model `load` gives (a failure leaves it NULL).
+///
+/// # Safety
+/// `model_out` is NULL or points to writable storage for one pointer.
+unsafe fn open_into(
+    model_out: *mut *mut fivebar_model,
+    load: impl FnOnce() -> Result<Predictor, Failure>,
+) -> fivebar_result {
+    guard(|| {
+        // SAFETY: the caller's contract.
+        unsafe { clear_model_out(model_out) }?;
+        publish(load()?, model_out);
+        Ok(())
+    })
+}
+
 /// Opens `predictor` as a handle and stores it in `*model_out`.
 fn publish(predictor: Predictor, model_out: *mut *mut fivebar_model) {
     let ws = predictor.workspace(1);
@@ -258,10 +275,7 @@ pub unsafe extern "C" fn fivebar_model_open(
     path: *const c_char,
     model_out: *mut *mut fivebar_model,
 ) -> fivebar_result {
-    guard(|| {
-        // SAFETY: `model_out` is NULL or writable storage for one pointer (the
-        // function's contract).
-        unsafe { clear_model_out(model_out) }?;
+    let load = || {
         if path.is_null() {
             return Err(Failure::null("path"));
         }
@@ -269,9 +283,11 @@ pub unsafe extern "C" fn fivebar_model_open(
         // read it, before returning, and C does not write it meanwhile.
         let bytes = unsafe { CStr::from_ptr(path) }.to_bytes();
         let path = path_from_bytes(bytes)?;
-        publish(Predictor::load(&path)?, model_out);
-        Ok(())
-    })
+        Ok(Predictor::load(&path)?)
+    };
+    // SAFETY: `model_out` is NULL or writable storage for one pointer (the
+    // function's contract).
+    unsafe { open_into(model_out, load) }
 }
 
 #[cfg(unix)]
@@ -299,10 +315,7 @@ pub unsafe extern "C" fn fivebar_model_open_bytes(
     len: usize,
     model_out: *mut *mut fivebar_model,
 ) -> fivebar_result {
-    guard(|| {
-        // SAFETY: `model_out` is NULL or writable storage for one pointer (the
-        // function's contract).
-        unsafe { clear_model_out(model_out) }?;
+    let load = || {
         if bytes.is_null() {
             return Err(Failure::null("bytes"));
         }
@@ -316,12 +329,11 @@ pub unsafe extern "C" fn fivebar_model_open_bytes(
         // contract, len checked <= isize::MAX); u8 has no alignment. Shared
         // read only, while this call runs: the parser copies what it keeps.
         let data = unsafe { std::slice::from_raw_parts(bytes, len) };
-        publish(
-            Predictor::from_bytes(data, Path::new("(model bytes)"))?,
-            model_out,
-        );
-        Ok(())
-    })
+        Ok(Predictor::from_bytes(data, Path::new("(model bytes)"))?)
+    };
+    // SAFETY: `model_out` is NULL or writable storage for one pointer (the
+    // function's contract).
+    unsafe { open_into(model_out, load) }
 }
 
 /// Frees a handle from `fivebar_model_open*`; NULL is a no-op.

@@ -521,46 +521,22 @@ mod tests {
         };
         let e = bad("mass_kg = 1.6", "mass_kg = 1.6\nmas_kg = 2.0").to_string();
         assert!(e.contains("mas_kg") && e.contains("x.toml"), "{e}");
+        // The innermost error's kind and the field it names.
+        let named = |e: &ProfileError| match e.innermost() {
+            ProfileError::Invalid { field, .. } => ("invalid", *field),
+            ProfileError::Mode { field, .. } => ("mode", *field),
+            _ => ("other", ""),
+        };
         let e = bad("l2_m = 0.28", "l2_m = -0.28");
         assert!(e.to_string().contains("x.toml"), "{e}");
-        assert!(
-            matches!(
-                e.innermost(),
-                ProfileError::Invalid {
-                    field: "geometry.l2_m",
-                    ..
-                }
-            ),
-            "{e}"
-        );
+        assert_eq!(named(&e), ("invalid", "geometry.l2_m"), "{e}");
         let e = bad("platform_mass_kg = 0.6", "platform_mass_kg = 0.0");
-        assert!(
-            matches!(
-                e.innermost(),
-                ProfileError::Invalid {
-                    field: "bodies.platform_mass_kg",
-                    ..
-                }
-            ),
-            "{e}"
-        );
+        assert_eq!(named(&e), ("invalid", "bodies.platform_mass_kg"), "{e}");
         let e = bad("name = \"paper\"", "name = \" \"");
-        assert!(
-            matches!(e.innermost(), ProfileError::Mode { field: "name", .. }),
-            "{e}"
-        );
+        assert_eq!(named(&e), ("mode", "name"), "{e}");
         let e = bad("revision = 2\n", "");
         assert!(e.to_string().contains("revision"), "{e}");
         let e = bad("working_mode = \"-+\"", "working_mode = \"up\"");
-        assert!(
-            matches!(
-                e.innermost(),
-                ProfileError::Mode {
-                    field: "geometry.working_mode",
-                    ..
-                }
-            ),
-            "{e}"
-        );
+        assert_eq!(named(&e), ("mode", "geometry.working_mode"), "{e}");
     }
 }
