@@ -1,5 +1,8 @@
 //! Writing files without losing anything: every write goes to a temporary file
 //! in the same directory, is flushed and synced, then renamed into place.
+// The writers serve the full build (training, simulation); the inference-only
+// build reads.
+#![cfg_attr(not(feature = "full"), allow(dead_code))]
 
 use std::fs;
 use std::io::{self, Write};

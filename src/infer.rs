@@ -37,7 +37,7 @@ pub const DEFAULT_BATCH: usize = 32;
 /// The longest sequence a model file may ask for (the paper's is 256). The
 /// length sizes every buffer of a prediction, and a damaged or crafted file
 /// must not make loading it allocate without bound.
-pub const MAX_SEQ_LEN: usize = 1 << 16;
+pub(crate) const MAX_SEQ_LEN: usize = 1 << 16;
 
 /// Why a model file could not be used or a prediction not be made.
 #[derive(Debug, thiserror::Error)]
@@ -152,7 +152,7 @@ fn get<'a>(
 }
 
 /// The metadata value `key`, parsed from JSON.
-pub fn parse_meta<T: serde::de::DeserializeOwned>(
+pub(crate) fn parse_meta<T: serde::de::DeserializeOwned>(
     meta: &BTreeMap<String, String>,
     key: &'static str,
     path: &Path,
@@ -180,7 +180,7 @@ impl Predictor {
     /// Checks the metadata of a file whose `format` must be `format` (a model
     /// file or a checkpoint) and pairs the network with its preprocessing and
     /// normaliser, which must fit it.
-    pub fn from_parts(
+    pub(crate) fn from_parts(
         model: Model<f32>,
         meta: &BTreeMap<String, String>,
         path: &Path,
@@ -359,7 +359,7 @@ pub fn trial_from_samples(samples: &[f64]) -> Result<RawTrial, InferError> {
 /// Predicts X(t), Y(t) in mm, `(N, T, 2)`, for every sequence of `seqs`, in
 /// batches of up to `batch` (the model's own loop; [`Predictor::predict`] and
 /// the trainer's model both call it).
-pub fn predict_sequences(
+pub(crate) fn predict_sequences(
     model: &mut Model<f32>,
     normaliser: &Normaliser,
     preprocess: &Preprocess,
@@ -372,7 +372,7 @@ pub fn predict_sequences(
 
 /// [`predict_sequences`] in batches of `ws.b` sequences, reusing `ws` (a
 /// shorter last batch gets its own workspace).
-pub fn predict_into(
+pub(crate) fn predict_into(
     model: &mut Model<f32>,
     normaliser: &Normaliser,
     preprocess: &Preprocess,

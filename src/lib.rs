@@ -102,7 +102,7 @@
 //! - [`nn`]: the hand-written CNN-BiLSTM engine (explicit forward and backward).
 //! - [`infer`]: a trained model file and its predictions, the path `fivebar
 //!   predict`, the evaluation and the C interface (`src/capi/`) share.
-//! - [`train`]: Adam, gradient clipping, learning-rate schedule, the trainer.
+//! - [`train`](mod@train): Adam, gradient clipping, learning-rate schedule, the trainer.
 //! - [`stats`]: per-sequence RMSE, pooled RMSE, Table 1, bootstrap intervals,
 //!   the per-position error map (what the estimators, figures and reports share).
 //! - [`floor`]: the Cramér-Rao floor and the physics baseline estimator.

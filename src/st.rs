@@ -16,6 +16,9 @@
 //!
 //! Dtypes in use: "F32" (model tensors, checkpoints), "F64" (data-set signals),
 //! "I64" (counters and row offsets).
+// Writing serves the full build (data sets, model files from training); the
+// inference-only build reads.
+#![cfg_attr(not(feature = "full"), allow(dead_code))]
 
 use std::collections::BTreeMap;
 use std::io::{self, Read, Seek, SeekFrom};
@@ -24,7 +27,7 @@ pub use safetensors::tensor::{Dtype, Metadata, SafeTensorError, SafeTensors, Ten
 
 /// One tensor to write: name, safetensors dtype ("F32", "F64", "I64", ...), shape
 /// and its little-endian bytes.
-pub struct Entry<'a> {
+pub(crate) struct Entry<'a> {
     pub name: &'a str,
     pub dtype: &'a str,
     pub shape: Vec<usize>,
@@ -32,7 +35,7 @@ pub struct Entry<'a> {
 }
 
 /// One tensor's place in a header: name, dtype, shape and its length in bytes.
-pub struct Slot<'a> {
+pub(crate) struct Slot<'a> {
     pub name: &'a str,
     pub dtype: &'a str,
     pub shape: Vec<usize>,
@@ -123,7 +126,11 @@ impl From<SafeTensorError> for HeaderError {
 const MAX_HEADER_SIZE: usize = 100_000_000;
 
 /// Fills `buf` from byte `pos` of `src` on.
-pub fn read_at<R: Read + Seek + ?Sized>(src: &mut R, buf: &mut [u8], pos: u64) -> io::Result<()> {
+pub(crate) fn read_at<R: Read + Seek + ?Sized>(
+    src: &mut R,
+    buf: &mut [u8],
+    pos: u64,
+) -> io::Result<()> {
     src.seek(SeekFrom::Start(pos))?;
     src.read_exact(buf)
 }
@@ -132,7 +139,9 @@ pub fn read_at<R: Read + Seek + ?Sized>(src: &mut R, buf: &mut [u8], pos: u64) -
 /// same checks in the same order and the same errors, without the whole file
 /// in memory. Returns the header's JSON length and the parsed header; tensor
 /// `t`'s data are bytes `8 + length + t.data_offsets` of the file.
-pub fn read_header<R: Read + Seek + ?Sized>(src: &mut R) -> Result<(usize, Metadata), HeaderError> {
+pub(crate) fn read_header<R: Read + Seek + ?Sized>(
+    src: &mut R,
+) -> Result<(usize, Metadata), HeaderError> {
     let size = src.seek(SeekFrom::End(0))?;
     if size < 8 {
         return Err(SafeTensorError::HeaderTooSmall.into());

@@ -49,7 +49,7 @@ use serde::{Deserialize, Serialize};
 use crate::data::trial::TrialMeta;
 
 /// Table 1's thresholds, mm.
-pub const THRESHOLDS_MM: [f64; 6] = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+pub(crate) const THRESHOLDS_MM: [f64; 6] = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
 
 /// Coverage of every interval in a report.
 pub const LEVEL: f64 = 0.95;
@@ -104,7 +104,7 @@ impl SequenceError {
 }
 
 /// sqrt(mean (a - b)^2) over paired samples; 0 for empty input.
-pub fn rmse(a: impl IntoIterator<Item = f64>, b: impl IntoIterator<Item = f64>) -> f64 {
+pub(crate) fn rmse(a: impl IntoIterator<Item = f64>, b: impl IntoIterator<Item = f64>) -> f64 {
     let (mut s, mut n) = (0.0, 0usize);
     for (x, y) in a.into_iter().zip(b) {
         s += (x - y) * (x - y);
@@ -119,7 +119,7 @@ pub fn rmse(a: impl IntoIterator<Item = f64>, b: impl IntoIterator<Item = f64>) 
 
 /// Per-sequence RMSE in X and Y from predictions and targets `(N, T, 2)` in mm,
 /// of sequences from test draw `test_draw`.
-pub fn per_sequence(
+pub(crate) fn per_sequence(
     pred: &[f64],
     target: &[f64],
     seq_len: usize,
@@ -248,7 +248,10 @@ impl Bootstrap {
     /// interval: each seed's errors are over the same sequences in the same
     /// order, and one resample draws the same sequences for every seed. Empty
     /// when the seeds' sequences differ in number.
-    pub fn seed_mean(&self, seeds: &[&[SequenceError]]) -> Option<([f64; 2], [[f64; 2]; 2])> {
+    pub(crate) fn seed_mean(
+        &self,
+        seeds: &[&[SequenceError]],
+    ) -> Option<([f64; 2], [[f64; 2]; 2])> {
         let n = seeds.first()?.len();
         if seeds.iter().any(|s| s.len() != n) {
             return None;
@@ -308,7 +311,7 @@ fn first_threshold_above(rmse: f64) -> usize {
 impl Table1 {
     /// Counts, per threshold, the sequences strictly below it, and bootstraps
     /// the shares.
-    pub fn from_errors(errors: &[SequenceError], boot: &Bootstrap) -> Table1 {
+    pub(crate) fn from_errors(errors: &[SequenceError], boot: &Bootstrap) -> Table1 {
         let nt = THRESHOLDS_MM.len();
         let bins: Vec<[usize; 2]> = errors
             .iter()
@@ -415,7 +418,7 @@ pub struct Evaluation {
 
 impl Evaluation {
     /// Scores per-sequence errors (of any number of test draws).
-    pub fn from_sequences(
+    pub(crate) fn from_sequences(
         inputs: usize,
         sequences: Vec<SequenceError>,
         boot: &Bootstrap,

@@ -56,7 +56,7 @@ struct EvaluationFile<'a> {
 
 /// The test-draw files `--data` names: files as given, folders expanded to
 /// their test draws.
-pub fn draw_files(data: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
+pub(crate) fn draw_files(data: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
     let mut files = Vec::new();
     for d in data {
         if d.is_dir() {
@@ -78,7 +78,7 @@ pub fn draw_files(data: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
 /// Reads the test draws (data sets, or CSV logs in `fmt`), refusing the same
 /// simulated draw twice (its sequences would count double and narrow the
 /// intervals) and unlabelled trials (nothing to score against).
-pub fn read_draws(
+pub(crate) fn read_draws(
     files: &[PathBuf],
     fmt: &crate::data::csv::LogFormat,
     command: &str,
@@ -116,7 +116,7 @@ pub fn read_draws(
 
 /// Loads a trained model, or the model inside a run's checkpoint (so a run in
 /// progress can be evaluated at its last finished epoch).
-pub fn load_model_or_checkpoint(path: &std::path::Path) -> anyhow::Result<TrainedModel> {
+pub(crate) fn load_model_or_checkpoint(path: &std::path::Path) -> anyhow::Result<TrainedModel> {
     match TrainedModel::load(path) {
         Ok(m) => Ok(m),
         Err(model_err) => match crate::train::checkpoint::Checkpoint::load(path) {

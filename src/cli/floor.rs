@@ -15,8 +15,8 @@ use crate::floor::{
 use crate::robot::profile::Profile;
 
 /// Noise draws per cross-check position (full / quick).
-pub const CROSS_CHECK_DRAWS: usize = 50;
-pub const CROSS_CHECK_DRAWS_QUICK: usize = 10;
+pub(crate) const CROSS_CHECK_DRAWS: usize = 50;
+pub(crate) const CROSS_CHECK_DRAWS_QUICK: usize = 10;
 
 /// Arguments of `fivebar floor`.
 #[derive(clap::Args, Debug)]

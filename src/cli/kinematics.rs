@@ -328,7 +328,7 @@ fn point(a: PointArgs, full: bool) -> anyhow::Result<()> {
 }
 
 /// Runs `fivebar manipulability --out DIR`.
-pub fn run_manipulability(args: ManipulabilityArgs) -> anyhow::Result<()> {
+pub(crate) fn run_manipulability(args: ManipulabilityArgs) -> anyhow::Result<()> {
     let g = args.geometry.geometry()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;

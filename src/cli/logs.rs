@@ -77,18 +77,18 @@ impl LogArgs {
 }
 
 /// Whether `path` names a CSV log (by its extension).
-pub fn is_csv(path: &Path) -> bool {
+pub(crate) fn is_csv(path: &Path) -> bool {
     path.extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
 }
 
 /// Reads the trials of a CSV log in `fmt`.
-pub fn read_log(path: &Path, fmt: &LogFormat) -> anyhow::Result<Vec<RawTrial>> {
+pub(crate) fn read_log(path: &Path, fmt: &LogFormat) -> anyhow::Result<Vec<RawTrial>> {
     crate::data::csv::read_log_file(path, fmt).context("reading the CSV log")
 }
 
 /// Reads the trials of a data set (.safetensors) or a CSV log (in `fmt`).
-pub fn read_trials(path: &Path, fmt: &LogFormat) -> anyhow::Result<Vec<RawTrial>> {
+pub(crate) fn read_trials(path: &Path, fmt: &LogFormat) -> anyhow::Result<Vec<RawTrial>> {
     if is_csv(path) {
         return read_log(path, fmt);
     }
@@ -98,7 +98,7 @@ pub fn read_trials(path: &Path, fmt: &LogFormat) -> anyhow::Result<Vec<RawTrial>
 
 /// Prints a warning when a model trained on data of profile `model` meets
 /// the data at `data_path` of another profile (`data`: theirs, if known).
-pub fn warn_on_profile_mismatch(
+pub(crate) fn warn_on_profile_mismatch(
     model: Option<&ProfileStamp>,
     model_path: &Path,
     data: Option<&ProfileStamp>,
@@ -117,7 +117,7 @@ pub fn warn_on_profile_mismatch(
 /// The simulator profile of the input at `path`: a data set's (read from its
 /// header), or none for a CSV log or a file that is not a data set (reading the
 /// trials reports that).
-pub fn input_profile(path: &Path) -> Option<ProfileStamp> {
+pub(crate) fn input_profile(path: &Path) -> Option<ProfileStamp> {
     if is_csv(path) {
         return None;
     }
@@ -128,7 +128,7 @@ pub fn input_profile(path: &Path) -> Option<ProfileStamp> {
 }
 
 /// The error of a command that needs labels given unlabelled trials from `path`.
-pub fn require_labels(labelled: bool, path: &Path, command: &str) -> anyhow::Result<()> {
+pub(crate) fn require_labels(labelled: bool, path: &Path, command: &str) -> anyhow::Result<()> {
     if labelled {
         return Ok(());
     }

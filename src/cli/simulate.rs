@@ -185,7 +185,7 @@ pub struct ExportCsvArgs {
 }
 
 /// Runs `fivebar export-csv`.
-pub fn run_export_csv(args: ExportCsvArgs) -> anyhow::Result<()> {
+pub(crate) fn run_export_csv(args: ExportCsvArgs) -> anyhow::Result<()> {
     let ds = Dataset::read(&args.data).context("reading the data set")?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -234,7 +234,7 @@ pub struct ImportArgs {
 }
 
 /// Runs `fivebar import`.
-pub fn run_import(args: ImportArgs) -> anyhow::Result<()> {
+pub(crate) fn run_import(args: ImportArgs) -> anyhow::Result<()> {
     let mut files = Vec::new();
     for p in &args.inputs {
         if p.is_dir() {
@@ -317,7 +317,7 @@ pub struct PlotTrialsArgs {
 }
 
 /// Runs `fivebar plot-trials`.
-pub fn run_plot_trials(args: PlotTrialsArgs) -> anyhow::Result<()> {
+pub(crate) fn run_plot_trials(args: PlotTrialsArgs) -> anyhow::Result<()> {
     let ds = Dataset::read(&args.data).context("reading the data set")?;
     let picks = if args.trials.is_empty() {
         crate::plot::trials::default_picks(&ds)

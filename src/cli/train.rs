@@ -39,7 +39,7 @@ pub struct TrainArgs {
 }
 
 /// Reads a training config, or the paper's defaults.
-pub fn load_config(path: Option<&PathBuf>) -> anyhow::Result<TrainConfig> {
+pub(crate) fn load_config(path: Option<&PathBuf>) -> anyhow::Result<TrainConfig> {
     match path {
         Some(p) => TrainConfig::from_toml_file(p).context("reading the training config"),
         None => Ok(TrainConfig::default()),
@@ -47,7 +47,7 @@ pub fn load_config(path: Option<&PathBuf>) -> anyhow::Result<TrainConfig> {
 }
 
 /// `path`, or `path/<default_name>` when `path` is a folder.
-pub fn data_file(path: &std::path::Path, default_name: &str) -> PathBuf {
+pub(crate) fn data_file(path: &std::path::Path, default_name: &str) -> PathBuf {
     if path.is_dir() {
         path.join(default_name)
     } else {
@@ -66,14 +66,17 @@ pub fn read_dataset(
 
 /// Opens a data set file (or `dir/<default_name>`) to be read a few trials at
 /// a time, checking its header.
-pub fn open_dataset(path: &std::path::Path, default_name: &str) -> anyhow::Result<DatasetReader> {
+pub(crate) fn open_dataset(
+    path: &std::path::Path,
+    default_name: &str,
+) -> anyhow::Result<DatasetReader> {
     let file = data_file(path, default_name);
     DatasetReader::open(&file).context("reading the data set")
 }
 
 /// Refuses a fresh run in a folder that holds one (unless `overwrite`, which
 /// removes its files); `resume` continues it.
-pub fn prepare_run_folder(
+pub(crate) fn prepare_run_folder(
     out: &std::path::Path,
     resume: bool,
     overwrite: bool,

@@ -29,7 +29,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// The comment prefix carrying a trial's metadata.
-pub const META_PREFIX: &str = "# fivebar-meta ";
+pub(crate) const META_PREFIX: &str = "# fivebar-meta ";
 
 /// The column names a `--columns` mapping may rename: [`SIGNALS`] and `trial`.
 pub const MAPPABLE: [&str; 10] = [
@@ -228,7 +228,7 @@ pub struct LogFormat {
 impl LogFormat {
     /// Parses a `--columns` mapping `Fx=force_x,enc1=motor1_rad` (keys from
     /// [`MAPPABLE`], each once).
-    pub fn parse_columns(spec: &str) -> Result<Vec<(String, String)>, LogFormatError> {
+    pub(crate) fn parse_columns(spec: &str) -> Result<Vec<(String, String)>, LogFormatError> {
         let mut out: Vec<(String, String)> = Vec::new();
         for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
             let (k, v) = item
@@ -373,7 +373,7 @@ pub fn trials_to_csv(trials: &[RawTrial]) -> String {
 /// The separator of the header line (the first line that is neither blank
 /// nor a comment): whichever of `,` `;` tab occurs most outside quotes, `,`
 /// if none.
-pub fn detect_delimiter(text: &str) -> u8 {
+pub(crate) fn detect_delimiter(text: &str) -> u8 {
     let header = text
         .lines()
         .map(|l| l.trim_start_matches('\u{feff}').trim())
@@ -485,7 +485,11 @@ fn find_columns(
 
 /// Parses a log (CSV text from `file`, named in errors) written in `fmt`'s
 /// names and units into trials in fivebar's units.
-pub fn parse_log(text: &str, file: &Path, fmt: &LogFormat) -> Result<Vec<RawTrial>, CsvError> {
+pub(crate) fn parse_log(
+    text: &str,
+    file: &Path,
+    fmt: &LogFormat,
+) -> Result<Vec<RawTrial>, CsvError> {
     let file_buf = || file.to_path_buf();
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     // The metadata comments, which the CSV reader skips with the other comments.
@@ -666,7 +670,7 @@ pub fn read_csv_file(path: &Path) -> Result<Vec<RawTrial>, CsvError> {
 }
 
 /// Reads the trials of one log file written in `fmt`'s names and units.
-pub fn read_log_file(path: &Path, fmt: &LogFormat) -> Result<Vec<RawTrial>, CsvError> {
+pub(crate) fn read_log_file(path: &Path, fmt: &LogFormat) -> Result<Vec<RawTrial>, CsvError> {
     let bytes = crate::fsio::read(path)?;
     match std::str::from_utf8(&bytes) {
         Ok(text) => parse_log(text, path, fmt),

@@ -436,7 +436,7 @@ pub const SHUFFLE_STREAM: u64 = 1;
 /// `seed::derive(seed, [SHUFFLE_STREAM, epoch])`. Each epoch's order depends
 /// only on (seed, epoch), so a resumed run needs no generator state.
 #[cfg(feature = "full")]
-pub fn epoch_order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
+pub(crate) fn epoch_order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
     use rand::seq::SliceRandom;
     use rand::SeedableRng;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(crate::seed::derive(

@@ -23,7 +23,7 @@ pub const CHANNELS: [&str; 12] = [
 ];
 
 /// The default moving-average window, samples **(ours)**.
-pub const DEFAULT_MA_WINDOW: usize = 9;
+pub(crate) const DEFAULT_MA_WINDOW: usize = 9;
 
 /// Which inputs the model sees (paper Table 2). Stored in files as the number
 /// of channels: 2, 4 or 12.
@@ -107,7 +107,7 @@ impl FeatureSet {
 /// Centred moving average over `window` samples; at the ends the window
 /// shrinks to the samples inside the signal. An even window w uses w/2 samples
 /// on each side (so it spans w + 1), i.e. the half-width is `window / 2`.
-pub fn moving_average(x: &[f64], window: usize) -> Vec<f64> {
+pub(crate) fn moving_average(x: &[f64], window: usize) -> Vec<f64> {
     let n = x.len();
     let half = window / 2;
     // Prefix sums make every window O(1): sum[a..=b] = p[b+1] - p[a].
@@ -126,7 +126,7 @@ pub fn moving_average(x: &[f64], window: usize) -> Vec<f64> {
 }
 
 /// Running sum: out(t) = sum_{s <= t} x(s).
-pub fn cumulative_sum(x: &[f64]) -> Vec<f64> {
+pub(crate) fn cumulative_sum(x: &[f64]) -> Vec<f64> {
     let mut acc = 0.0;
     x.iter()
         .map(|v| {
@@ -137,21 +137,21 @@ pub fn cumulative_sum(x: &[f64]) -> Vec<f64> {
 }
 
 /// First difference with out(0) = 0: out(t) = x(t) - x(t-1).
-pub fn first_difference(x: &[f64]) -> Vec<f64> {
+pub(crate) fn first_difference(x: &[f64]) -> Vec<f64> {
     (0..x.len())
         .map(|t| if t == 0 { 0.0 } else { x[t] - x[t - 1] })
         .collect()
 }
 
 /// Relative to the first sample: out(t) = x(t) - x(0).
-pub fn relative_to_start(x: &[f64]) -> Vec<f64> {
+pub(crate) fn relative_to_start(x: &[f64]) -> Vec<f64> {
     let x0 = x.first().copied().unwrap_or(0.0);
     x.iter().map(|v| v - x0).collect()
 }
 
 /// The 12 channels of one sequence as a `(T, 12)` row-major buffer, from the
 /// resampled force and encoder signals (all of length T).
-pub fn twelve_channels(
+pub(crate) fn twelve_channels(
     fx: &[f64],
     fy: &[f64],
     enc1: &[f64],
@@ -183,7 +183,7 @@ pub fn twelve_channels(
 }
 
 /// Keeps the channels of `set` from a `(T, 12)` buffer: returns `(T, set.c_in())`.
-pub fn select(all: &[f64], set: FeatureSet) -> Vec<f64> {
+pub(crate) fn select(all: &[f64], set: FeatureSet) -> Vec<f64> {
     let idx = set.indices();
     all.chunks_exact(12)
         .flat_map(|row| idx.iter().map(move |&i| row[i]))

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 /// A channel whose training-set standard deviation is below this is treated as
 /// constant and only centred (std set to 1), instead of dividing by ~0.
-pub const MIN_STD: f64 = 1e-12;
+pub(crate) const MIN_STD: f64 = 1e-12;
 
 /// Why a normaliser could not be fitted or applied.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -87,7 +87,7 @@ impl ChannelStats {
     /// [`ChannelStats::apply`] appending to `out`, for a buffer of whole rows
     /// (the caller checks the shape): the same arithmetic, so a set normalised
     /// block by block has the same bits as one normalised at once.
-    pub fn apply_to(&self, data: &[f64], out: &mut Vec<f32>) {
+    pub(crate) fn apply_to(&self, data: &[f64], out: &mut Vec<f32>) {
         let c = self.channels();
         if c == 0 {
             return;
@@ -100,7 +100,7 @@ impl ChannelStats {
     }
 
     /// v = z std + mean: back to physical units.
-    pub fn invert(&self, z: &[f32], what: &'static str) -> Result<Vec<f64>, NormaliseError> {
+    pub(crate) fn invert(&self, z: &[f32], what: &'static str) -> Result<Vec<f64>, NormaliseError> {
         let c = self.check_rows(z.len(), what)?;
         Ok(z.chunks_exact(c)
             .flat_map(|row| {
@@ -119,7 +119,7 @@ impl ChannelStats {
 /// statistics. The additions are those of `fit` in the same order, so the
 /// result has the same bits however the rows are split into blocks.
 #[derive(Clone, Debug)]
-pub struct StatsFit {
+pub(crate) struct StatsFit {
     rows: usize,
     /// Per channel: the running sum in pass 1, the mean after `end_mean`.
     mean: Vec<f64>,
@@ -138,7 +138,7 @@ impl StatsFit {
     }
 
     /// Pass 1: adds whole rows (`data.len()` a multiple of the channels) to the sums.
-    pub fn add_to_mean(&mut self, data: &[f64]) {
+    pub(crate) fn add_to_mean(&mut self, data: &[f64]) {
         let c = self.mean.len().max(1);
         for row in data.chunks_exact(c) {
             for (m, v) in self.mean.iter_mut().zip(row) {
@@ -149,13 +149,13 @@ impl StatsFit {
     }
 
     /// Ends pass 1: the sums become means.
-    pub fn end_mean(&mut self) {
+    pub(crate) fn end_mean(&mut self) {
         let rows = self.rows as f64;
         self.mean.iter_mut().for_each(|m| *m /= rows);
     }
 
     /// Pass 2: adds the squared deviations of the same rows, in the same order.
-    pub fn add_to_var(&mut self, data: &[f64]) {
+    pub(crate) fn add_to_var(&mut self, data: &[f64]) {
         let c = self.mean.len().max(1);
         for row in data.chunks_exact(c) {
             for ((s, v), m) in self.var.iter_mut().zip(row).zip(&self.mean) {

@@ -11,7 +11,7 @@
 use crate::data::trial::RawTrial;
 
 /// The paper's sequence length.
-pub const SEQ_LEN: usize = 256;
+pub(crate) const SEQ_LEN: usize = 256;
 
 /// Why a signal could not be resampled.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -34,7 +34,7 @@ pub enum ResampleError {
 
 /// The uniform time axis of `n` samples from `t0` to `t1` inclusive:
 /// t_k = t0 + k (t1 - t0) / (n - 1).
-pub fn uniform_axis(t0: f64, t1: f64, n: usize) -> Vec<f64> {
+pub(crate) fn uniform_axis(t0: f64, t1: f64, n: usize) -> Vec<f64> {
     let step = (t1 - t0) / (n.saturating_sub(1).max(1)) as f64;
     (0..n)
         .map(|k| if k + 1 == n { t1 } else { t0 + k as f64 * step })
@@ -44,7 +44,7 @@ pub fn uniform_axis(t0: f64, t1: f64, n: usize) -> Vec<f64> {
 /// Linear interpolation of the samples `(time, values)` at the increasing times
 /// `at` (which must lie within `time`'s span; values outside are clamped to the
 /// end samples). `time` must be strictly increasing (checked by the caller).
-pub fn interpolate(time: &[f64], values: &[f64], at: &[f64]) -> Vec<f64> {
+pub(crate) fn interpolate(time: &[f64], values: &[f64], at: &[f64]) -> Vec<f64> {
     let mut out = Vec::with_capacity(at.len());
     let mut j = 0;
     let last = time.len() - 1;
@@ -62,7 +62,7 @@ pub fn interpolate(time: &[f64], values: &[f64], at: &[f64]) -> Vec<f64> {
 
 /// A trial on the common axis: every signal has the same `n` samples.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Resampled {
+pub(crate) struct Resampled {
     /// The new time axis, s.
     pub time: Vec<f64>,
     /// Force sensor, N.
@@ -78,7 +78,7 @@ pub struct Resampled {
 
 /// Resamples the signals the pipeline uses onto `n` uniform samples over the
 /// trial's span. Checks the trial's shape first.
-pub fn resample_trial(trial: &RawTrial, n: usize) -> Result<Resampled, ResampleError> {
+pub(crate) fn resample_trial(trial: &RawTrial, n: usize) -> Result<Resampled, ResampleError> {
     if n < 2 {
         return Err(ResampleError::BadTarget { n });
     }

@@ -27,7 +27,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 /// The value of the `format` metadata key.
-pub const FORMAT: &str = "fivebar-dataset";
+pub(crate) const FORMAT: &str = "fivebar-dataset";
 /// The current file format version.
 pub const VERSION: u32 = 1;
 
@@ -118,7 +118,7 @@ pub enum DataError {
 
 impl Dataset {
     /// Total number of samples over all trials.
-    pub fn total_samples(&self) -> usize {
+    pub(crate) fn total_samples(&self) -> usize {
         self.trials.iter().map(|t| t.len()).sum()
     }
 
@@ -579,7 +579,7 @@ impl DatasetReader {
     }
 
     /// Reads the trials `range` (indices into [`DatasetReader::metas`]).
-    pub fn read_trials(&self, range: Range<usize>) -> Result<Vec<RawTrial>, DataError> {
+    pub(crate) fn read_trials(&self, range: Range<usize>) -> Result<Vec<RawTrial>, DataError> {
         if range.start > range.end || range.end > self.len() {
             return Err(DataError::Format {
                 path: self.path.clone(),
@@ -610,7 +610,7 @@ impl DatasetReader {
     }
 
     /// Reads every trial into an in-memory [`Dataset`].
-    pub fn read_all(self) -> Result<Dataset, DataError> {
+    pub(crate) fn read_all(self) -> Result<Dataset, DataError> {
         let trials = self.read_trials(0..self.len())?;
         Ok(self.layout.into_dataset(trials))
     }

@@ -64,7 +64,7 @@ pub struct BaselineError {
 }
 
 /// The baseline's error on one trial of test draw `draw`, on `seq_len` samples.
-pub fn score_trial(
+pub(crate) fn score_trial(
     model: &TrialModel,
     trial: &RawTrial,
     draw: usize,
@@ -93,7 +93,7 @@ pub fn score_trial(
 
 /// The baseline row over the first `draws` test draws (all if None), every
 /// `stride`-th sequence of each (1: all).
-pub fn baseline_rows(
+pub(crate) fn baseline_rows(
     input: &ReferenceInput<'_>,
     draws: Option<usize>,
     stride: usize,
@@ -138,16 +138,16 @@ pub fn baseline_rows(
 }
 
 /// Reference hook: the baseline on every test draw.
-pub fn physics_baseline(input: &ReferenceInput<'_>) -> HookResult {
+pub(crate) fn physics_baseline(input: &ReferenceInput<'_>) -> HookResult {
     baseline_rows(input, None, 1)
 }
 
 /// Sequences of test draw 0 the quick protocol's baseline skips between fits.
-pub const QUICK_STRIDE: usize = 6;
+pub(crate) const QUICK_STRIDE: usize = 6;
 
 /// Reference hook: the baseline on every [`QUICK_STRIDE`]-th sequence of test
 /// draw 0 only (the quick protocol's time budget; its label says so).
-pub fn physics_baseline_draw0(input: &ReferenceInput<'_>) -> HookResult {
+pub(crate) fn physics_baseline_draw0(input: &ReferenceInput<'_>) -> HookResult {
     baseline_rows(input, Some(1), QUICK_STRIDE)
 }
 

@@ -59,6 +59,6 @@ pub use protocol::*;
 pub use references::*;
 pub use reproduce::reproduce;
 pub use rows::*;
-pub use runs::*;
+pub(crate) use runs::*;
 pub use score::*;
 pub use train_or_reuse::train_or_reuse;

@@ -8,18 +8,18 @@ use crate::eval::error::PipelineError;
 
 /// The run-folder file recording how long training took per epoch (so a
 /// reused model still reports it).
-pub const TRAIN_TIME_FILE: &str = "train_time.json";
+pub(crate) const TRAIN_TIME_FILE: &str = "train_time.json";
 /// Per-sequence errors of a model on every test draw (in a run folder and,
 /// for the headline model, beside the report).
-pub const SEQUENCES_CSV: &str = "test_sequences.csv";
+pub(crate) const SEQUENCES_CSV: &str = "test_sequences.csv";
 
 /// The key suffix of an ensemble row: `direct-12-ensemble`.
 /// The per-sequence errors of a row's ensemble, in `runs/<key>/`.
-pub const ENSEMBLE_SEQUENCES_CSV: &str = "ensemble_test_sequences.csv";
+pub(crate) const ENSEMBLE_SEQUENCES_CSV: &str = "ensemble_test_sequences.csv";
 
 /// The folder of a run's reference rows (`references/<hook>.json`), reused
 /// like its data and models: the physics baseline's 630 fits take minutes.
-pub const REFERENCES_DIR: &str = "references";
+pub(crate) const REFERENCES_DIR: &str = "references";
 
 /// The file name of test draw `draw`: `test.safetensors` for draw 0 (the
 /// paper's test set, what every command looks for in a data folder),
@@ -34,7 +34,7 @@ pub fn test_draw_file(draw: usize) -> String {
 
 /// The test draws in a data folder: `test.safetensors` and every
 /// `test_<k>.safetensors`, in the order of k.
-pub fn test_draw_files(dir: &Path) -> Result<Vec<PathBuf>, PipelineError> {
+pub(crate) fn test_draw_files(dir: &Path) -> Result<Vec<PathBuf>, PipelineError> {
     let list = std::fs::read_dir(dir).map_err(|source| PipelineError::Dir {
         dir: dir.to_path_buf(),
         source,

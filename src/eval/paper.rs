@@ -4,7 +4,7 @@
 
 /// A Table 1 row set as printed (percent of the 126 test sequences).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PaperTable1 {
+pub(crate) struct PaperTable1 {
     pub x: [f64; 6],
     pub y: [f64; 6],
     pub total: [f64; 6],
@@ -12,27 +12,28 @@ pub struct PaperTable1 {
 
 /// Table 1. Y at 3 mm is printed as 55.50; 70/126 = 55.56 and the Total
 /// column ((43.65 + 55.56) / 2 = 49.61) say it is 55.56, so that is stored.
-pub const TABLE1: PaperTable1 = PaperTable1 {
+pub(crate) const TABLE1: PaperTable1 = PaperTable1 {
     x: [0.00, 22.22, 43.65, 69.05, 77.78, 86.51],
     y: [13.49, 35.71, 55.56, 73.81, 89.68, 93.65],
     total: [6.75, 28.97, 49.61, 71.43, 83.73, 90.08],
 };
 
 /// Overall RMSE pooled over all test steps, (X, Y) mm.
-pub const POOLED_RMSE_MM: (f64, f64) = (3.81, 2.94);
+pub(crate) const POOLED_RMSE_MM: (f64, f64) = (3.81, 2.94);
 
 /// Table 2: (inputs, RMSE X mm, RMSE Y mm).
-pub const TABLE2: [(usize, f64, f64); 3] = [(2, 5.59, 5.30), (4, 4.28, 3.08), (12, 3.81, 2.94)];
+pub(crate) const TABLE2: [(usize, f64, f64); 3] =
+    [(2, 5.59, 5.30), (4, 4.28, 3.08), (12, 3.81, 2.94)];
 
 /// The paper's test sequences: one per test-grid position.
-pub const TEST_SEQUENCES: usize = 126;
+pub(crate) const TEST_SEQUENCES: usize = 126;
 
 /// Figures 6-8: the test positions whose traces the paper plots, mm.
-pub const FIGURE_POSITIONS_MM: [(f64, f64); 3] =
+pub(crate) const FIGURE_POSITIONS_MM: [(f64, f64); 3] =
     [(10.0, -310.0), (170.0, -310.0), (-170.0, -310.0)];
 
 /// The paper's Table 2 row for `inputs` inputs: (RMSE X, RMSE Y) mm.
-pub fn table2_rmse_mm(inputs: usize) -> Option<[f64; 2]> {
+pub(crate) fn table2_rmse_mm(inputs: usize) -> Option<[f64; 2]> {
     TABLE2
         .iter()
         .find(|r| r.0 == inputs)
@@ -41,9 +42,9 @@ pub fn table2_rmse_mm(inputs: usize) -> Option<[f64; 2]> {
 
 /// The paper's protocol (section 4): training grid positions x trials at each,
 /// epochs, mini-batch.
-pub const TRAIN_POSITIONS: usize = 152;
-pub const TRIALS_PER_POSITION: usize = 50;
-pub const EPOCHS: usize = 100;
-pub const BATCH_SIZE: usize = 6;
+pub(crate) const TRAIN_POSITIONS: usize = 152;
+pub(crate) const TRIALS_PER_POSITION: usize = 50;
+pub(crate) const EPOCHS: usize = 100;
+pub(crate) const BATCH_SIZE: usize = 6;
 /// Trainable parameters of the paper's 12-input network (PyTorch layout).
-pub const PARAMETERS_12: usize = 69_466;
+pub(crate) const PARAMETERS_12: usize = 69_466;

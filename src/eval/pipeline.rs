@@ -11,6 +11,5 @@ pub use super::protocol::*;
 pub use super::references::*;
 pub use super::reproduce::reproduce;
 pub use super::rows::*;
-pub use super::runs::*;
 pub use super::score::*;
 pub use super::train_or_reuse::train_or_reuse;

@@ -15,7 +15,7 @@ use crate::train::config::TrainConfig;
 use crate::train::trainer;
 
 /// Grid spacing of the paper's train and test grids, mm.
-pub const GRID_STEP_MM: f64 = 20.0;
+pub(crate) const GRID_STEP_MM: f64 = 20.0;
 
 /// Which protocol a run follows: the paper's, the quick one, or either with
 /// settings changed (`reproduce --config`, `--trials`, ...).
@@ -76,7 +76,7 @@ pub struct Protocol {
 }
 
 /// Test draws of the full and the quick protocol.
-pub const TEST_DRAWS: usize = 5;
+pub(crate) const TEST_DRAWS: usize = 5;
 
 impl Protocol {
     /// The paper's full protocol: 152 x 50 training trials, 100 epochs, Table
@@ -175,13 +175,13 @@ pub const QUICK_TRIALS: usize = 6;
 pub const QUICK_EPOCHS: usize = 25;
 /// Quick mode: the learning rate halves every this many epochs (the full
 /// protocol halves it every 25 of 100 epochs; here every 10 of 25).
-pub const QUICK_DROP_PERIOD: usize = 10;
+pub(crate) const QUICK_DROP_PERIOD: usize = 10;
 /// Quick mode: training seeds per row.
 pub const QUICK_SEEDS: usize = 1;
 
 /// The estimated wall time of a protocol, s: simulation from timing a few
 /// trials, training from timing a few steps of each row's model.
-pub fn estimate_seconds(p: &Protocol) -> Result<f64, PipelineError> {
+pub(crate) fn estimate_seconds(p: &Protocol) -> Result<f64, PipelineError> {
     let t0 = Instant::now();
     let probe = 4.min(p.train_positions.len());
     simulate_positions(

@@ -24,7 +24,7 @@ pub struct ReferenceInput<'a> {
 }
 
 /// A function computing reference rows.
-pub type ReferenceFn =
+pub(crate) type ReferenceFn =
     fn(&ReferenceInput<'_>) -> Result<Vec<ReferenceRow>, Box<dyn std::error::Error + Send + Sync>>;
 
 /// A named source of reference rows (the physics baseline, the Cramér-Rao
@@ -82,7 +82,7 @@ fn slug(name: &str) -> String {
 /// Every hook's rows on `input`, each hook's from `out/references/` when it
 /// was cached there for the same inputs, else computed and cached; the wall
 /// time of each goes into `times` (0 when cached).
-pub fn reference_rows(
+pub(crate) fn reference_rows(
     hooks: &[ReferenceHook],
     input: &ReferenceInput<'_>,
     test_positions: &[(f64, f64)],

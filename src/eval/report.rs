@@ -124,12 +124,12 @@ impl RowResult {
     }
 
     /// The 2-D pooled RMSE sqrt(X^2 + Y^2) of the seed mean, mm: how rows are ranked.
-    pub fn rmse_2d_mm(&self) -> f64 {
+    pub(crate) fn rmse_2d_mm(&self) -> f64 {
         self.rmse_mm[0].hypot(self.rmse_mm[1])
     }
 
     /// Mean of the seeds' last training losses.
-    pub fn final_train_loss(&self) -> Option<f64> {
+    pub(crate) fn final_train_loss(&self) -> Option<f64> {
         mean(self.seeds.iter().filter_map(|s| s.final_train_loss))
     }
 
@@ -141,7 +141,7 @@ impl RowResult {
     /// Fills the seed statistics from each seed's result and per-sequence
     /// errors (`errors[j]` of `seeds[j]`, all over the same sequences).
     #[allow(clippy::too_many_arguments)]
-    pub fn from_seeds(
+    pub(crate) fn from_seeds(
         key: &str,
         model: &str,
         inputs: usize,
@@ -256,7 +256,7 @@ pub struct ReferenceResult {
 
 impl ReferenceResult {
     /// Scores an estimator's errors or takes a bound as given.
-    pub fn from_row(row: ReferenceRow, boot: &Bootstrap) -> ReferenceResult {
+    pub(crate) fn from_row(row: ReferenceRow, boot: &Bootstrap) -> ReferenceResult {
         let (kind, rmse_mm, rmse_ci95_mm, test_sequences, map) = match row.values {
             ReferenceValues::Sequences(errors) => {
                 let e = Evaluation::from_sequences(0, errors, boot);
@@ -414,7 +414,7 @@ impl Report {
     }
 
     /// The Markdown report.
-    pub fn to_markdown(&self) -> String {
+    pub(crate) fn to_markdown(&self) -> String {
         let r = &self.run;
         let mut s = String::new();
         let _ = writeln!(s, "# fivebar reproduction report ({} run)\n", r.mode);
@@ -785,7 +785,7 @@ fn table1_rows(s: &mut String, e: &Evaluation, p: &PaperNumbers, ours: &str) {
 
 /// Table 1 and the pooled RMSE of one evaluation beside the paper's, with
 /// intervals, as Markdown (what `fivebar evaluate` writes).
-pub fn evaluation_markdown(e: &Evaluation, title: &str, boot: &Bootstrap) -> String {
+pub(crate) fn evaluation_markdown(e: &Evaluation, title: &str, boot: &Bootstrap) -> String {
     let p = PaperNumbers::default();
     let mut s = String::new();
     let _ = writeln!(s, "# {title}\n");
@@ -818,7 +818,11 @@ pub fn evaluation_markdown(e: &Evaluation, title: &str, boot: &Bootstrap) -> Str
 }
 
 /// Table 2 (ours beside the paper's) as Markdown (what `fivebar ablate` writes).
-pub fn table2_markdown(rows: &[RowResult], test_sequences: usize, boot: &Bootstrap) -> String {
+pub(crate) fn table2_markdown(
+    rows: &[RowResult],
+    test_sequences: usize,
+    boot: &Bootstrap,
+) -> String {
     let mut s =
         String::from("# Table 2: ablation of the inputs (pooled RMSE over all test steps, mm)\n\n");
     let _ = writeln!(
@@ -852,7 +856,11 @@ pub fn table2_markdown(rows: &[RowResult], test_sequences: usize, boot: &Bootstr
 
 /// Table 3 on its own (`fivebar ablate --models`): model kind x inputs with
 /// parameter count and seconds per epoch.
-pub fn table3_markdown(rows: &[RowResult], test_sequences: usize, boot: &Bootstrap) -> String {
+pub(crate) fn table3_markdown(
+    rows: &[RowResult],
+    test_sequences: usize,
+    boot: &Bootstrap,
+) -> String {
     let mut s =
         String::from("# Table 3: model kind x inputs (pooled RMSE over all test steps, mm)\n\n");
     let _ = writeln!(

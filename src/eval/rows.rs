@@ -74,7 +74,7 @@ impl RowSpec {
     }
 
     /// The row with its seeds set by `--seeds` ([`RowSpec::follows_seeds_12`]).
-    pub fn on_seeds_12(mut self) -> RowSpec {
+    pub(crate) fn on_seeds_12(mut self) -> RowSpec {
         self.follows_seeds_12 = true;
         self
     }
@@ -95,7 +95,7 @@ impl RowSpec {
     }
 
     /// The run folder of seed `index`, relative to the output folder.
-    pub fn run_dir(&self, index: usize) -> PathBuf {
+    pub(crate) fn run_dir(&self, index: usize) -> PathBuf {
         PathBuf::from("runs")
             .join(&self.key)
             .join(format!("seed-{index}"))
@@ -103,7 +103,7 @@ impl RowSpec {
 }
 
 /// Training seeds of the paper's 12-input model in the full protocol.
-pub const FULL_SEEDS_12: usize = 3;
+pub(crate) const FULL_SEEDS_12: usize = 3;
 
 /// The rows of Table 2 with `seeds_12` training seeds for the 12-input rows
 /// and one for the others: the paper's model with 12, 4 and 2 inputs (the
@@ -143,7 +143,7 @@ pub fn table2_rows(seeds_12: usize) -> Vec<RowSpec> {
 
 /// A variant that swaps the network for preset `name` of
 /// [`crate::train::config::PRESETS`] (the rest of the config stays).
-pub fn preset_variant(name: &str) -> Option<fn(&mut TrainConfig)> {
+pub(crate) fn preset_variant(name: &str) -> Option<fn(&mut TrainConfig)> {
     use crate::train::config::Arch;
     macro_rules! swap {
         ($n:literal) => {
@@ -169,7 +169,7 @@ pub fn preset_variant(name: &str) -> Option<fn(&mut TrainConfig)> {
 /// The row of model kind `name` (a preset) with `features`: the paper's
 /// model row itself for `cnn-bilstm` (so Table 2 and Table 3 share its
 /// runs), else `<name>-<inputs>`; `None` for an unknown name.
-pub fn model_kind_row(name: &str, features: FeatureSet, seeds: usize) -> Option<RowSpec> {
+pub(crate) fn model_kind_row(name: &str, features: FeatureSet, seeds: usize) -> Option<RowSpec> {
     let variant = preset_variant(name)?;
     let label = crate::train::config::Arch::preset_label(name)?;
     if name == "cnn-bilstm" {
@@ -189,7 +189,7 @@ pub fn model_kind_row(name: &str, features: FeatureSet, seeds: usize) -> Option<
 
 /// Table 3's rows other than the paper's model (which `table2_rows` has): every
 /// other preset with 12 inputs, one training seed each.
-pub fn table3_rows() -> Vec<RowSpec> {
+pub(crate) fn table3_rows() -> Vec<RowSpec> {
     crate::train::config::PRESETS
         .iter()
         .filter(|&&n| n != "cnn-bilstm")
@@ -200,10 +200,10 @@ pub fn table3_rows() -> Vec<RowSpec> {
 /// The key of the project's best configuration so far: the CNN-BiGRU of
 /// Table 3 with the kinematic head. It is trained on as many seeds as the
 /// 12-input rows of Table 2 (`--seeds` sets both).
-pub const BEST_ROW: &str = "cnn-bigru-kinematic-12";
+pub(crate) const BEST_ROW: &str = "cnn-bigru-kinematic-12";
 
 /// The row of the best configuration ([`BEST_ROW`]), in Table 3.
-pub fn best_row(seeds: usize) -> RowSpec {
+pub(crate) fn best_row(seeds: usize) -> RowSpec {
     RowSpec::variant(
         BEST_ROW,
         "CNN-BiGRU, kinematic head",
@@ -216,7 +216,7 @@ pub fn best_row(seeds: usize) -> RowSpec {
 }
 
 /// The variant of [`BEST_ROW`]: preset `cnn-bigru` with the kinematic head.
-pub fn bigru_kinematic(c: &mut TrainConfig) {
+pub(crate) fn bigru_kinematic(c: &mut TrainConfig) {
     if let Some(a) = crate::train::config::Arch::preset("cnn-bigru") {
         c.model = a;
     }
@@ -226,14 +226,14 @@ pub fn bigru_kinematic(c: &mut TrainConfig) {
 /// The variant of the kinematic-head rows (`src/nn/kinematic.rs`): the paper's
 /// network, its per-step outputs pooled into a start carried along by the
 /// encoders. It needs the encoders, so there is no 2-input row.
-pub fn kinematic_head(c: &mut TrainConfig) {
+pub(crate) fn kinematic_head(c: &mut TrainConfig) {
     c.model.head = crate::nn::HeadKind::Kinematic;
 }
 
 /// The full protocol's rows: Table 2, then Table 3's other model kinds (the
 /// paper's 12-input row is in both), then the best configuration
 /// ([`BEST_ROW`]) on [`FULL_SEEDS_12`] seeds.
-pub fn full_rows() -> Vec<RowSpec> {
+pub(crate) fn full_rows() -> Vec<RowSpec> {
     let mut rows = table2_rows(FULL_SEEDS_12);
     for r in rows.iter_mut() {
         if r.paper_model && r.features == FeatureSet::Twelve {
@@ -247,7 +247,7 @@ pub fn full_rows() -> Vec<RowSpec> {
 
 /// The headline row: the first 12-input row of the paper's model, else the
 /// first row of the paper's model, else the first row.
-pub fn headline_index(rows: &[RowSpec]) -> usize {
+pub(crate) fn headline_index(rows: &[RowSpec]) -> usize {
     rows.iter()
         .position(|r| r.paper_model && r.features == FeatureSet::Twelve)
         .or_else(|| rows.iter().position(|r| r.paper_model))

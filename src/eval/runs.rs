@@ -20,7 +20,7 @@ use crate::train::trainer::MODEL_FILE;
 
 /// One training seed of a row, trained and scored.
 #[derive(Clone, Debug)]
-pub struct SeedRun {
+pub(crate) struct SeedRun {
     pub train_seed: u64,
     /// The run folder, relative to the output folder.
     pub run_dir: PathBuf,
@@ -35,7 +35,7 @@ pub struct SeedRun {
 
 /// A row with its seeds.
 #[derive(Clone, Debug)]
-pub struct RowRun {
+pub(crate) struct RowRun {
     pub spec: RowSpec,
     pub seeds: Vec<SeedRun>,
     /// An ensemble row ([`ensemble_runs`]): its one seed is the mean of this
@@ -80,7 +80,7 @@ impl RowRun {
 }
 
 /// The key suffix of an ensemble row: `direct-12-ensemble`.
-pub const ENSEMBLE_SUFFIX: &str = "-ensemble";
+pub(crate) const ENSEMBLE_SUFFIX: &str = "-ensemble";
 
 /// `runs` with, after every row trained on more than one seed, its ensemble:
 /// the mean of its seeds' predictions scored as one model, a row
@@ -88,7 +88,7 @@ pub const ENSEMBLE_SUFFIX: &str = "-ensemble";
 /// trains one network). The members are read back from their run folders in
 /// `out`. Averaging K members' predictions removes the part of each seed's
 /// error the others do not share; what is left is the configuration's own.
-pub fn ensemble_runs(
+pub(crate) fn ensemble_runs(
     runs: Vec<RowRun>,
     draws: &[&[RawTrial]],
     out: &Path,
@@ -147,7 +147,7 @@ pub fn ensemble_runs(
 /// before any row's second, so an interrupted run has a whole Table 2 first.
 /// Each seed's per-sequence errors go to its run folder.
 #[allow(clippy::too_many_arguments)]
-pub fn run_rows<S: TrialSource + ?Sized>(
+pub(crate) fn run_rows<S: TrialSource + ?Sized>(
     train: &S,
     draws: &[&[RawTrial]],
     base: &TrainConfig,

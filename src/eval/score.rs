@@ -10,7 +10,7 @@ use crate::stats::{self as metrics, Bootstrap, Evaluation};
 use crate::train::checkpoint::TrainedModel;
 
 /// Batch size used for inference (any size gives the same predictions).
-pub const EVAL_BATCH: usize = 32;
+pub(crate) const EVAL_BATCH: usize = 32;
 
 /// A model's predictions on one test draw, scored.
 #[derive(Clone, Debug)]
@@ -70,7 +70,7 @@ fn score_by(
 /// Scores a model on every test draw: the evaluation over all their
 /// sequences (draw by draw), with intervals, and draw 0 scored alone (for
 /// Figures 6-8; its own evaluation has no intervals).
-pub fn score_draws(
+pub(crate) fn score_draws(
     model: &mut TrainedModel,
     draws: &[&[RawTrial]],
     boot: &Bootstrap,
@@ -85,7 +85,7 @@ pub fn score_draws(
 /// e.g. of a row's training seeds), scored as one model. The members must
 /// preprocess alike (inputs, sequence length, filter): they are fed the same
 /// sequences. Their normalisers may differ (each member applies its own).
-pub fn score_ensemble(
+pub(crate) fn score_ensemble(
     models: &mut [TrainedModel],
     draws: &[&[RawTrial]],
     boot: &Bootstrap,
@@ -149,7 +149,7 @@ fn score_draws_by(
 }
 
 /// Writes the per-sequence errors as CSV.
-pub fn write_sequence_csv(path: &Path, e: &Evaluation) -> Result<(), PipelineError> {
+pub(crate) fn write_sequence_csv(path: &Path, e: &Evaluation) -> Result<(), PipelineError> {
     let mut s = String::from(
         "position_index,trial_index,grid_x_mm,grid_y_mm,rmse_x_mm,rmse_y_mm,test_draw,steps\n",
     );

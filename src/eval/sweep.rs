@@ -48,7 +48,8 @@ use crate::train::checkpoint::TrainedModel;
 use crate::train::config::TrainConfig;
 
 /// The floor of a profile, (x, y) mm, if the build computes one.
-pub type FloorFn = fn(&Profile) -> Result<[f64; 2], Box<dyn std::error::Error + Send + Sync>>;
+pub(crate) type FloorFn =
+    fn(&Profile) -> Result<[f64; 2], Box<dyn std::error::Error + Send + Sync>>;
 
 /// Why a sweep could not run.
 #[derive(Debug, thiserror::Error)]
@@ -166,7 +167,7 @@ pub struct SweepSpec {
 }
 
 /// Test draws per condition in quick mode (full: [`eval::TEST_DRAWS`]).
-pub const QUICK_TEST_DRAWS: usize = 1;
+pub(crate) const QUICK_TEST_DRAWS: usize = 1;
 
 impl SweepSpec {
     /// The full protocol for these values: the paper's (152 x 50 training
@@ -846,7 +847,7 @@ fn ci(s: &Score, axis: usize) -> String {
 }
 
 /// The table of a merged sweep.
-pub fn markdown(r: &SweepReport) -> String {
+pub(crate) fn markdown(r: &SweepReport) -> String {
     use std::fmt::Write;
     let mut s = String::new();
     let _ = writeln!(

@@ -9,7 +9,7 @@ use crate::floor::fit::{fit_trial, trajectory, FitError, FitOptions};
 use crate::floor::model::TrialModel;
 
 /// `trial` with its x, y replaced by the baseline's estimate of the path.
-pub fn baseline_path(
+pub(crate) fn baseline_path(
     model: &TrialModel,
     trial: &RawTrial,
     fit: &FitOptions,

@@ -91,7 +91,7 @@ fn cost(model: &TrialModel, y: &[f64], var: &[f64], theta: &[f64], mu: &[f64]) -
 
 /// The measured signal vector of a trial (encoders as read: the model's offsets
 /// absorb the counter's fraction at t = 0).
-pub fn measured_vector(trial: &RawTrial) -> Vec<f64> {
+pub(crate) fn measured_vector(trial: &RawTrial) -> Vec<f64> {
     signal_vector(&trial.fx, &trial.fy, &trial.enc1, &trial.enc2, [0.0; 2])
 }
 
@@ -322,7 +322,7 @@ pub fn fit_trial(model: &TrialModel, trial: &RawTrial, opts: &FitOptions) -> Res
 /// The baseline's trajectory estimate X(t), Y(t) in mm at the trial's samples:
 /// FK(IK(x0_hat) + dq(t)) with dq(t) the trial's measured encoder angles. A
 /// sample whose pose cannot be assembled repeats the previous estimate.
-pub fn trajectory(model: &TrialModel, fit: &Fit, trial: &RawTrial) -> (Vec<f64>, Vec<f64>) {
+pub(crate) fn trajectory(model: &TrialModel, fit: &Fit, trial: &RawTrial) -> (Vec<f64>, Vec<f64>) {
     let profile = &model.profile;
     let g = profile.kinematic_geometry();
     let start = (fit.theta[0], fit.theta[1]);

@@ -107,7 +107,7 @@ pub struct FloorReport {
 impl FloorReport {
     /// The per-position bounds as map cells (sigma per axis, mm), for the
     /// floor map and the report's reference row.
-    pub fn map_cells(&self) -> Vec<crate::stats::MapCell> {
+    pub(crate) fn map_cells(&self) -> Vec<crate::stats::MapCell> {
         self.positions
             .iter()
             .map(|p| crate::stats::MapCell {
@@ -211,7 +211,7 @@ pub fn pooled_floor(profile: &Profile, opts: &FloorOptions) -> Result<FloorRepor
 /// The cross-check: the Gauss-Newton estimator's RMSE on the start over noise
 /// draws at a few positions, against the bound there.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct CrossCheckRow {
+pub(crate) struct CrossCheckRow {
     pub x_mm: f64,
     pub y_mm: f64,
     /// Noise draws fitted (and those whose fit failed, left out).
@@ -228,7 +228,7 @@ pub struct CrossCheckRow {
 }
 
 /// The five cross-check positions: the test grid's corners and a centre point.
-pub const CROSS_CHECK_POSITIONS_MM: [(f64, f64); 5] = [
+pub(crate) const CROSS_CHECK_POSITIONS_MM: [(f64, f64); 5] = [
     (170.0, -370.0),
     (-170.0, -370.0),
     (170.0, -250.0),
@@ -238,7 +238,7 @@ pub const CROSS_CHECK_POSITIONS_MM: [(f64, f64); 5] = [
 
 /// Seed of the cross-check's noise draws (trial t at cross-check position i
 /// is `simulate_trial(profile, i, t, position, CROSS_CHECK_SEED)`).
-pub const CROSS_CHECK_SEED: u64 = 0x0066_6c6f_6f72;
+pub(crate) const CROSS_CHECK_SEED: u64 = 0x0066_6c6f_6f72;
 
 /// Which estimator a cross-check runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -252,7 +252,7 @@ pub enum Estimator {
 
 /// Runs the cross-check: `draws` simulated trials at each of `positions`,
 /// each fitted by `estimator` (parallel over trials).
-pub fn cross_check(
+pub(crate) fn cross_check(
     profile: &Profile,
     positions: &[(f64, f64)],
     draws: usize,

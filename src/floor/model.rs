@@ -117,7 +117,7 @@ impl TrialModel {
     }
 
     /// The prior variances (None for x0, y0).
-    pub fn prior_var(&self) -> Vec<Option<f64>> {
+    pub(crate) fn prior_var(&self) -> Vec<Option<f64>> {
         self.prior_sigma.iter().map(|s| s.map(|s| s * s)).collect()
     }
 
@@ -131,7 +131,7 @@ impl TrialModel {
     }
 
     /// The reading variances of a signal vector of `len` rows.
-    pub fn noise_var(&self, len: usize) -> Vec<f64> {
+    pub(crate) fn noise_var(&self, len: usize) -> Vec<f64> {
         (0..len)
             .map(|r| match channel_of(r) {
                 Channel::Force(_) => self.force_var,
@@ -181,7 +181,7 @@ impl TrialModel {
 
 /// Which signal a row of the signal vector is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Channel {
+pub(crate) enum Channel {
     /// Force axis 0 (x) or 1 (y).
     Force(usize),
     /// Encoder 0 (motor 1) or 1 (motor 2).
@@ -190,7 +190,7 @@ pub enum Channel {
 
 /// Row r of the signal vector: sample 0 is [Fx, Fy], sample k >= 1 is
 /// [Fx, Fy, enc1, enc2].
-pub fn channel_of(r: usize) -> Channel {
+pub(crate) fn channel_of(r: usize) -> Channel {
     if r < 2 {
         return Channel::Force(r);
     }
@@ -210,7 +210,13 @@ pub fn sample_of(r: usize) -> usize {
 }
 
 /// The signal vector of a trial's readings plus encoder offsets `o`.
-pub fn signal_vector(fx: &[f64], fy: &[f64], enc1: &[f64], enc2: &[f64], o: [f64; 2]) -> Vec<f64> {
+pub(crate) fn signal_vector(
+    fx: &[f64],
+    fy: &[f64],
+    enc1: &[f64],
+    enc2: &[f64],
+    o: [f64; 2],
+) -> Vec<f64> {
     let n = fx.len().min(fy.len()).min(enc1.len()).min(enc2.len());
     let mut v = Vec::with_capacity(4 * n);
     for k in 0..n {

@@ -6,9 +6,9 @@
 use crate::Real;
 
 /// PyTorch's default `eps`.
-pub const EPS: f64 = 1e-5;
+pub(crate) const EPS: f64 = 1e-5;
 /// PyTorch's default `momentum`: `running = (1 - m) running + m batch`.
-pub const MOMENTUM: f64 = 0.1;
+pub(crate) const MOMENTUM: f64 = 0.1;
 
 /// Sizes and offsets of one BatchNorm1d layer; holds no data.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -84,7 +84,7 @@ impl BatchNorm1d {
     /// Eval mode: normalises with the running statistics. Saves them (as `mean`,
     /// `rstd`) for backward exactly like [`Self::forward_train`].
     #[allow(clippy::too_many_arguments)]
-    pub fn forward_eval<T: Real>(
+    pub(crate) fn forward_eval<T: Real>(
         &self,
         p: &[T],
         state: &[T],

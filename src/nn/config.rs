@@ -26,7 +26,7 @@ pub struct ConvBlock {
 }
 
 /// The paper's conv block: 36 filters of width 5.
-pub const PAPER_BLOCK: ConvBlock = ConvBlock {
+pub(crate) const PAPER_BLOCK: ConvBlock = ConvBlock {
     filters: 36,
     kernel: 5,
 };
@@ -406,7 +406,7 @@ impl ModelConfig {
     }
 
     /// Input channels of conv block `i` (the window's output for the first).
-    pub fn conv_in(&self, i: usize) -> usize {
+    pub(crate) fn conv_in(&self, i: usize) -> usize {
         match i {
             0 => self.c_in * self.window,
             _ => self.conv[i - 1].filters,
@@ -414,21 +414,21 @@ impl ModelConfig {
     }
 
     /// Channels per step after the conv blocks (the recurrent stack's input).
-    pub fn trunk_width(&self) -> usize {
+    pub(crate) fn trunk_width(&self) -> usize {
         self.conv
             .last()
             .map_or(self.c_in * self.window, |c| c.filters)
     }
 
     /// Channels per step entering the FC layers.
-    pub fn features_width(&self) -> usize {
+    pub(crate) fn features_width(&self) -> usize {
         self.recurrent
             .as_ref()
             .map_or(self.trunk_width(), Recurrent::out_dim)
     }
 
     /// `(in, out)` of every FC layer, `fc1` first; the last maps to `out`.
-    pub fn fc_dims(&self) -> Vec<(usize, usize)> {
+    pub(crate) fn fc_dims(&self) -> Vec<(usize, usize)> {
         let mut d_in = self.features_width();
         let mut dims = Vec::with_capacity(self.fc.len() + 1);
         for &w in self.fc.iter().chain(core::iter::once(&self.out)) {
@@ -453,7 +453,7 @@ impl ModelConfig {
     /// Trainable parameters plus running statistics the description implies,
     /// or `None` on overflow. Closed form in the number of stacked layers, so a
     /// crafted description cannot make this loop long.
-    pub fn num_values(&self) -> Option<usize> {
+    pub(crate) fn num_values(&self) -> Option<usize> {
         let mut n = 0usize;
         for (i, c) in self.conv.iter().enumerate() {
             let cin = self.c_in.checked_mul(self.window)?;

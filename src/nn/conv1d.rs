@@ -71,7 +71,13 @@ impl Conv1d {
     /// that may run in parallel (`crate::par::join`), with the bits of one
     /// call: after [`Self::pad`], inference uses it so that one sequence
     /// (B = 1) keeps both threads busy outside the recurrence too.
-    pub fn forward_rows_in_halves<T: Real>(&self, p: &[T], wt: &[T], xpad: &[T], y: &mut [T]) {
+    pub(crate) fn forward_rows_in_halves<T: Real>(
+        &self,
+        p: &[T],
+        wt: &[T],
+        xpad: &[T],
+        y: &mut [T],
+    ) {
         let h = (y.len() / self.c_out).div_ceil(2);
         let (y0, y1) = y.split_at_mut(h * self.c_out);
         crate::par::join(
@@ -85,7 +91,7 @@ impl Conv1d {
     }
 
     /// Fills `xpad (T+K-1, C_in)` with the zero-padded `x (T, C_in)`.
-    pub fn pad<T: Real>(&self, x: &[T], xpad: &mut [T], t: usize) {
+    pub(crate) fn pad<T: Real>(&self, x: &[T], xpad: &mut [T], t: usize) {
         let ci = self.c_in;
         let pad = (self.k - 1) / 2;
         xpad[..pad * ci].fill(T::ZERO);
@@ -96,7 +102,14 @@ impl Conv1d {
     /// Output rows `t0..t0 + y.len() / C_out` of one batch element from its
     /// padded input `xpad` (see [`Self::pad`]): each row is its own chain of
     /// multiply-adds, so rows computed apart have the bits of one call.
-    pub fn forward_rows<T: Real>(&self, p: &[T], wt: &[T], xpad: &[T], y: &mut [T], t0: usize) {
+    pub(crate) fn forward_rows<T: Real>(
+        &self,
+        p: &[T],
+        wt: &[T],
+        xpad: &[T],
+        y: &mut [T],
+        t0: usize,
+    ) {
         let (ci, co, k) = (self.c_in, self.c_out, self.k);
         let rows = y.len() / co;
         gemm_bias(

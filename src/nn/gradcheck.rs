@@ -90,7 +90,7 @@ pub struct SplitMix(pub u64);
 
 impl SplitMix {
     /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
+    pub(crate) fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(1);
         splitmix64(self.0)
     }
@@ -568,7 +568,10 @@ pub fn check_mse(seed: u64, n: usize, tol: Tolerance) -> Vec<CheckResult> {
 
 /// A model of `cfg` with random parameters and running statistics drawn from
 /// `seed` (a spread wider than PyTorch's init, so every term matters).
-pub fn random_model(cfg: ModelConfig, seed: u64) -> Result<Model<f64>, super::model::ConfigError> {
+pub(crate) fn random_model(
+    cfg: ModelConfig,
+    seed: u64,
+) -> Result<Model<f64>, super::model::ConfigError> {
     let mut m = Model::<f64>::zeroed(cfg)?;
     let mut rng = SplitMix(seed);
     for info in m.tensors() {

@@ -19,7 +19,7 @@ use rand_chacha::ChaCha8Rng;
 /// Overwrites every tensor of `tensors` in `params` and `state` (their
 /// buffers) with its initial values: the uniform ones drawn from `seed`, in
 /// order, the constant ones set.
-pub fn pytorch_default<T: Real>(
+pub(crate) fn pytorch_default<T: Real>(
     tensors: &[TensorInfo],
     params: &mut [T],
     state: &mut [T],

@@ -107,7 +107,7 @@ impl KinematicParams {
 
     /// The start's motor angles and d(t1, t4)/d(x0, y0) (rad/m, rows t1, t4)
     /// for a start in mm.
-    pub fn start_angles(&self, start_mm: [f64; 2]) -> ([f64; 2], [[f64; 2]; 2]) {
+    pub(crate) fn start_angles(&self, start_mm: [f64; 2]) -> ([f64; 2], [[f64; 2]; 2]) {
         let p0 = [start_mm[0] * 1e-3, start_mm[1] * 1e-3];
         let g = &self.geometry;
         let (t1, g1) = leg_angle_smooth(g, p0, Leg::Left, self.working_mode.s1);
@@ -116,7 +116,7 @@ impl KinematicParams {
     }
 
     /// The position in mm and d P / d q (mm/rad) for motor angles `q`.
-    pub fn position_mm(&self, q: [f64; 2]) -> ([f64; 2], [[f64; 2]; 2]) {
+    pub(crate) fn position_mm(&self, q: [f64; 2]) -> ([f64; 2], [[f64; 2]; 2]) {
         let (p, j) = forward_smooth(&self.geometry, q[0], q[1], self.assembly_mode);
         (
             [p[0] * 1e3, p[1] * 1e3],
@@ -130,7 +130,7 @@ impl KinematicParams {
 
 /// The head's descriptor (no parameters of its own).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct KinematicHead {
+pub(crate) struct KinematicHead {
     pub params: KinematicParams,
 }
 

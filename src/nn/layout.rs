@@ -66,7 +66,7 @@ impl TensorInfo {
 
 /// Builds a layout tensor by tensor, handing out consecutive ranges.
 #[derive(Clone, Debug, Default)]
-pub struct LayoutBuilder {
+pub(crate) struct LayoutBuilder {
     /// The tensors so far, in push order.
     pub tensors: Vec<TensorInfo>,
     n_param: usize,
@@ -109,7 +109,7 @@ impl LayoutBuilder {
         self.n_param
     }
     /// Total state elements so far.
-    pub fn num_state(&self) -> usize {
+    pub(crate) fn num_state(&self) -> usize {
         self.n_state
     }
 }

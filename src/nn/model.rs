@@ -34,7 +34,7 @@
 //! [`Model::forward_with_side`].
 //!
 //! Parallelism: Conv1D and Linear run per batch element through
-//! [`crate::par::join`]; each element adds its parameter gradients into its own
+//! `par::join`; each element adds its parameter gradients into its own
 //! slot of `Workspace::part`, and the slots are summed into `grads` in batch
 //! order afterwards, so 1 and 2 threads give the same bits. BatchNorm couples the
 //! batch and is sequential (it is cheap); a recurrent layer runs its two
@@ -235,7 +235,7 @@ impl<T> Workspace<T> {
     /// A fingerprint of which ReLU outputs of the last forward are positive
     /// (for finite-difference checks: a perturbation that changes it crossed a
     /// kink).
-    pub fn relu_fingerprint(&self) -> u64
+    pub(crate) fn relu_fingerprint(&self) -> u64
     where
         T: Real,
     {
@@ -323,7 +323,7 @@ fn stage_io<'a, T>(
 
 /// Calls `f(i, a_i, c_i)` for the `n` consecutive chunks `a_i` (`la` long) of
 /// `a` and `c_i` (`lc` long) of `c`, splitting the range in halves through
-/// [`crate::par::join`]. Each call writes only its own chunks, so the result does
+/// `par::join`. Each call writes only its own chunks, so the result does
 /// not depend on how many threads ran it.
 fn for_each_pair<A: Send, C: Send, F>(
     a: &mut [A],

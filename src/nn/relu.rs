@@ -5,14 +5,14 @@ use crate::Real;
 
 /// In place `y = max(y, 0)`: the model applies ReLU to the BatchNorm or Linear
 /// output buffer and keeps only the result (it carries the mask).
-pub fn forward_inplace<T: Real>(y: &mut [T]) {
+pub(crate) fn forward_inplace<T: Real>(y: &mut [T]) {
     crate::par::for_each_chunk_mut(y, crate::par::halves(y.len()), |_, y| {
         activation::relu_inplace(y)
     });
 }
 
 /// In place `dy *= [y > 0]` where `y` is the ReLU output saved by forward.
-pub fn backward_inplace<T: Real>(y: &[T], dy: &mut [T]) {
+pub(crate) fn backward_inplace<T: Real>(y: &[T], dy: &mut [T]) {
     assert_eq!(
         y.len(),
         dy.len(),

@@ -136,7 +136,7 @@ pub fn load_model(path: &Path) -> Result<(Model<f32>, BTreeMap<String, String>),
 }
 
 /// [`load_model`] into any float type.
-pub fn load_model_as<T: Real>(
+pub(crate) fn load_model_as<T: Real>(
     path: &Path,
 ) -> Result<(Model<T>, BTreeMap<String, String>), WeightsError> {
     let bytes = fsio::read(path)?;

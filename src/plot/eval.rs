@@ -57,7 +57,7 @@ fn font(size: u32) -> TextStyle<'static> {
 
 /// The training loss (mean MSE on z-scored targets) per epoch.
 /// `series` holds (label, per-epoch losses), e.g. one per feature set.
-pub fn loss_curve(
+pub(crate) fn loss_curve(
     stem: &Path,
     title: &str,
     series: &[(String, Vec<f64>)],
@@ -143,7 +143,7 @@ fn draw_loss<DB: DrawingBackend>(
 /// One test sequence: predicted and measured X(t) (top) and Y(t) (bottom), mm,
 /// against the sample index of the resampled sequence. `pred`, `measured`:
 /// (T, 2) interleaved X, Y.
-pub fn trace_figure(
+pub(crate) fn trace_figure(
     stem: &Path,
     title: &str,
     pred: &[f64],
@@ -382,7 +382,7 @@ fn draw_map<DB: DrawingBackend>(
 /// out four to a row, every cell labelled with its value; panels whose title
 /// ends with the same axis letter share a colour scale (0 to the largest X or
 /// Y value).
-pub fn condition_heat_maps(
+pub(crate) fn condition_heat_maps(
     stem: &Path,
     title: &str,
     payloads_kg: &[f64],

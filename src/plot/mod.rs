@@ -16,12 +16,12 @@ use std::path::{Path, PathBuf};
 use std::sync::Once;
 
 /// The font family name every figure uses.
-pub const FONT: &str = "sans-serif";
+pub(crate) const FONT: &str = "sans-serif";
 
 static REGISTER: Once = Once::new();
 
 /// Registers the bundled font with plotters; call before drawing any text.
-pub fn register_font() {
+pub(crate) fn register_font() {
     REGISTER.call_once(|| {
         let bytes: &'static [u8] = include_bytes!("../../fixtures/fonts/DejaVuSans.ttf");
         // The bytes are a valid TrueType font compiled into the binary, so the
@@ -87,7 +87,7 @@ pub enum FigureError {
 /// Writes a PNG atomically. plotters' bitmap backend encodes PNG only when it
 /// writes a file itself, so `render(tmp)` draws into a temporary file beside
 /// `path`, whose bytes then go into place through [`crate::fsio::write_atomic`].
-pub fn write_png_atomic(
+pub(crate) fn write_png_atomic(
     path: &Path,
     render: impl FnOnce(&Path) -> Result<(), String>,
 ) -> Result<(), FigureError> {

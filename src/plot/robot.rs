@@ -41,7 +41,7 @@ impl JacobianModel {
 /// y -0.40..-0.10 m, ellipses every 30 mm, w map cells of 4 mm, elbows out,
 /// assembly mode minus.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Figure4Options {
+pub(crate) struct Figure4Options {
     /// x window (m).
     pub x_range: (f64, f64),
     /// y window (m).
@@ -113,12 +113,12 @@ fn axis(lo: f64, hi: f64, step: f64) -> Vec<f64> {
 }
 
 /// The paper's training grid (mm): X +180..-180, Y -380..-240, 20 mm steps.
-pub fn train_grid_mm() -> Vec<(f64, f64)> {
+pub(crate) fn train_grid_mm() -> Vec<(f64, f64)> {
     grid_mm(180.0, -380.0, 19, 8)
 }
 
 /// The paper's test grid (mm): X +170..-170, Y -370..-250, 20 mm steps.
-pub fn test_grid_mm() -> Vec<(f64, f64)> {
+pub(crate) fn test_grid_mm() -> Vec<(f64, f64)> {
     grid_mm(170.0, -370.0, 18, 7)
 }
 
@@ -134,7 +134,7 @@ fn grid_mm(x0: f64, y0: f64, nx: usize, ny: usize) -> Vec<(f64, f64)> {
 
 /// Writes the four figures (ellipses and w map, exact and paper approximation) as
 /// SVG and PNG into `dir`; returns the paths written.
-pub fn write_figure4(
+pub(crate) fn write_figure4(
     g: &Geometry,
     opts: &Figure4Options,
     dir: &Path,

@@ -9,7 +9,7 @@ use std::path::Path;
 
 /// Up to five trials spread over the data set (the first trial of positions spread
 /// over the grid), for a representative figure.
-pub fn default_picks(ds: &Dataset) -> Vec<usize> {
+pub(crate) fn default_picks(ds: &Dataset) -> Vec<usize> {
     let firsts: Vec<usize> = ds
         .trials
         .iter()
@@ -32,7 +32,7 @@ pub fn default_picks(ds: &Dataset) -> Vec<usize> {
 }
 
 /// Draws trials `picks` of `ds` to `path` (PNG, or SVG if the name ends in .svg).
-pub fn plot_trials(ds: &Dataset, picks: &[usize], path: &Path) -> Result<(), FigureError> {
+pub(crate) fn plot_trials(ds: &Dataset, picks: &[usize], path: &Path) -> Result<(), FigureError> {
     if picks.is_empty() {
         return Err(FigureError::NoTrials);
     }

@@ -329,7 +329,7 @@ impl Mechanism {
 
 /// Solves the 2x2 system m x = b (m symmetric positive definite).
 #[inline]
-pub fn solve2(m: [[f64; 2]; 2], b: [f64; 2]) -> [f64; 2] {
+pub(crate) fn solve2(m: [[f64; 2]; 2], b: [f64; 2]) -> [f64; 2] {
     let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
     [
         (m[1][1] * b[0] - m[0][1] * b[1]) / det,
@@ -451,7 +451,7 @@ impl SensorFrontEnd {
 }
 
 /// Length of the continuous state.
-pub const STATE_LEN: usize = 10;
+pub(crate) const STATE_LEN: usize = 10;
 
 /// The continuous state: q (0..2, rad), qdot (2..4, rad/s), payload position
 /// (4..6, m) and velocity (6..8, m/s), anti-alias filter output (8..10, N).
@@ -490,7 +490,7 @@ impl Plant {
 
     /// Force transmitted by the sensor (accelerating the payload), N.
     #[inline]
-    pub fn sensor_force(&self, t: &Terms, x: &State) -> [f64; 2] {
+    pub(crate) fn sensor_force(&self, t: &Terms, x: &State) -> [f64; 2] {
         let pl = &self.payload;
         if pl.mass == 0.0 {
             return [0.0; 2];
@@ -502,7 +502,7 @@ impl Plant {
     }
 
     /// dx/dt at state `x`, with the terms used (for recording).
-    pub fn derivative(&self, x: &State) -> Result<(State, Terms), KinematicsError> {
+    pub(crate) fn derivative(&self, x: &State) -> Result<(State, Terms), KinematicsError> {
         let q = [x[0], x[1]];
         let qd = [x[2], x[3]];
         let t = self.mechanism.terms(q, qd)?;

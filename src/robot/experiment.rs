@@ -143,7 +143,7 @@ impl TrialDraws {
 
 /// The plant of a trial: the profile's robot with this trial's torque gains and
 /// friction, commanding tau1 = -T, tau4 = +T.
-pub fn trial_plant(profile: &Profile, draws: &TrialDraws) -> Result<Plant, ProfileError> {
+pub(crate) fn trial_plant(profile: &Profile, draws: &TrialDraws) -> Result<Plant, ProfileError> {
     let t = profile.drive.command_torque_nm;
     Ok(Plant {
         mechanism: Mechanism::from_profile(profile)?,
@@ -155,7 +155,7 @@ pub fn trial_plant(profile: &Profile, draws: &TrialDraws) -> Result<Plant, Profi
 }
 
 /// Whether joint angles are within the watchdog's margins (true = safe).
-pub fn watchdog_ok(profile: &Profile, j: &Joints) -> bool {
+pub(crate) fn watchdog_ok(profile: &Profile, j: &Joints) -> bool {
     j.kappa_parallel() >= profile.watchdog.min_parallel_sin
         && j.kappa_serial() >= profile.watchdog.min_serial_sin
 }

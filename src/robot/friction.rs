@@ -68,7 +68,7 @@ impl Friction {
 
     /// Slope d tau_f / dw of joint `i` at rest: tau_s / w_0 + b, the largest slope
     /// anywhere (the Stribeck dip only lowers it), N m s/rad.
-    pub fn max_slope(&self, i: usize) -> f64 {
+    pub(crate) fn max_slope(&self, i: usize) -> f64 {
         self.stiction[i].max(self.coulomb[i]) / self.tanh_speed + self.viscous
     }
 }

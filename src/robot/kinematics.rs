@@ -187,17 +187,17 @@ impl Geometry {
     }
 
     /// Left motor axis A0 = (-L5/2, 0).
-    pub fn motor_left(&self) -> [f64; 2] {
+    pub(crate) fn motor_left(&self) -> [f64; 2] {
         [-0.5 * self.l5, 0.0]
     }
 
     /// Right motor axis B0 = (+L5/2, 0).
-    pub fn motor_right(&self) -> [f64; 2] {
+    pub(crate) fn motor_right(&self) -> [f64; 2] {
         [0.5 * self.l5, 0.0]
     }
 
     /// Proximal and distal lengths of one leg.
-    pub fn leg_lengths(&self, leg: Leg) -> (f64, f64) {
+    pub(crate) fn leg_lengths(&self, leg: Leg) -> (f64, f64) {
         match leg {
             Leg::Left => (self.l1, self.l2),
             Leg::Right => (self.l4, self.l3),
@@ -262,11 +262,11 @@ impl WorkingMode {
     /// the left elbow on the outside (left); checked numerically in the tests.
     pub const ELBOWS_OUT: WorkingMode = WorkingMode::new(Sign::Minus, Sign::Plus);
     /// Elbows in: (+, -).
-    pub const ELBOWS_IN: WorkingMode = WorkingMode::new(Sign::Plus, Sign::Minus);
+    pub(crate) const ELBOWS_IN: WorkingMode = WorkingMode::new(Sign::Plus, Sign::Minus);
     /// Both elbows to the left: (-, -).
-    pub const BOTH_LEFT: WorkingMode = WorkingMode::new(Sign::Minus, Sign::Minus);
+    pub(crate) const BOTH_LEFT: WorkingMode = WorkingMode::new(Sign::Minus, Sign::Minus);
     /// Both elbows to the right: (+, +).
-    pub const BOTH_RIGHT: WorkingMode = WorkingMode::new(Sign::Plus, Sign::Plus);
+    pub(crate) const BOTH_RIGHT: WorkingMode = WorkingMode::new(Sign::Plus, Sign::Plus);
 
     /// The working mode with branch `s1` for the left leg, `s2` for the right.
     pub const fn new(s1: Sign, s2: Sign) -> WorkingMode {
@@ -455,7 +455,7 @@ fn e(a: f64) -> [f64; 2] {
 }
 
 /// The platform joint of one leg: Q1 = P - (L6/2, 0), Q2 = P + (L6/2, 0).
-pub fn platform_joint(g: &Geometry, p: [f64; 2], leg: Leg) -> [f64; 2] {
+pub(crate) fn platform_joint(g: &Geometry, p: [f64; 2], leg: Leg) -> [f64; 2] {
     match leg {
         Leg::Left => [p[0] - 0.5 * g.l6, p[1]],
         Leg::Right => [p[0] + 0.5 * g.l6, p[1]],
@@ -600,7 +600,7 @@ pub fn forward(
 
 /// The 2x2 matrices of the loop closure A Pdot = B qdot: A = [e(t2); e(t5)] (rows),
 /// B = diag(L1 sin(t2 - t1), L4 sin(t5 - t4)) (returned as its diagonal).
-pub fn loop_matrices(g: &Geometry, q: &Joints) -> ([[f64; 2]; 2], [f64; 2]) {
+pub(crate) fn loop_matrices(g: &Geometry, q: &Joints) -> ([[f64; 2]; 2], [f64; 2]) {
     let a = [e(q.t2), e(q.t5)];
     let b = [g.l1 * (q.t2 - q.t1).sin(), g.l4 * (q.t5 - q.t4).sin()];
     (a, b)

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 /// J J^T = [[a, b], [b, c]] has eigenvalues (a + c)/2 +- sqrt(((a - c)/2)^2 + b^2)
 /// with the larger one's eigenvector at angle atan2(2b, a - c)/2. sigma_2 is taken
 /// as |det J| / sigma_1, which stays accurate when J is nearly singular.
-pub fn svd2(j: &[[f64; 2]; 2]) -> ([f64; 2], f64) {
+pub(crate) fn svd2(j: &[[f64; 2]; 2]) -> ([f64; 2], f64) {
     let a = j[0][0] * j[0][0] + j[0][1] * j[0][1];
     let b = j[0][0] * j[1][0] + j[0][1] * j[1][1];
     let c = j[1][0] * j[1][0] + j[1][1] * j[1][1];
@@ -73,7 +73,7 @@ pub struct Manipulability {
 }
 
 /// Analyses an arbitrary 2x2 Jacobian at joint angles `q` (for the indices).
-pub fn analyze_matrix(j: [[f64; 2]; 2], q: &Joints) -> Manipulability {
+pub(crate) fn analyze_matrix(j: [[f64; 2]; 2], q: &Joints) -> Manipulability {
     let (sigma, angle) = svd2(&j);
     let velocity = Ellipse {
         major: sigma[0],
@@ -125,7 +125,7 @@ pub fn at_point(
 /// It maps no real joint-rate vector to Pdot, and on x = 0 with a symmetric robot
 /// its second row vanishes (c4 = -c1, c5 = -c2), so it is exactly singular there.
 /// Provided only to reproduce the paper's Figure 4 for comparison.
-pub fn paper_average_jacobian(g: &Geometry, q: &Joints) -> [[f64; 2]; 2] {
+pub(crate) fn paper_average_jacobian(g: &Geometry, q: &Joints) -> [[f64; 2]; 2] {
     let (s1, c1) = q.t1.sin_cos();
     let (s2, c2) = q.t2.sin_cos();
     let (s4, c4) = q.t4.sin_cos();
@@ -146,7 +146,7 @@ pub fn paper_average_jacobian(g: &Geometry, q: &Joints) -> [[f64; 2]; 2] {
 
 /// Manipulability with the paper's averaged-arm approximation (see
 /// [`paper_average_jacobian`]); never errors on a singular matrix.
-pub fn paper_at_joints(g: &Geometry, q: &Joints) -> Manipulability {
+pub(crate) fn paper_at_joints(g: &Geometry, q: &Joints) -> Manipulability {
     analyze_matrix(paper_average_jacobian(g, q), q)
 }
 

@@ -325,7 +325,7 @@ impl Profile {
     }
 
     /// The profile as TOML (all fields, no comments), as stored in data-set metadata.
-    pub fn to_toml(&self) -> String {
+    pub(crate) fn to_toml(&self) -> String {
         // Serialising plain structs of numbers, bools and strings cannot fail.
         toml::to_string(self).unwrap_or_default()
     }
@@ -469,7 +469,7 @@ impl Profile {
     }
 
     /// Integration steps between two recorded samples.
-    pub fn steps_per_sample(&self) -> usize {
+    pub(crate) fn steps_per_sample(&self) -> usize {
         (self.trial.integration_rate_hz / self.trial.record_rate_hz).round() as usize
     }
 }

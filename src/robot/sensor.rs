@@ -51,7 +51,7 @@ impl ForceSensor {
 
     /// Quantises a force to the ADC grid, N.
     #[inline]
-    pub fn quantise(&self, f: f64) -> f64 {
+    pub(crate) fn quantise(&self, f: f64) -> f64 {
         (f / self.step)
             .round()
             .clamp(-self.max_code - 1.0, self.max_code)
@@ -106,7 +106,7 @@ impl Encoder {
 }
 
 /// Draws 1 + N(0, sigma) (a gain or scale factor).
-pub fn draw_factor<R: Rng>(sigma: f64, rng: &mut R) -> f64 {
+pub(crate) fn draw_factor<R: Rng>(sigma: f64, rng: &mut R) -> f64 {
     // Normal::new only fails for a negative or non-finite sigma, which profile
     // validation excludes; fall back to exactly 1 rather than panicking.
     Normal::new(1.0, sigma)

@@ -28,7 +28,7 @@ use crate::train::config::TrainConfig;
 
 pub use crate::infer::{FORMAT_VERSION, MODEL_FORMAT};
 /// `format` metadata value of a checkpoint file.
-pub const CHECKPOINT_FORMAT: &str = "fivebar-checkpoint";
+pub(crate) const CHECKPOINT_FORMAT: &str = "fivebar-checkpoint";
 
 /// Why a model or checkpoint could not be written, read or used.
 #[derive(Debug, thiserror::Error)]

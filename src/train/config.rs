@@ -169,7 +169,7 @@ impl TrainConfig {
     /// The configuration as TOML (what `fixtures/train.toml` holds, minus
     /// comments). An error, not an empty text, if a value has no TOML form
     /// (as seeds above `i64::MAX` once had, before [`seed_serde`]).
-    pub fn to_toml(&self) -> Result<String, toml::ser::Error> {
+    pub(crate) fn to_toml(&self) -> Result<String, toml::ser::Error> {
         toml::to_string(self)
     }
 

@@ -27,13 +27,13 @@ use crate::train::schedule::Piecewise;
 
 /// The stream index under the training seed for the model's initial weights
 /// (the shuffles use [`crate::data::dataset::SHUFFLE_STREAM`]).
-pub const INIT_STREAM: u64 = 0;
+pub(crate) const INIT_STREAM: u64 = 0;
 
 /// File names inside a run folder.
-pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
-pub const MODEL_FILE: &str = "model.safetensors";
-pub const LOSS_CSV: &str = "loss.csv";
-pub const LOSS_JSON: &str = "loss.json";
+pub(crate) const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
+pub(crate) const MODEL_FILE: &str = "model.safetensors";
+pub(crate) const LOSS_CSV: &str = "loss.csv";
+pub(crate) const LOSS_JSON: &str = "loss.json";
 
 /// Why training failed.
 #[derive(Debug, thiserror::Error)]
@@ -141,7 +141,7 @@ fn schedule(cfg: &TrainConfig) -> Piecewise {
 }
 
 /// The visiting order of epoch `epoch` under the config's shuffle policy.
-pub fn order_for(cfg: &TrainConfig, n: usize, epoch: usize) -> Vec<usize> {
+pub(crate) fn order_for(cfg: &TrainConfig, n: usize, epoch: usize) -> Vec<usize> {
     match cfg.shuffle {
         Shuffle::EveryEpoch => epoch_order(n, cfg.seed, epoch),
         Shuffle::Once => epoch_order(n, cfg.seed, 0),
@@ -268,7 +268,7 @@ pub fn train<S: TrialSource + ?Sized>(
 
 /// [`train`] by a caller that already holds the run folder's lock (taken
 /// before it looked into the folder).
-pub fn train_locked<S: TrialSource + ?Sized>(
+pub(crate) fn train_locked<S: TrialSource + ?Sized>(
     train: &S,
     cfg: &TrainConfig,
     opts: &TrainOptions,
@@ -432,7 +432,7 @@ fn train_inner<S: TrialSource + ?Sized>(
 /// Seconds per training step of `cfg`'s model at batch `cfg.batch_size` and
 /// `cfg.data.seq_len` steps, measured on `steps` steps of synthetic data after
 /// one warm-up step (for the up-front estimate of a long run).
-pub fn time_per_step(cfg: &TrainConfig, steps: usize) -> Result<f64, TrainError> {
+pub(crate) fn time_per_step(cfg: &TrainConfig, steps: usize) -> Result<f64, TrainError> {
     let model = Model::<f32>::try_new(model_config(cfg, None, None)?, 1)?;
     let mut s = Stepper::new(model, cfg, None, cfg.data.seq_len);
     for (i, v) in s.bx.iter_mut().enumerate() {

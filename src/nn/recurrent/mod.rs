@@ -25,7 +25,7 @@
 //! `backward(p, x, dy, cache, g, dx, b, t)` adds into `g` and `dx`.
 //!
 //! The two directions are independent and run side by side via
-//! [`crate::par::join`]; each writes only its own gradient range and cache, and
+//! `par::join`; each writes only its own gradient range and cache, and
 //! their input gradients are summed in a fixed order (forward, then reverse), so
 //! the bits do not depend on the thread count.
 //!
@@ -253,12 +253,12 @@ impl<C: Cell> RecurrentLayer<C> {
     }
 
     /// Rows of `weight_ih` and `weight_hh`: `G H`.
-    pub fn gate_rows(&self) -> usize {
+    pub(crate) fn gate_rows(&self) -> usize {
         C::GATES * self.hidden
     }
 
     /// Parameters of one direction: `G H*C + G H*H + G H + G H`.
-    pub fn params_per_direction(&self) -> usize {
+    pub(crate) fn params_per_direction(&self) -> usize {
         let gh = self.gate_rows();
         gh * self.c_in + gh * self.hidden + 2 * gh
     }
@@ -304,7 +304,7 @@ impl<C: Cell> RecurrentLayer<C> {
 
     /// `(row width, first column)` of direction `dir`'s share of `y` or `dy`
     /// `(B, T, D*H)`.
-    pub fn out_columns(&self, dir: Dir) -> (usize, usize) {
+    pub(crate) fn out_columns(&self, dir: Dir) -> (usize, usize) {
         let col = match dir {
             Dir::Forward => 0,
             Dir::Reverse => self.hidden,
@@ -316,7 +316,7 @@ impl<C: Cell> RecurrentLayer<C> {
     /// `h_prev` the `prev` slot of every batch row of the shifted states `hs`
     /// and `w_hh_t` the transposed `W_hh (H, G H)`.
     #[allow(clippy::too_many_arguments)]
-    pub fn step_gemm<T: Real>(
+    pub(crate) fn step_gemm<T: Real>(
         &self,
         out: MatMut<'_, T>,
         acc: bool,
@@ -341,7 +341,7 @@ impl<C: Cell> RecurrentLayer<C> {
     /// One backward step's share through `W_hh`: `dh (B, H) (+)= d_rec_t W_hh`,
     /// `d_rec_t` the rows of time `ti` of `d_rec (B, T, G H)`.
     #[allow(clippy::too_many_arguments)]
-    pub fn dh_prev_gemm<T: Real>(
+    pub(crate) fn dh_prev_gemm<T: Real>(
         &self,
         dh: &mut [T],
         acc: bool,
@@ -608,7 +608,7 @@ impl<C: Cell> RecurrentLayer<C> {
 /// model holds a stack of them without naming the kinds. Implemented by every
 /// [`RecurrentLayer`]; the cache it makes is the layer's own
 /// [`RecurrentCache`], which `forward` and `backward` expect back.
-pub trait DynRecurrent<T: Real>: Debug + Send + Sync {
+pub(crate) trait DynRecurrent<T: Real>: Debug + Send + Sync {
     /// `(name suffix as for layer 0, shape, range)` of every tensor.
     fn tensors(&self) -> Vec<(String, Vec<usize>, Range<usize>)>;
     /// Output width per time step: `D * H`.
@@ -641,7 +641,7 @@ pub trait DynRecurrent<T: Real>: Debug + Send + Sync {
 }
 
 /// The cache of a [`DynRecurrent`] layer, whatever its kind.
-pub trait DynCache<T>: Debug + Send + Sync {
+pub(crate) trait DynCache<T>: Debug + Send + Sync {
     /// A deep copy.
     fn boxed_clone(&self) -> Box<dyn DynCache<T>>;
     /// The concrete cache, for the layer that made it.
@@ -736,7 +736,7 @@ impl Dir {
     }
     /// `prev_slot(ti) = ti + shift`: where `h_prev` of time `ti` sits.
     #[inline]
-    pub fn shift(self) -> usize {
+    pub(crate) fn shift(self) -> usize {
         match self {
             Dir::Forward => 0,
             Dir::Reverse => 1,
@@ -744,12 +744,12 @@ impl Dir {
     }
     /// The slot holding the state of time `ti` itself.
     #[inline]
-    pub fn cur_slot(self, ti: usize) -> usize {
+    pub(crate) fn cur_slot(self, ti: usize) -> usize {
         ti + 1 - self.shift()
     }
     /// The slot holding the state this direction starts from (kept zero).
     #[inline]
-    pub fn zero_slot(self, t: usize) -> usize {
+    pub(crate) fn zero_slot(self, t: usize) -> usize {
         match self {
             Dir::Forward => 0,
             Dir::Reverse => t,
@@ -759,7 +759,12 @@ impl Dir {
 
 /// `(h_prev, h_cur)` slices of the `prev` and `cur` slots (H each, distinct) of
 /// one batch row `(T+1, H)` of a shifted state buffer.
-pub fn prev_and_cur<T>(row: &mut [T], prev: usize, cur: usize, h: usize) -> (&[T], &mut [T]) {
+pub(crate) fn prev_and_cur<T>(
+    row: &mut [T],
+    prev: usize,
+    cur: usize,
+    h: usize,
+) -> (&[T], &mut [T]) {
     if prev < cur {
         let (a, b) = row.split_at_mut(cur * h);
         (&a[prev * h..(prev + 1) * h], &mut b[..h])
@@ -772,7 +777,7 @@ pub fn prev_and_cur<T>(row: &mut [T], prev: usize, cur: usize, h: usize) -> (&[T
 /// `out (cols, rows) = w^T` for a row-major `w (rows, cols)`: `W_hh^T` as the
 /// right operand of the per-step GEMM, in the layout the small GEMM reads
 /// without a copy at each of the T steps.
-pub fn transpose_into<T: Real>(w: &[T], rows: usize, cols: usize, out: &mut [T]) {
+pub(crate) fn transpose_into<T: Real>(w: &[T], rows: usize, cols: usize, out: &mut [T]) {
     for (k, row) in out.chunks_exact_mut(rows).enumerate().take(cols) {
         for (j, v) in row.iter_mut().enumerate() {
             *v = w[j * cols + k];
@@ -782,7 +787,7 @@ pub fn transpose_into<T: Real>(w: &[T], rows: usize, cols: usize, out: &mut [T])
 
 /// Zeroes the slot each batch row of the shifted state buffer `s (B, T+1, H)`
 /// starts direction `dir` from.
-pub fn zero_start<T: Real>(s: &mut [T], dir: Dir, b: usize, t: usize, h: usize) {
+pub(crate) fn zero_start<T: Real>(s: &mut [T], dir: Dir, b: usize, t: usize, h: usize) {
     let z = dir.zero_slot(t);
     for bi in 0..b {
         let at = (bi * (t + 1) + z) * h;
@@ -792,7 +797,14 @@ pub fn zero_start<T: Real>(s: &mut [T], dir: Dir, b: usize, t: usize, h: usize) 
 
 /// Copies direction `d`'s hidden states (shifted `(B, T+1, H)`) into its
 /// columns `[d H, (d+1) H)` of `y (B, T, D*H)`.
-pub fn write_output<T: Real>(states: &[T], d: usize, y: &mut [T], b: usize, t: usize, h: usize) {
+pub(crate) fn write_output<T: Real>(
+    states: &[T],
+    d: usize,
+    y: &mut [T],
+    b: usize,
+    t: usize,
+    h: usize,
+) {
     let dir = Dir::of(d);
     let dh = y.len() / (b * t);
     for bi in 0..b {
