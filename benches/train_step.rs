@@ -13,9 +13,9 @@ mod common;
 #[path = "common/step.rs"]
 mod step;
 
-use common::CpuTime;
+use common::{wall_and_cpu_main, CpuTime};
 use criterion::measurement::{Measurement, WallTime};
-use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use criterion::{black_box, Criterion};
 use fivebar::nn::flops::{forward_flops, train_step_flops};
 use fivebar::nn::{Mode, Model, ModelConfig};
 use step::{fill, TrainStep};
@@ -82,10 +82,4 @@ fn report_gflops(id: &str, flops: u64, mut f: impl FnMut()) {
     );
 }
 
-criterion_group!(wall, bench_wall);
-criterion_group! {
-    name = cpu;
-    config = Criterion::default().with_measurement(CpuTime);
-    targets = bench_cpu
-}
-criterion_main!(wall, cpu);
+wall_and_cpu_main!(bench_wall, bench_cpu);

@@ -138,7 +138,8 @@ pub struct Predictor {
     pub profile: Option<ProfileStamp>,
 }
 
-fn get<'a>(
+/// Metadata entry `key` of the file `path`.
+pub(crate) fn meta_get<'a>(
     meta: &'a BTreeMap<String, String>,
     key: &'static str,
     path: &Path,
@@ -157,7 +158,7 @@ pub(crate) fn parse_meta<T: serde::de::DeserializeOwned>(
     key: &'static str,
     path: &Path,
 ) -> Result<T, InferError> {
-    serde_json::from_str(get(meta, key, path)?).map_err(|e| InferError::BadKey {
+    serde_json::from_str(meta_get(meta, key, path)?).map_err(|e| InferError::BadKey {
         path: path.to_path_buf(),
         key,
         message: e.to_string(),
@@ -186,7 +187,7 @@ impl Predictor {
         path: &Path,
         format: &str,
     ) -> Result<Self, InferError> {
-        let found = get(meta, "format", path)?;
+        let found = meta_get(meta, "format", path)?;
         if found != format {
             return Err(InferError::BadKey {
                 path: path.to_path_buf(),
@@ -194,7 +195,7 @@ impl Predictor {
                 message: format!("expected {format}, found {found}"),
             });
         }
-        let version = get(meta, "version", path)?;
+        let version = meta_get(meta, "version", path)?;
         if version != FORMAT_VERSION {
             return Err(InferError::BadKey {
                 path: path.to_path_buf(),

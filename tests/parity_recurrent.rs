@@ -194,26 +194,21 @@ fn check(kind: &str, case: &str, dirs: &str) {
     rep.finish(&format!("{kind} {case}"));
 }
 
-#[test]
-fn gru_matches_pytorch_at_the_paper_size() {
-    check("gru", "paper", "bi");
-    check("gru", "paper", "uni");
+/// One kind at the paper's size and at an odd shape, bidirectional and not.
+fn check_kind(kind: &str) {
+    for case in ["paper", "odd"] {
+        for dirs in ["bi", "uni"] {
+            check(kind, case, dirs);
+        }
+    }
 }
 
 #[test]
-fn gru_matches_pytorch_at_an_odd_shape() {
-    check("gru", "odd", "bi");
-    check("gru", "odd", "uni");
+fn gru_matches_pytorch() {
+    check_kind("gru");
 }
 
 #[test]
-fn rnn_matches_pytorch_at_the_paper_size() {
-    check("rnn", "paper", "bi");
-    check("rnn", "paper", "uni");
-}
-
-#[test]
-fn rnn_matches_pytorch_at_an_odd_shape() {
-    check("rnn", "odd", "bi");
-    check("rnn", "odd", "uni");
+fn rnn_matches_pytorch() {
+    check_kind("rnn");
 }

@@ -64,3 +64,18 @@ impl ValueFormatter for CpuFormatter {
         "ns"
     }
 }
+
+/// The bench's `main`: the function `$wall` under criterion's wall clock (group
+/// `wall`) and `$cpu` under [`CpuTime`] (group `cpu`).
+macro_rules! wall_and_cpu_main {
+    ($wall:path, $cpu:path) => {
+        criterion::criterion_group!(wall, $wall);
+        criterion::criterion_group! {
+            name = cpu;
+            config = criterion::Criterion::default().with_measurement($crate::common::CpuTime);
+            targets = $cpu
+        }
+        criterion::criterion_main!(wall, cpu);
+    };
+}
+pub(crate) use wall_and_cpu_main;

@@ -74,23 +74,14 @@ fn json<T: serde::Serialize>(key: &'static str, v: &T) -> Result<String, Checkpo
     serde_json::to_string(v).map_err(|source| CheckpointError::Encode { key, source })
 }
 
+/// Metadata entry `key` of the file `path`, or the error a model file's reader
+/// gives for its absence ([`InferError::MissingKey`]).
 fn get<'a>(
     meta: &'a BTreeMap<String, String>,
     key: &'static str,
     path: &Path,
 ) -> Result<&'a str, CheckpointError> {
-    meta.get(key)
-        .map(String::as_str)
-        .ok_or_else(|| missing(path, key))
-}
-
-/// Metadata `key` is absent from the file `path` (the error a model file's
-/// reader gives, [`InferError::MissingKey`]).
-fn missing(path: &Path, key: &'static str) -> CheckpointError {
-    CheckpointError::Infer(InferError::MissingKey {
-        path: path.to_path_buf(),
-        key,
-    })
+    Ok(crate::infer::meta_get(meta, key, path)?)
 }
 
 impl TrainedModel {
@@ -255,7 +246,11 @@ impl Checkpoint {
         // The stored description decides the model and must fit the file
         // before anything is allocated; each tensor is then checked against it.
         if !meta.contains_key(crate::nn::weights::CONFIG_KEY) {
-            return Err(missing(path, "model_config"));
+            return Err(InferError::MissingKey {
+                path: path.to_path_buf(),
+                key: "model_config",
+            }
+            .into());
         }
         let cfg = crate::nn::weights::description(&st, &meta, bytes.len(), path)?;
         let mut model = Model::<f32>::zeroed(cfg).map_err(|e| fmt(e.to_string()))?;
