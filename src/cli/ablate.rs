@@ -8,6 +8,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 
+use super::flags::TrainingFlags;
 use crate::data::features::FeatureSet;
 use crate::eval::report::{table2_markdown, table3_markdown, RowResult};
 use crate::eval::{self, RowSpec};
@@ -26,13 +27,9 @@ pub struct AblateArgs {
     /// Output folder: runs/, table2.md and table2.json (table3.* with --models).
     #[arg(long)]
     pub out: PathBuf,
-    /// Training config (TOML; its feature set is replaced by each of --features).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Override the config's number of epochs.
-    #[arg(long)]
-    pub epochs: Option<usize>,
-    /// Input sets to train, comma separated.
+    #[command(flatten)]
+    pub training: TrainingFlags,
+    /// Input sets to train, comma separated (each replaces the config's feature set).
     #[arg(long, value_delimiter = ',', default_values_t = FeatureSet::ALL.to_vec())]
     pub features: Vec<FeatureSet>,
     /// Training seeds per input set (seed j: `seed::training_seed(config seed, j)`).
@@ -50,10 +47,7 @@ pub fn run(args: AblateArgs) -> anyhow::Result<()> {
     if args.seeds == 0 {
         bail!("--seeds 0: at least 1 training seed is needed");
     }
-    let mut cfg = super::train::load_config(args.config.as_ref())?;
-    if let Some(e) = args.epochs {
-        cfg.epochs = e;
-    }
+    let cfg = args.training.config()?;
     cfg.validate("command line")
         .context("checking the training config")?;
     // Streamed from the file for each model trained (see `fivebar train`).

@@ -3,6 +3,7 @@
 
 pub mod ablate;
 pub mod evaluate;
+pub mod flags;
 pub mod floor;
 pub mod gradcheck;
 pub mod kinematics;

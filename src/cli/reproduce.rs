@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
+use super::flags::{SimulatorFlags, TrainingFlags};
 use crate::eval::pipeline::{self, Protocol, ProtocolMode};
 
 /// Arguments of `fivebar reproduce`.
@@ -15,24 +16,17 @@ pub struct ReproduceArgs {
     /// Output folder: data/, runs/, figures/, report.md, report.json.
     #[arg(long, default_value = "reproduction")]
     pub out: PathBuf,
-    /// Reduced protocol that finishes in under 5 minutes on 2 cores (labelled "quick" in the report).
+    /// Reduced protocol that finishes in under 5 minutes on 2 cores (labelled "quick" in the report;
+    /// its epochs take precedence over --config's).
     #[arg(long)]
     pub quick: bool,
     /// Override the trials per training position.
     #[arg(long)]
     pub trials: Option<usize>,
-    /// Override the number of epochs.
-    #[arg(long)]
-    pub epochs: Option<usize>,
-    /// Training config (TOML); its epochs apply unless --epochs is given.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Simulator profile (TOML); default: the paper profile.
-    #[arg(long)]
-    pub profile: Option<PathBuf>,
-    /// Data seed of the training set and the test draws (the seed rule of `fivebar simulate`).
-    #[arg(long)]
-    pub data_seed: Option<u64>,
+    #[command(flatten)]
+    pub training: TrainingFlags,
+    #[command(flatten)]
+    pub simulator: SimulatorFlags,
     /// Independent test draws of the test grid every model is scored on (default: 5).
     #[arg(long)]
     pub test_draws: Option<usize>,
@@ -65,15 +59,10 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
     } else {
         Protocol::full()
     };
-    if let Some(c) = &args.config {
-        let epochs = p.train.epochs;
-        p.train = super::train::load_config(Some(c))?;
-        if args.quick {
-            p.train.epochs = epochs;
-        }
+    if args.training.apply(&mut p.train, args.quick)? {
         p.mode = ProtocolMode::Custom;
     }
-    if let Some(path) = &args.profile {
+    if let Some(path) = &args.simulator.profile {
         p.profile = crate::robot::profile::Profile::from_toml_file(path)
             .context("reading the simulator profile")?;
         p.profile_name = path.display().to_string();
@@ -83,11 +72,7 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
         p.trials_per_position = t;
         p.mode = ProtocolMode::Custom;
     }
-    if let Some(e) = args.epochs {
-        p.train.epochs = e;
-        p.mode = ProtocolMode::Custom;
-    }
-    if let Some(s) = args.data_seed {
+    if let Some(s) = args.simulator.data_seed {
         p.data_seed = s;
         p.mode = ProtocolMode::Custom;
     }

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 
+use super::flags::SimulatorFlags;
 use crate::eval::sweep::{self, SweepSpec};
 
 /// Arguments of `fivebar sweep`.
@@ -25,12 +26,8 @@ pub struct SweepArgs {
     /// `reproduce --quick`'s training (6 trials per position, 25 epochs) and one test draw per condition.
     #[arg(long)]
     pub quick: bool,
-    /// Base simulator profile (TOML); default: the paper profile (revision 2).
-    #[arg(long)]
-    pub profile: Option<PathBuf>,
-    /// Data seed of every condition's training set and test draws.
-    #[arg(long)]
-    pub data_seed: Option<u64>,
+    #[command(flatten)]
+    pub simulator: SimulatorFlags,
     /// Run only slice I of N of the jobs (I from 0), e.g. a Slurm array task: --shard "$SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT".
     #[arg(long, value_name = "I/N")]
     pub shard: Option<String>,
@@ -60,11 +57,11 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
     } else {
         SweepSpec::full(args.payload_kg.clone(), args.torque_nm.clone())
     };
-    if let Some(p) = &args.profile {
+    if let Some(p) = &args.simulator.profile {
         spec.base = crate::robot::profile::Profile::from_toml_file(p)
             .with_context(|| format!("reading the profile {}", p.display()))?;
     }
-    if let Some(s) = args.data_seed {
+    if let Some(s) = args.simulator.data_seed {
         spec.data_seed = s;
     }
     spec.progress = !args.quiet;

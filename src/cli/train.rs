@@ -4,9 +4,9 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 
+use super::flags::TrainingFlags;
 use crate::data::features::FeatureSet;
 use crate::data::store::DatasetReader;
-use crate::train::config::TrainConfig;
 use crate::train::trainer::{self, TrainOptions};
 
 /// Arguments of `fivebar train`.
@@ -21,9 +21,6 @@ pub struct TrainArgs {
     /// Run folder: checkpoint.safetensors (every epoch), loss.csv/json/png/svg, model.safetensors.
     #[arg(long)]
     pub out: PathBuf,
-    /// Training config (TOML). Missing keys take the paper's defaults (see fixtures/train.toml).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
     /// Continue from the run folder's last checkpoint (bit-identical to an uninterrupted run).
     #[arg(long, conflicts_with = "overwrite")]
     pub resume: bool,
@@ -33,17 +30,8 @@ pub struct TrainArgs {
     /// Override the config's input channels: 2, 4 or 12.
     #[arg(long)]
     pub features: Option<FeatureSet>,
-    /// Override the config's number of epochs.
-    #[arg(long)]
-    pub epochs: Option<usize>,
-}
-
-/// Reads a training config, or the paper's defaults.
-pub(crate) fn load_config(path: Option<&PathBuf>) -> anyhow::Result<TrainConfig> {
-    match path {
-        Some(p) => TrainConfig::from_toml_file(p).context("reading the training config"),
-        None => Ok(TrainConfig::default()),
-    }
+    #[command(flatten)]
+    pub training: TrainingFlags,
 }
 
 /// `path`, or `path/<default_name>` when `path` is a folder.
@@ -117,12 +105,9 @@ pub(crate) fn prepare_run_folder(
 
 /// Runs `fivebar train`.
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
-    let mut cfg = load_config(args.config.as_ref())?;
+    let mut cfg = args.training.config()?;
     if let Some(f) = args.features {
         cfg.data.features = f;
-    }
-    if let Some(e) = args.epochs {
-        cfg.epochs = e;
     }
     cfg.validate("command line")
         .context("checking the training config")?;
