@@ -45,70 +45,75 @@ pub fn run(args: GradcheckArgs) -> anyhow::Result<()> {
         fc: vec![9],
         ..ModelConfig::default()
     };
-    let mut rows = vec![
-        CheckResult::summary(
+    let mut rows: Vec<CheckResult> = Vec::new();
+    let mut add = |name: &str, parts: Vec<CheckResult>| {
+        rows.push(CheckResult::summary(name, &parts));
+    };
+    for (name, parts) in [
+        (
             "Linear (n 37, 13 -> 9)",
-            &gradcheck::check_linear(s, 37, 13, 9, mc, tol),
+            gradcheck::check_linear(s, 37, 13, 9, mc, tol),
         ),
-        CheckResult::summary(
+        (
             "Conv1D (B 3, T 21, 7 -> 5, K 5)",
-            &gradcheck::check_conv1d(s, 3, 21, 7, 5, 5, mc, tol),
+            gradcheck::check_conv1d(s, 3, 21, 7, 5, 5, mc, tol),
         ),
-        CheckResult::summary(
+        (
             "BatchNorm1d train (n 60, C 6)",
-            &gradcheck::check_batchnorm(s, 60, 6, true, mc, tol),
+            gradcheck::check_batchnorm(s, 60, 6, true, mc, tol),
         ),
-        CheckResult::summary(
+        (
             "BatchNorm1d eval (n 60, C 6)",
-            &gradcheck::check_batchnorm(s, 60, 6, false, mc, tol),
+            gradcheck::check_batchnorm(s, 60, 6, false, mc, tol),
         ),
-        CheckResult::summary("ReLU (n 50)", &gradcheck::check_relu(s, 50, tol)),
-        CheckResult::summary(
-            "LSTM forward (B 2, T 13, 5 -> 6)",
-            &gradcheck::check_lstm(s, 2, 13, 5, 6, false, mc, tol),
-        ),
-        CheckResult::summary(
-            "BiLSTM (B 2, T 13, 5 -> 2x6)",
-            &gradcheck::check_lstm(s, 2, 13, 5, 6, true, mc, tol),
-        ),
-        CheckResult::summary(
-            "GRU forward (B 2, T 13, 5 -> 6)",
-            &gradcheck::check_gru(s, 2, 13, 5, 6, false, mc, tol),
-        ),
-        CheckResult::summary(
-            "BiGRU (B 2, T 13, 5 -> 2x6)",
-            &gradcheck::check_gru(s, 2, 13, 5, 6, true, mc, tol),
-        ),
-        CheckResult::summary(
-            "RNN forward (B 2, T 13, 5 -> 6)",
-            &gradcheck::check_rnn(s, 2, 13, 5, 6, false, mc, tol),
-        ),
-        CheckResult::summary(
-            "BiRNN (B 2, T 13, 5 -> 2x6)",
-            &gradcheck::check_rnn(s, 2, 13, 5, 6, true, mc, tol),
-        ),
-        CheckResult::summary("MSE loss (n 40)", &gradcheck::check_mse(s, 40, tol)),
-        CheckResult::summary(
-            "Kinematic head (B 3, T 17)",
-            &gradcheck::check_kinematic_head(s, 3, 17, 1.0, mc, tol),
-        ),
-        CheckResult::summary(
-            "Kinematic head, outside (B 3, T 17)",
-            &gradcheck::check_kinematic_head(s, 3, 17, 8.0, mc, tol),
-        ),
-        CheckResult::summary(
-            "Model train (B 3, T 19)",
-            &gradcheck::check_model(s, small.clone(), 3, 19, Mode::Train, mc, tol)?,
-        ),
-        CheckResult::summary(
-            "Model eval (B 3, T 19)",
-            &gradcheck::check_model(s, small.clone(), 3, 19, Mode::Eval, mc, tol)?,
-        ),
-        CheckResult::summary(
-            "Paper model train (B 2, T 12)",
-            &gradcheck::check_model(s, ModelConfig::default(), 2, 12, Mode::Train, mc, tol)?,
-        ),
+        ("ReLU (n 50)", gradcheck::check_relu(s, 50, tol)),
+    ] {
+        add(name, parts);
+    }
+    // Each recurrent layer one-way and bidirectional, at the same sizes.
+    type RecurrentCheck =
+        fn(u64, usize, usize, usize, usize, bool, usize, Tolerance) -> Vec<CheckResult>;
+    let layers: [(&str, RecurrentCheck); 3] = [
+        ("LSTM", gradcheck::check_lstm),
+        ("GRU", gradcheck::check_gru),
+        ("RNN", gradcheck::check_rnn),
     ];
+    for (kind, check) in layers {
+        add(
+            &format!("{kind} forward (B 2, T 13, 5 -> 6)"),
+            check(s, 2, 13, 5, 6, false, mc, tol),
+        );
+        add(
+            &format!("Bi{kind} (B 2, T 13, 5 -> 2x6)"),
+            check(s, 2, 13, 5, 6, true, mc, tol),
+        );
+    }
+    let model = |cfg, b, t, mode| gradcheck::check_model(s, cfg, b, t, mode, mc, tol);
+    for (name, parts) in [
+        ("MSE loss (n 40)", gradcheck::check_mse(s, 40, tol)),
+        (
+            "Kinematic head (B 3, T 17)",
+            gradcheck::check_kinematic_head(s, 3, 17, 1.0, mc, tol),
+        ),
+        (
+            "Kinematic head, outside (B 3, T 17)",
+            gradcheck::check_kinematic_head(s, 3, 17, 8.0, mc, tol),
+        ),
+        (
+            "Model train (B 3, T 19)",
+            model(small.clone(), 3, 19, Mode::Train)?,
+        ),
+        (
+            "Model eval (B 3, T 19)",
+            model(small.clone(), 3, 19, Mode::Eval)?,
+        ),
+        (
+            "Paper model train (B 2, T 12)",
+            model(ModelConfig::default(), 2, 12, Mode::Train)?,
+        ),
+    ] {
+        add(name, parts);
+    }
     // The other model kinds (`Arch::preset`, Table 3), whole, at small sizes.
     use crate::nn::RecurrentKind::{Gru, Lstm, Rnn};
     let rec = |kind, bidirectional, layers| {
@@ -183,10 +188,7 @@ pub fn run(args: GradcheckArgs) -> anyhow::Result<()> {
         ),
     ];
     for (name, cfg) in kinds {
-        rows.push(CheckResult::summary(
-            name,
-            &gradcheck::check_model(s, cfg, 2, 11, Mode::Train, mc, tol)?,
-        ));
+        add(name, model(cfg, 2, 11, Mode::Train)?);
     }
     println!(
         "{:<34} {:>8} {:>8} {:>12} {:>12}  result",
