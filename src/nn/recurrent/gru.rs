@@ -27,7 +27,7 @@
 //! recurrence (cell backward and `dh_prev += d_rec W_hh`, one `(B, 3H) x (3H, H)`
 //! GEMM) and then the weight gradients in a few big GEMMs over all steps.
 
-use super::{prev_and_cur, transpose_into, Cell, Dir, DirCache, DirParams};
+use super::{prev_and_cur, transpose_into, Cell, DirCache, Pass};
 use crate::kernels::{gemm, gru_cell, Mat, MatMut, Op};
 use crate::Real;
 
@@ -38,60 +38,41 @@ kind_types!(
     GruCache
 );
 
-/// What one GRU direction keeps besides the shifted hidden states.
+/// What one GRU direction keeps besides the core's buffers, whose gate rows
+/// `(B, T, 3H)` `r z n` hold the input projection plus biases and then (after
+/// the cell) the gate activations.
 #[derive(Clone, Debug)]
 pub struct GruState<T> {
-    /// (B, T, 3H) `r z n`: input projection plus biases, then (after the
-    /// cell) the gate activations.
-    pub gates: Vec<T>,
     /// (B, T, H) the recurrent part of `n`: `h_prev W_hn^T + b_hn`.
     pub hn: Vec<T>,
-    /// (H, 3H) forward scratch: `W_hh` transposed.
-    pub w_hh_t: Vec<T>,
     /// (B, 3H) forward scratch: one step's `h_prev W_hh^T`.
     pub hg: Vec<T>,
-    /// (B, T, 3H) backward: gradient of the input-side pre-activations.
-    pub d_in: Vec<T>,
     /// (B, T, 3H) backward: gradient of the recurrent pre-activations.
     pub d_rec: Vec<T>,
-    /// (B, H) backward: recurrent part of the gradient reaching `h_t`.
-    pub dh: Vec<T>,
 }
 
 impl Cell for GruCell {
     const NAME: &'static str = "gru";
     const GATES: usize = 3;
-    const SEPARATE_REC_GRAD: bool = true;
     type State<T: Real> = GruState<T>;
 
     fn state<T: Real>(_c_in: usize, hidden: usize, b: usize, t: usize) -> GruState<T> {
         let h = hidden;
         GruState {
-            gates: vec![T::ZERO; b * t * 3 * h],
             hn: vec![T::ZERO; b * t * h],
-            w_hh_t: vec![T::ZERO; 3 * h * h],
             hg: vec![T::ZERO; b * 3 * h],
-            d_in: vec![T::ZERO; b * t * 3 * h],
             d_rec: vec![T::ZERO; b * t * 3 * h],
-            dh: vec![T::ZERO; b * h],
         }
     }
 
-    fn forward_dir<T: Real>(
-        l: &Gru,
-        dir: Dir,
-        w: &DirParams<&[T]>,
-        x: &[T],
-        dc: &mut DirCache<T, GruState<T>>,
-        b: usize,
-        t: usize,
-    ) {
-        let (c, h, g3) = (l.c_in, l.hidden, 3 * l.hidden);
-        let DirCache { h: hs, cell: s, .. } = dc;
+    fn forward_dir<T: Real>(pass: &Pass<'_, Self, T>, x: &[T], dc: &mut DirCache<T, GruState<T>>) {
+        let (w, b, t) = (&pass.w, pass.b, pass.t);
+        let (c, h, g3) = (pass.layer.c_in, pass.layer.hidden, 3 * pass.layer.hidden);
+        let s = &mut dc.cell;
         // Input projection for all steps at once: gates = x W_ih^T + b_ih, with
         // b_hr and b_hz folded in (they enter r and z additively); b_hn is added
         // in the cell, inside r * (.).
-        for row in s.gates.chunks_exact_mut(g3) {
+        for row in dc.gates.chunks_exact_mut(g3) {
             let (rz, n) = row.split_at_mut(2 * h);
             for ((v, &bi), &bh) in rz.iter_mut().zip(w.b_ih).zip(w.b_hh) {
                 *v = bi + bh;
@@ -99,7 +80,7 @@ impl Cell for GruCell {
             n.copy_from_slice(&w.b_ih[2 * h..]);
         }
         gemm(
-            MatMut::new(&mut s.gates, b * t, g3),
+            MatMut::new(&mut dc.gates, b * t, g3),
             true,
             Mat::new(x, b * t, c),
             Op::N,
@@ -107,36 +88,25 @@ impl Cell for GruCell {
             Op::T,
             T::ONE,
         );
-        transpose_into(w.w_hh, g3, h, &mut s.w_hh_t);
+        transpose_into(w.w_hh, g3, h, &mut dc.pack);
         let b_hn = &w.b_hh[2 * h..];
-        for step in 0..t {
-            let ti = dir.time(step, t);
-            let (prev, cur) = (ti + dir.shift(), dir.cur_slot(ti));
+        for st in pass.steps() {
             // hg = h_prev W_hh^T, zero on the first step where h_prev = 0.
-            if step > 0 {
-                l.step_gemm(
-                    MatMut::new(&mut s.hg, b, g3),
-                    false,
-                    hs,
-                    prev,
-                    &s.w_hh_t,
-                    b,
-                    t,
-                );
+            if st.step > 0 {
+                pass.step_gemm(MatMut::new(&mut s.hg, b, g3), false, &dc.h, st, &dc.pack);
             } else {
                 s.hg.fill(T::ZERO);
             }
             for bi in 0..b {
-                let row = bi * (t + 1) * h;
-                let (h_prev, h_cur) = prev_and_cur(&mut hs[row..row + (t + 1) * h], prev, cur, h);
-                let gi = (bi * t + ti) * g3;
-                let si = (bi * t + ti) * h;
+                let (r, row) = (pass.row(st, bi), pass.slot(bi, 0));
+                let states = &mut dc.h[row..row + (t + 1) * h];
+                let (h_prev, h_cur) = prev_and_cur(states, st.prev, st.cur, h);
                 gru_cell::forward(
-                    &mut s.gates[gi..gi + g3],
+                    &mut dc.gates[r * g3..(r + 1) * g3],
                     &s.hg[bi * g3..(bi + 1) * g3],
                     b_hn,
                     h_prev,
-                    &mut s.hn[si..si + h],
+                    &mut s.hn[r * h..(r + 1) * h],
                     h_cur,
                 );
             }
@@ -144,53 +114,38 @@ impl Cell for GruCell {
     }
 
     fn backward_steps<T: Real>(
-        l: &Gru,
-        dir: Dir,
-        w: &DirParams<&[T]>,
+        pass: &Pass<'_, Self, T>,
         dy: &[T],
         dc: &mut DirCache<T, GruState<T>>,
-        b: usize,
-        t: usize,
     ) {
-        let (h, g3) = (l.hidden, 3 * l.hidden);
-        let (dw, col) = l.out_columns(dir);
-        let DirCache { h: hs, cell: s, .. } = dc;
-        // Walk the steps in the opposite order of forward. dh carries the
+        let (h, g3) = (pass.layer.hidden, 3 * pass.layer.hidden);
+        let (dw, col) = pass.out_columns();
+        let s = &mut dc.cell;
+        // Walk the steps in the opposite order of forward. dh_rec carries the
         // recurrent part of dL/dh_t (zero after the last step): the cell turns
         // it into its direct share of dL/dh_prev (dh_total z), and the GEMM adds
         // the share through W_hh.
-        s.dh.fill(T::ZERO);
-        for step in (0..t).rev() {
-            let ti = dir.time(step, t);
-            let prev = ti + dir.shift();
-            for bi in 0..b {
-                let yo = (bi * t + ti) * dw + col;
-                let gi = (bi * t + ti) * g3;
-                let si = (bi * t + ti) * h;
-                let hp = (bi * (t + 1) + prev) * h;
+        dc.dh_rec.fill(T::ZERO);
+        for st in pass.steps().rev() {
+            for bi in 0..pass.b {
+                let (r, hp) = (pass.row(st, bi), pass.slot(bi, st.prev));
+                let yo = r * dw + col;
                 gru_cell::backward(
-                    &s.gates[gi..gi + g3],
-                    &s.hn[si..si + h],
-                    &hs[hp..hp + h],
+                    &dc.gates[r * g3..(r + 1) * g3],
+                    &s.hn[r * h..(r + 1) * h],
+                    &dc.h[hp..hp + h],
                     &dy[yo..yo + h],
-                    &mut s.dh[bi * h..(bi + 1) * h],
-                    &mut s.d_in[gi..gi + g3],
-                    &mut s.d_rec[gi..gi + g3],
+                    &mut dc.dh_rec[bi * h..(bi + 1) * h],
+                    &mut dc.d_in[r * g3..(r + 1) * g3],
+                    &mut s.d_rec[r * g3..(r + 1) * g3],
                 );
             }
-            // hg_t = h_prev W_hh^T + b_hh, so dh_prev += d_rec_t W_hh. Not needed
-            // after the first forward step (h_prev = h0 is a constant).
-            if step > 0 {
-                l.dh_prev_gemm(&mut s.dh, true, &s.d_rec, w.w_hh, ti, b, t);
-            }
+            // hg_t = h_prev W_hh^T + b_hh, so dh_prev += d_rec_t W_hh.
+            pass.dh_prev_gemm(&mut dc.dh_rec, true, &s.d_rec, st);
         }
     }
 
-    fn d_in<T: Real>(s: &GruState<T>) -> &[T] {
-        &s.d_in
-    }
-
-    fn d_rec<T: Real>(s: &GruState<T>) -> &[T] {
-        &s.d_rec
+    fn d_rec<T: Real>(s: &GruState<T>) -> Option<&[T]> {
+        Some(&s.d_rec)
     }
 }

@@ -19,8 +19,8 @@
 //! call of `kernels::lstm_seq` where the CPU has it, with the same bits as the
 //! per-step loop here.
 
-use super::{prev_and_cur, transpose_into, zero_start, Cell, Dir, DirCache, DirParams};
-use crate::kernels::{gemm, gemm_bias, lstm_cell, lstm_seq, AlignedVec, Mat, MatMut, Op};
+use super::{prev_and_cur, transpose_into, zero_start, Cell, Dir, DirCache, Pass};
+use crate::kernels::{gemm, gemm_bias, lstm_cell, lstm_seq, Mat, MatMut, Op};
 use crate::Real;
 
 kind_types!(
@@ -30,34 +30,35 @@ kind_types!(
     LstmCache
 );
 
-/// What one LSTM direction keeps besides the shifted hidden states. The cell
+/// What one LSTM direction keeps besides the core's buffers, whose gate rows
+/// `(B, T, 4H)` `i f g o` hold the input projection plus biases, then the
+/// recurrent term, then (after the cell) the gate activations. The cell
 /// states `c` are shifted like `h` (see [`super`]): slot `prev(t)` holds
 /// `c_prev` and the zero start is stored like any other slot.
 #[derive(Clone, Debug)]
 pub struct LstmState<T> {
-    /// (B, T, 4H) `i f g o`: input projection plus biases, then the
-    /// recurrent term, then (after the cell) the gate activations.
-    pub gates: AlignedVec<T>,
     /// (B, T+1, H) shifted cell states.
     pub c: Vec<T>,
     /// (B, T, H) `tanh(c_t)`.
     pub tanh_c: Vec<T>,
-    /// Scratch for `W_hh` in the layout the recurrence streams: transposed
-    /// `(H, 4H)` forward, as is `(4H, H)` backward; padded and aligned for the
-    /// fused kernels (`kernels::lstm_seq`), dense for the per-step path.
-    pub pack: Vec<T>,
-    /// (B, T, 4H) backward: gradient of the gate pre-activations.
-    pub d_pre: AlignedVec<T>,
     /// (B, H) backward: total gradient reaching `h_t` at the current step.
     pub dh: Vec<T>,
-    /// (B, H) backward: recurrent part of the gradient reaching `h_t`.
-    pub dh_rec: Vec<T>,
     /// (B, H) backward: gradient reaching `c_t`, then `c_prev`.
     pub dc: Vec<T>,
     /// (4H) forward: `b_ih + b_hh`, the row every step's pre-activation starts from.
     pub bias: Vec<T>,
     /// (C, 4H) backward: `dW_ih` transposed, before it is added to the gradient.
     pub dw_ih_t: Vec<T>,
+}
+
+/// The pass as the fused kernels take it.
+fn seq_shape<T>(pass: &Pass<'_, LstmCell, T>) -> lstm_seq::Shape {
+    lstm_seq::Shape {
+        b: pass.b,
+        t: pass.t,
+        hidden: pass.layer.hidden,
+        reverse: pass.dir == Dir::Reverse,
+    }
 }
 
 impl Cell for LstmCell {
@@ -68,123 +69,99 @@ impl Cell for LstmCell {
     fn state<T: Real>(c_in: usize, hidden: usize, b: usize, t: usize) -> LstmState<T> {
         let (c, h) = (c_in, hidden);
         LstmState {
-            gates: AlignedVec::zeroed(b * t * 4 * h),
             c: vec![T::ZERO; b * (t + 1) * h],
             tanh_c: vec![T::ZERO; b * t * h],
-            pack: vec![T::ZERO; lstm_seq::forward_pack_len(h).max(lstm_seq::backward_pack_len(h))],
-            d_pre: AlignedVec::zeroed(b * t * 4 * h),
             dh: vec![T::ZERO; b * h],
-            dh_rec: vec![T::ZERO; b * h],
             dc: vec![T::ZERO; b * h],
             bias: vec![T::ZERO; 4 * h],
             dw_ih_t: vec![T::ZERO; c * 4 * h],
         }
     }
 
-    fn forward_dir<T: Real>(
-        l: &Lstm,
-        dir: Dir,
-        w: &DirParams<&[T]>,
-        x: &[T],
-        dc: &mut DirCache<T, LstmState<T>>,
-        b: usize,
-        t: usize,
-    ) {
-        let (c, h, g4) = (l.c_in, l.hidden, 4 * l.hidden);
-        let DirCache { h: hs, cell: s, .. } = dc;
+    /// `W_hh` in the layout the recurrence streams: transposed `(H, 4H)`
+    /// forward, as is `(4H, H)` backward; padded and aligned for the fused
+    /// kernels (`kernels::lstm_seq`), dense for the per-step path.
+    fn pack_len(hidden: usize) -> usize {
+        lstm_seq::forward_pack_len(hidden).max(lstm_seq::backward_pack_len(hidden))
+    }
+
+    fn forward_dir<T: Real>(pass: &Pass<'_, Self, T>, x: &[T], dc: &mut DirCache<T, LstmState<T>>) {
+        let (w, b, t) = (&pass.w, pass.b, pass.t);
+        let (c, h, g4) = (pass.layer.c_in, pass.layer.hidden, 4 * pass.layer.hidden);
+        let s = &mut dc.cell;
         // Input projection for all steps at once: pre = (b_ih + b_hh) + x W_ih^T.
         for ((r, &bi), &bh) in s.bias.iter_mut().zip(w.b_ih).zip(w.b_hh) {
             *r = bi + bh;
         }
         gemm_bias(
-            MatMut::new(&mut s.gates, b * t, g4),
+            MatMut::new(&mut dc.gates, b * t, g4),
             &s.bias,
             Mat::new(x, b * t, c),
             Op::N,
             Mat::new(w.w_ih, g4, c),
             Op::T,
         );
-        zero_start(&mut s.c, dir, b, t, h);
+        zero_start(&mut s.c, pass.dir, b, t, h);
         // The whole recurrence in one kernel call where the CPU has it (same
         // bits as the per-step loop below, see `kernels::lstm_seq`).
-        let shape = lstm_seq::Shape {
-            b,
-            t,
-            hidden: h,
-            reverse: dir == Dir::Reverse,
-        };
         if lstm_seq::forward(
             w.w_hh,
-            &mut s.pack,
-            &mut s.gates,
+            &mut dc.pack,
+            &mut dc.gates,
             &mut s.c,
-            hs,
+            &mut dc.h,
             &mut s.tanh_c,
-            shape,
+            seq_shape(pass),
         ) {
             return;
         }
         // W_hh^T (H, 4H) row-major, once per call: as the right operand of the
         // per-step GEMM this is the layout the GEMM reads without repacking it
         // at each of the T steps.
-        transpose_into(w.w_hh, g4, h, &mut s.pack[..h * g4]);
-        for step in 0..t {
-            let ti = dir.time(step, t);
-            let (prev, cur) = (ti + dir.shift(), dir.cur_slot(ti));
-            // pre_t += h_prev W_hh^T; skipped on the first step where h_prev = 0.
-            if step > 0 {
-                let out = MatMut::strided(&mut s.gates[ti * g4..], b, g4, /* ld = */ t * g4);
-                l.step_gemm(out, true, hs, prev, &s.pack[..h * g4], b, t);
-            }
+        transpose_into(w.w_hh, g4, h, &mut dc.pack[..h * g4]);
+        let w_hh_t = &dc.pack[..h * g4];
+        for st in pass.steps() {
+            pass.add_step_product(&mut dc.gates, &dc.h, st, w_hh_t);
             for bi in 0..b {
-                let row = bi * (t + 1) * h;
-                let (c_prev, c_cur) = prev_and_cur(&mut s.c[row..row + (t + 1) * h], prev, cur, h);
-                let gi = (bi * t + ti) * g4;
-                let si = (bi * t + ti) * h;
+                let (r, row) = (pass.row(st, bi), pass.slot(bi, 0));
+                let states = &mut s.c[row..row + (t + 1) * h];
+                let (c_prev, c_cur) = prev_and_cur(states, st.prev, st.cur, h);
+                let at = pass.slot(bi, st.cur);
                 lstm_cell::forward(
-                    &mut s.gates[gi..gi + g4],
+                    &mut dc.gates[r * g4..(r + 1) * g4],
                     c_prev,
                     c_cur,
-                    &mut s.tanh_c[si..si + h],
-                    &mut hs[row + cur * h..row + (cur + 1) * h],
+                    &mut s.tanh_c[r * h..(r + 1) * h],
+                    &mut dc.h[at..at + h],
                 );
             }
         }
     }
 
     /// The fused [`lstm_seq::backward`] where the CPU has it, else the per-step
-    /// recurrence (same bits): fills `d_pre`.
+    /// recurrence (same bits): fills `d_in`, the gradient of the gate
+    /// pre-activations (`d_pre`).
     fn backward_steps<T: Real>(
-        l: &Lstm,
-        dir: Dir,
-        w: &DirParams<&[T]>,
+        pass: &Pass<'_, Self, T>,
         dy: &[T],
         dc: &mut DirCache<T, LstmState<T>>,
-        b: usize,
-        t: usize,
     ) {
-        let (h, g4) = (l.hidden, 4 * l.hidden);
-        let (dw, col) = l.out_columns(dir);
+        let (h, g4) = (pass.layer.hidden, 4 * pass.layer.hidden);
+        let (dw, col) = pass.out_columns();
         let s = &mut dc.cell;
-        let shape = lstm_seq::Shape {
-            b,
-            t,
-            hidden: h,
-            reverse: dir == Dir::Reverse,
-        };
         if lstm_seq::backward(
-            w.w_hh,
-            &mut s.pack,
-            &s.gates,
+            pass.w.w_hh,
+            &mut dc.pack,
+            &dc.gates,
             &s.c,
             &s.tanh_c,
             dy,
             (dw, col),
             &mut s.dh,
-            &mut s.dh_rec,
+            &mut dc.dh_rec,
             &mut s.dc,
-            &mut s.d_pre,
-            shape,
+            &mut dc.d_in,
+            seq_shape(pass),
         ) {
             return;
         }
@@ -192,42 +169,31 @@ impl Cell for LstmCell {
         // from the later step (zero after the last one); dh_rec carries the
         // recurrent part of dL/dh_t, i.e. d_pre_{next} W_hh.
         s.dc.fill(T::ZERO);
-        s.dh_rec.fill(T::ZERO);
-        for step in (0..t).rev() {
-            let ti = dir.time(step, t);
-            let prev = ti + dir.shift();
-            for bi in 0..b {
+        dc.dh_rec.fill(T::ZERO);
+        for st in pass.steps().rev() {
+            for bi in 0..pass.b {
                 let dh = &mut s.dh[bi * h..(bi + 1) * h];
-                let yo = (bi * t + ti) * dw + col;
-                for ((d, &a), &r) in dh
+                let (r, ci) = (pass.row(st, bi), pass.slot(bi, st.prev));
+                let yo = r * dw + col;
+                for ((d, &a), &rec) in dh
                     .iter_mut()
                     .zip(&dy[yo..yo + h])
-                    .zip(&s.dh_rec[bi * h..(bi + 1) * h])
+                    .zip(&dc.dh_rec[bi * h..(bi + 1) * h])
                 {
-                    *d = a + r;
+                    *d = a + rec;
                 }
-                let gi = (bi * t + ti) * g4;
-                let si = (bi * t + ti) * h;
-                let ci = (bi * (t + 1) + prev) * h;
                 lstm_cell::backward(
-                    &s.gates[gi..gi + g4],
+                    &dc.gates[r * g4..(r + 1) * g4],
                     &s.c[ci..ci + h],
-                    &s.tanh_c[si..si + h],
+                    &s.tanh_c[r * h..(r + 1) * h],
                     dh,
                     &mut s.dc[bi * h..(bi + 1) * h],
-                    &mut s.d_pre[gi..gi + g4],
+                    &mut dc.d_in[r * g4..(r + 1) * g4],
                 );
             }
-            // pre_t = .. + h_prev W_hh^T, so dh_prev = d_pre_t W_hh. Not needed
-            // after the first forward step (h_prev = h0 is a constant).
-            if step > 0 {
-                l.dh_prev_gemm(&mut s.dh_rec, false, &s.d_pre, w.w_hh, ti, b, t);
-            }
+            // pre_t = .. + h_prev W_hh^T, so dh_prev = d_pre_t W_hh.
+            pass.dh_prev_gemm(&mut dc.dh_rec, false, &dc.d_in, st);
         }
-    }
-
-    fn d_in<T: Real>(s: &LstmState<T>) -> &[T] {
-        &s.d_pre
     }
 
     /// `dW_ih += d_pre^T x` over all steps, computed transposed: `dW_ih^T (C, 4H)
@@ -236,21 +202,19 @@ impl Cell for LstmCell {
     /// chain over the B*T rows either way, so the bits are those of the
     /// direct product.
     fn w_ih_grad<T: Real>(
-        l: &Lstm,
+        pass: &Pass<'_, Self, T>,
         x: &[T],
         dc: &mut DirCache<T, LstmState<T>>,
         dw_ih: &mut [T],
-        b: usize,
-        t: usize,
     ) {
-        let (c, g4) = (l.c_in, 4 * l.hidden);
+        let (c, g4) = (pass.layer.c_in, 4 * pass.layer.hidden);
         let s = &mut dc.cell;
         gemm(
             MatMut::new(&mut s.dw_ih_t, c, g4),
             false,
-            Mat::new(x, b * t, c),
+            Mat::new(x, pass.b * pass.t, c),
             Op::T,
-            Mat::new(&s.d_pre, b * t, g4),
+            Mat::new(&dc.d_in, pass.b * pass.t, g4),
             Op::N,
             T::ONE,
         );

@@ -41,7 +41,7 @@ use core::marker::PhantomData;
 use core::ops::Range;
 use std::any::Any;
 
-use crate::kernels::{gemm, reduce, Mat, MatMut, Op};
+use crate::kernels::{gemm, reduce, AlignedVec, Mat, MatMut, Op};
 use crate::Real;
 
 /// Declares a kind's marker type `$cell` (its [`Cell`] impl is the kind's
@@ -67,21 +67,20 @@ pub mod rnn;
 
 /// The gate math of one recurrent kind, plugged into [`RecurrentLayer`].
 ///
-/// The core owns what every kind shares (the hidden states `h`, the bias
-/// gradient scratch, the reverse direction's input gradient; see [`DirCache`]);
-/// the cell keeps the rest of its per-direction cache in [`Cell::State`].
-/// Backward leaves two gradients in the state: of the input-side
-/// pre-activations ([`Cell::d_in`], feeding `W_ih`, `b_ih` and `dx`) and of the
-/// recurrent ones ([`Cell::d_rec`], feeding `W_hh` and `b_hh`); both are
-/// `(B, T, G H)` and the same buffer unless [`Cell::SEPARATE_REC_GRAD`].
+/// The core owns the buffers every kind has (see [`DirCache`]): the hidden
+/// states `h`, the gate rows, the `W_hh` scratch, the gradients of the
+/// input-side pre-activations `d_in` and of the recurrent part of `h_t`, the
+/// bias gradient scratch and the reverse direction's input gradient; the cell
+/// keeps only its own buffers in [`Cell::State`]. Backward leaves two
+/// gradients: of the input-side pre-activations (`DirCache::d_in`, feeding
+/// `W_ih`, `b_ih` and `dx`) and of the recurrent ones ([`Cell::d_rec`], feeding
+/// `W_hh` and `b_hh`); both are `(B, T, G H)` and the same buffer unless the
+/// cell keeps its own `d_rec`.
 pub trait Cell: Copy + Debug + PartialEq + Eq + Send + Sync + 'static {
     /// The PyTorch module name (`lstm`), which starts every panic message.
     const NAME: &'static str;
     /// Gate blocks G per direction: `weight_ih` is `(G H, C)`.
     const GATES: usize;
-    /// Whether [`Cell::d_rec`] differs from [`Cell::d_in`], so that `b_hh`
-    /// gets its own column sum.
-    const SEPARATE_REC_GRAD: bool = false;
 
     /// What one direction keeps besides the core's buffers.
     type State<T: Real>: Clone + Debug + Send + Sync;
@@ -89,54 +88,50 @@ pub trait Cell: Copy + Debug + PartialEq + Eq + Send + Sync + 'static {
     /// Allocates one direction's state for `(B, T)` batches.
     fn state<T: Real>(c_in: usize, hidden: usize, b: usize, t: usize) -> Self::State<T>;
 
-    /// One direction's forward: fills `dc` (its state and the shifted hidden
-    /// states `dc.h`, whose zero slots the core has cleared) from `x (B, T, C)`.
+    /// Length of [`DirCache::pack`]: `W_hh^T (H, G H)` unless the kind streams
+    /// `W_hh` in another layout.
+    fn pack_len(hidden: usize) -> usize {
+        Self::GATES * hidden * hidden
+    }
+
+    /// One direction's forward: fills `dc` (its gate rows, its state and the
+    /// shifted hidden states `dc.h`, whose zero slots the core has cleared)
+    /// from `x (B, T, C)`.
     fn forward_dir<T: Real>(
-        layer: &RecurrentLayer<Self>,
-        dir: Dir,
-        w: &DirParams<&[T]>,
+        pass: &Pass<'_, Self, T>,
         x: &[T],
         dc: &mut DirCache<T, Self::State<T>>,
-        b: usize,
-        t: usize,
     );
 
     /// One direction's backward recurrence through time, from `dy (B, T, D*H)`:
-    /// leaves [`Cell::d_in`] and [`Cell::d_rec`] in the state.
+    /// fills `dc.d_in` and, if the kind keeps one, its [`Cell::d_rec`].
     fn backward_steps<T: Real>(
-        layer: &RecurrentLayer<Self>,
-        dir: Dir,
-        w: &DirParams<&[T]>,
+        pass: &Pass<'_, Self, T>,
         dy: &[T],
         dc: &mut DirCache<T, Self::State<T>>,
-        b: usize,
-        t: usize,
     );
 
-    /// `(B, T, G H)` gradient of the input-side pre-activations.
-    fn d_in<T: Real>(s: &Self::State<T>) -> &[T];
-
-    /// `(B, T, G H)` gradient of the recurrent pre-activations.
-    fn d_rec<T: Real>(s: &Self::State<T>) -> &[T] {
-        Self::d_in(s)
+    /// `(B, T, G H)` gradient of the recurrent pre-activations where it differs
+    /// from `d_in` (then `b_hh` gets its own column sum); `None` where they
+    /// are the same.
+    fn d_rec<T: Real>(_s: &Self::State<T>) -> Option<&[T]> {
+        None
     }
 
     /// `dW_ih (G H, C) += d_in^T x`: one `(G H, B*T) x (B*T, C)` GEMM over all steps.
     fn w_ih_grad<T: Real>(
-        layer: &RecurrentLayer<Self>,
+        pass: &Pass<'_, Self, T>,
         x: &[T],
         dc: &mut DirCache<T, Self::State<T>>,
         dw_ih: &mut [T],
-        b: usize,
-        t: usize,
     ) {
-        let (c, gh) = (layer.c_in, layer.gate_rows());
+        let (c, gh, bt) = (pass.layer.c_in, pass.layer.gate_rows(), pass.b * pass.t);
         gemm(
             MatMut::new(dw_ih, gh, c),
             true,
-            Mat::new(Self::d_in(&dc.cell), b * t, gh),
+            Mat::new(&dc.d_in, bt, gh),
             Op::T,
-            Mat::new(x, b * t, c),
+            Mat::new(x, bt, c),
             Op::N,
             T::ONE,
         );
@@ -170,12 +165,130 @@ pub struct DirParams<S> {
     pub b_hh: S,
 }
 
+/// One direction's pass over a `(B, T)` batch: what a [`Cell`] reads at every
+/// step besides its buffers.
+pub struct Pass<'a, C, T> {
+    /// The layer.
+    pub layer: &'a RecurrentLayer<C>,
+    /// Which way the pass walks through time.
+    pub dir: Dir,
+    /// This direction's parameters.
+    pub w: DirParams<&'a [T]>,
+    /// Batch size B.
+    pub b: usize,
+    /// Sequence length T.
+    pub t: usize,
+}
+
+impl<C: Cell, T: Real> Pass<'_, C, T> {
+    /// The `T` steps in the order forward takes them (backward walks them
+    /// `.rev()`).
+    pub(crate) fn steps(&self) -> impl DoubleEndedIterator<Item = Step> {
+        self.dir.steps(self.t)
+    }
+
+    /// Row of step `st`'s time of batch row `bi` in a `(B, T, ..)` buffer.
+    #[inline]
+    pub(crate) fn row(&self, st: Step, bi: usize) -> usize {
+        bi * self.t + st.ti
+    }
+
+    /// Offset of `slot` of batch row `bi` in a shifted `(B, T+1, H)` buffer.
+    #[inline]
+    pub(crate) fn slot(&self, bi: usize, slot: usize) -> usize {
+        (bi * (self.t + 1) + slot) * self.layer.hidden
+    }
+
+    /// `(row width, first column)` of this direction's share of `y` or `dy`
+    /// `(B, T, D*H)`.
+    pub(crate) fn out_columns(&self) -> (usize, usize) {
+        let col = match self.dir {
+            Dir::Forward => 0,
+            Dir::Reverse => self.layer.hidden,
+        };
+        (self.layer.out_dim(), col)
+    }
+
+    /// One forward step's recurrent product `out (B, G H) (+)= h_prev W_hh^T`,
+    /// `h_prev` the `st.prev` slot of every batch row of the shifted states
+    /// `hs` and `w_hh_t` the transposed `W_hh (H, G H)`.
+    pub(crate) fn step_gemm(
+        &self,
+        out: MatMut<'_, T>,
+        acc: bool,
+        hs: &[T],
+        st: Step,
+        w_hh_t: &[T],
+    ) {
+        let (h, gh) = (self.layer.hidden, self.layer.gate_rows());
+        gemm(
+            out,
+            acc,
+            Mat::strided(
+                &hs[st.prev * h..],
+                self.b,
+                h,
+                /* ld = */ (self.t + 1) * h,
+            ),
+            Op::N,
+            Mat::new(w_hh_t, h, gh),
+            Op::N,
+            T::ONE,
+        );
+    }
+
+    /// `pre_t += h_prev W_hh^T` into the rows of step `st`'s time of the gate
+    /// rows `gates (B, T, G H)`; nothing at the first step, where `h_prev = 0`.
+    pub(crate) fn add_step_product(&self, gates: &mut [T], hs: &[T], st: Step, w_hh_t: &[T]) {
+        if st.step > 0 {
+            let gh = self.layer.gate_rows();
+            let ld = self.t * gh;
+            let out = MatMut::strided(&mut gates[st.ti * gh..], self.b, gh, ld);
+            self.step_gemm(out, true, hs, st, w_hh_t);
+        }
+    }
+
+    /// One backward step's share through `W_hh`: `dh (B, H) (+)= d_rec_t W_hh`,
+    /// `d_rec_t` the rows of step `st`'s time of `d_rec (B, T, G H)`. Nothing
+    /// at the first forward step: its `h_prev = h0` is a constant.
+    pub(crate) fn dh_prev_gemm(&self, dh: &mut [T], acc: bool, d_rec: &[T], st: Step) {
+        if st.step == 0 {
+            return;
+        }
+        let (h, gh) = (self.layer.hidden, self.layer.gate_rows());
+        gemm(
+            MatMut::new(dh, self.b, h),
+            acc,
+            Mat::strided(
+                &d_rec[st.ti * gh..],
+                self.b,
+                gh,
+                /* ld = */ self.t * gh,
+            ),
+            Op::N,
+            Mat::new(self.w.w_hh, gh, h),
+            Op::N,
+            T::ONE,
+        );
+    }
+}
+
 /// Everything one direction saves in forward and uses as scratch in backward:
 /// the buffers every kind has, and the cell's own `cell`.
 #[derive(Clone, Debug)]
 pub struct DirCache<T, S> {
     /// (B, T+1, H) shifted hidden states (this direction's outputs).
     pub h: Vec<T>,
+    /// (B, T, G H) the gate rows: input projection plus biases, then what the
+    /// cell leaves there (the kind's docs say what).
+    pub gates: AlignedVec<T>,
+    /// ([`Cell::pack_len`]) scratch for `W_hh` in the layout the recurrence
+    /// streams; `W_hh^T (H, G H)` for the per-step GEMM.
+    pub pack: Vec<T>,
+    /// (B, T, G H) backward: gradient of the input-side pre-activations.
+    pub d_in: AlignedVec<T>,
+    /// (B, H) backward: recurrent part of the gradient reaching `h_t`.
+    pub dh_rec: Vec<T>,
     /// (G H) backward: column sums of `d_in` or `d_rec` (a bias gradient).
     pub db: Vec<T>,
     /// (B, T, C) backward, reverse direction only (empty otherwise): its input
@@ -202,11 +315,15 @@ pub struct RecurrentCache<C: Cell, T: Real> {
 impl<C: Cell, T: Real> RecurrentCache<C, T> {
     /// Allocates the cache of `layer` for batches of `b` sequences of `t` steps.
     pub fn new(layer: &RecurrentLayer<C>, b: usize, t: usize) -> Self {
-        let (c, h) = (layer.c_in, layer.hidden);
+        let (c, h, gh) = (layer.c_in, layer.hidden, layer.gate_rows());
         let dirs = (0..layer.directions())
             .map(|d| DirCache {
                 h: vec![T::ZERO; b * (t + 1) * h],
-                db: vec![T::ZERO; C::GATES * h],
+                gates: AlignedVec::zeroed(b * t * gh),
+                pack: vec![T::ZERO; C::pack_len(h)],
+                d_in: AlignedVec::zeroed(b * t * gh),
+                dh_rec: vec![T::ZERO; b * h],
+                db: vec![T::ZERO; gh],
                 dx: if d == 1 {
                     vec![T::ZERO; b * t * c]
                 } else {
@@ -300,67 +417,6 @@ impl<C: Cell> RecurrentLayer<C> {
             }
         }
         out
-    }
-
-    /// `(row width, first column)` of direction `dir`'s share of `y` or `dy`
-    /// `(B, T, D*H)`.
-    pub(crate) fn out_columns(&self, dir: Dir) -> (usize, usize) {
-        let col = match dir {
-            Dir::Forward => 0,
-            Dir::Reverse => self.hidden,
-        };
-        (self.out_dim(), col)
-    }
-
-    /// One forward step's recurrent product `out (B, G H) (+)= h_prev W_hh^T`,
-    /// `h_prev` the `prev` slot of every batch row of the shifted states `hs`
-    /// and `w_hh_t` the transposed `W_hh (H, G H)`.
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn step_gemm<T: Real>(
-        &self,
-        out: MatMut<'_, T>,
-        acc: bool,
-        hs: &[T],
-        prev: usize,
-        w_hh_t: &[T],
-        b: usize,
-        t: usize,
-    ) {
-        let (h, gh) = (self.hidden, self.gate_rows());
-        gemm(
-            out,
-            acc,
-            Mat::strided(&hs[prev * h..], b, h, /* ld = */ (t + 1) * h),
-            Op::N,
-            Mat::new(w_hh_t, h, gh),
-            Op::N,
-            T::ONE,
-        );
-    }
-
-    /// One backward step's share through `W_hh`: `dh (B, H) (+)= d_rec_t W_hh`,
-    /// `d_rec_t` the rows of time `ti` of `d_rec (B, T, G H)`.
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn dh_prev_gemm<T: Real>(
-        &self,
-        dh: &mut [T],
-        acc: bool,
-        d_rec: &[T],
-        w_hh: &[T],
-        ti: usize,
-        b: usize,
-        t: usize,
-    ) {
-        let (h, gh) = (self.hidden, self.gate_rows());
-        gemm(
-            MatMut::new(dh, b, h),
-            acc,
-            Mat::strided(&d_rec[ti * gh..], b, gh, /* ld = */ t * gh),
-            Op::N,
-            Mat::new(w_hh, gh, h),
-            Op::N,
-            T::ONE,
-        );
     }
 
     fn split_params<'a, T>(&self, p: &'a [T]) -> DirParams<&'a [T]> {
@@ -461,7 +517,14 @@ impl<C: Cell> RecurrentLayer<C> {
         t: usize,
     ) {
         zero_start(&mut dc.h, dir, b, t, self.hidden);
-        C::forward_dir(self, dir, &self.split_params(p), x, dc, b, t);
+        let pass = Pass {
+            layer: self,
+            dir,
+            w: self.split_params(p),
+            b,
+            t,
+        };
+        C::forward_dir(&pass, x, dc);
     }
 
     /// Backward pass after [`RecurrentLayer::forward`] with the same `p`, `x`
@@ -526,7 +589,7 @@ impl<C: Cell> RecurrentLayer<C> {
             |dc: &mut DirCache<T, C::State<T>>, gf: &mut [T], dx: &mut Option<&mut [T]>| {
                 self.backward_dir(Dir::Forward, &p[..pd], x, dy, dc, gf, b, t);
                 if let Some(d) = dx.as_deref_mut() {
-                    dx_gemm(d, true, C::d_in(&dc.cell), &p[..pd]);
+                    dx_gemm(d, true, &dc.d_in, &p[..pd]);
                 }
             };
         match cr.first_mut() {
@@ -537,7 +600,7 @@ impl<C: Cell> RecurrentLayer<C> {
                         self.backward_dir(Dir::Reverse, &p[pd..], x, dy, r, gr, b, t);
                         // Into scratch, so the sum into dx has a fixed order.
                         if want_dx {
-                            dx_gemm(&mut r.dx, false, C::d_in(&r.cell), &p[pd..]);
+                            dx_gemm(&mut r.dx, false, &r.d_in, &p[pd..]);
                         }
                     },
                 );
@@ -564,14 +627,21 @@ impl<C: Cell> RecurrentLayer<C> {
         t: usize,
     ) {
         let (h, gh) = (self.hidden, self.gate_rows());
-        let w = self.split_params(p);
         let gw = self.split_grads(g);
-        C::backward_steps(self, dir, &w, dy, dc, b, t);
-        C::w_ih_grad(self, x, dc, gw.w_ih, b, t);
+        let pass = Pass {
+            layer: self,
+            dir,
+            w: self.split_params(p),
+            b,
+            t,
+        };
+        C::backward_steps(&pass, dy, dc);
+        C::w_ih_grad(&pass, x, dc, gw.w_ih);
         // dW_hh += sum_t d_rec_t^T h_prev(t): per batch row the h_prev of all
         // steps are T consecutive rows of the shifted state buffer, so this is one
         // (G H, T) x (T, H) GEMM per batch row (the zero slot contributes nothing).
-        let d_rec = C::d_rec(&dc.cell);
+        let own_rec = C::d_rec(&dc.cell);
+        let d_rec = own_rec.unwrap_or(&dc.d_in);
         for bi in 0..b {
             let hs = (bi * (t + 1) + dir.shift()) * h;
             gemm(
@@ -586,19 +656,22 @@ impl<C: Cell> RecurrentLayer<C> {
         }
         // The biases enter the pre-activations additively: db_ih = sum d_in,
         // db_hh = sum d_rec (one column sum when they are the same).
-        reduce::col_sum(C::d_in(&dc.cell), gh, &mut dc.db);
-        if C::SEPARATE_REC_GRAD {
-            for (a, &s) in gw.b_ih.iter_mut().zip(&dc.db) {
-                *a += s;
+        reduce::col_sum(&dc.d_in, gh, &mut dc.db);
+        match own_rec {
+            Some(d_rec) => {
+                for (a, &s) in gw.b_ih.iter_mut().zip(&dc.db) {
+                    *a += s;
+                }
+                reduce::col_sum(d_rec, gh, &mut dc.db);
+                for (a, &s) in gw.b_hh.iter_mut().zip(&dc.db) {
+                    *a += s;
+                }
             }
-            reduce::col_sum(d_rec, gh, &mut dc.db);
-            for (a, &s) in gw.b_hh.iter_mut().zip(&dc.db) {
-                *a += s;
-            }
-        } else {
-            for ((a, b_), &s) in gw.b_ih.iter_mut().zip(gw.b_hh.iter_mut()).zip(&dc.db) {
-                *a += s;
-                *b_ += s;
+            None => {
+                for ((a, b_), &s) in gw.b_ih.iter_mut().zip(gw.b_hh.iter_mut()).zip(&dc.db) {
+                    *a += s;
+                    *b_ += s;
+                }
             }
         }
     }
@@ -754,6 +827,33 @@ impl Dir {
             Dir::Forward => 0,
             Dir::Reverse => t,
         }
+    }
+}
+
+/// One step of a direction's walk through time: the `step`-th step it takes
+/// (counted from its start), at time `ti`, reading the state slot `prev` and
+/// writing `cur` of the shifted buffers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Step {
+    pub step: usize,
+    pub ti: usize,
+    pub prev: usize,
+    pub cur: usize,
+}
+
+impl Dir {
+    /// The `t` steps of this direction in the order forward takes them
+    /// (backward walks them `.rev()`).
+    pub(crate) fn steps(self, t: usize) -> impl DoubleEndedIterator<Item = Step> {
+        (0..t).map(move |step| {
+            let ti = self.time(step, t);
+            Step {
+                step,
+                ti,
+                prev: ti + self.shift(),
+                cur: self.cur_slot(ti),
+            }
+        })
     }
 }
 

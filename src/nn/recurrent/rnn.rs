@@ -16,7 +16,7 @@
 //! backward and `dh_prev = d_pre W_hh`) and then the weight gradients in a few
 //! big GEMMs over all steps.
 
-use super::{transpose_into, Cell, Dir, DirCache, DirParams};
+use super::{transpose_into, Cell, DirCache, Pass};
 use crate::kernels::{gemm, rnn_cell, Mat, MatMut, Op};
 use crate::Real;
 
@@ -27,52 +27,27 @@ kind_types!(
     RnnCache
 );
 
-/// What one RNN direction keeps besides the shifted hidden states (`tanh' =
-/// 1 - h^2` needs nothing else).
-#[derive(Clone, Debug)]
-pub struct RnnState<T> {
-    /// (B, T, H): in forward the pre-activations (scratch: backward does not
-    /// need them); in backward their gradient `d_pre`.
-    pub pre: Vec<T>,
-    /// (H, H) forward scratch: `W_hh` transposed.
-    pub w_hh_t: Vec<T>,
-    /// (B, H) backward: recurrent part of the gradient reaching `h_t`.
-    pub dh_rec: Vec<T>,
-}
-
+/// The RNN keeps nothing besides the core's buffers: `tanh' = 1 - h^2` needs
+/// only the hidden states, and its gate rows (`G = 1`) are the
+/// pre-activations, forward scratch that backward does not read.
 impl Cell for RnnCell {
     const NAME: &'static str = "rnn";
     const GATES: usize = 1;
-    type State<T: Real> = RnnState<T>;
+    type State<T: Real> = ();
 
-    fn state<T: Real>(_c_in: usize, hidden: usize, b: usize, t: usize) -> RnnState<T> {
-        let h = hidden;
-        RnnState {
-            pre: vec![T::ZERO; b * t * h],
-            w_hh_t: vec![T::ZERO; h * h],
-            dh_rec: vec![T::ZERO; b * h],
-        }
-    }
+    fn state<T: Real>(_c_in: usize, _hidden: usize, _b: usize, _t: usize) {}
 
-    fn forward_dir<T: Real>(
-        l: &Rnn,
-        dir: Dir,
-        w: &DirParams<&[T]>,
-        x: &[T],
-        dc: &mut DirCache<T, RnnState<T>>,
-        b: usize,
-        t: usize,
-    ) {
-        let (c, h) = (l.c_in, l.hidden);
-        let DirCache { h: hs, cell: s, .. } = dc;
+    fn forward_dir<T: Real>(pass: &Pass<'_, Self, T>, x: &[T], dc: &mut DirCache<T, ()>) {
+        let (w, b, t) = (&pass.w, pass.b, pass.t);
+        let (c, h) = (pass.layer.c_in, pass.layer.hidden);
         // Input projection for all steps at once: pre = (b_ih + b_hh) + x W_ih^T.
-        for row in s.pre.chunks_exact_mut(h) {
+        for row in dc.gates.chunks_exact_mut(h) {
             for ((v, &bi), &bh) in row.iter_mut().zip(w.b_ih).zip(w.b_hh) {
                 *v = bi + bh;
             }
         }
         gemm(
-            MatMut::new(&mut s.pre, b * t, h),
+            MatMut::new(&mut dc.gates, b * t, h),
             true,
             Mat::new(x, b * t, c),
             Op::N,
@@ -80,64 +55,37 @@ impl Cell for RnnCell {
             Op::T,
             T::ONE,
         );
-        transpose_into(w.w_hh, h, h, &mut s.w_hh_t);
-        for step in 0..t {
-            let ti = dir.time(step, t);
-            let (prev, cur) = (ti + dir.shift(), dir.cur_slot(ti));
-            // pre_t += h_prev W_hh^T; skipped on the first step where h_prev = 0.
-            if step > 0 {
-                let out = MatMut::strided(&mut s.pre[ti * h..], b, h, /* ld = */ t * h);
-                l.step_gemm(out, true, hs, prev, &s.w_hh_t, b, t);
-            }
+        transpose_into(w.w_hh, h, h, &mut dc.pack);
+        for st in pass.steps() {
+            pass.add_step_product(&mut dc.gates, &dc.h, st, &dc.pack);
             for bi in 0..b {
-                let si = (bi * t + ti) * h;
-                let at = (bi * (t + 1) + cur) * h;
-                rnn_cell::forward(&s.pre[si..si + h], &mut hs[at..at + h]);
+                let (r, at) = (pass.row(st, bi), pass.slot(bi, st.cur));
+                rnn_cell::forward(&dc.gates[r * h..(r + 1) * h], &mut dc.h[at..at + h]);
             }
         }
     }
 
-    /// Leaves `d_pre` in `pre` (the pre-activations are not needed: `tanh' =
-    /// 1 - h^2`).
-    fn backward_steps<T: Real>(
-        l: &Rnn,
-        dir: Dir,
-        w: &DirParams<&[T]>,
-        dy: &[T],
-        dc: &mut DirCache<T, RnnState<T>>,
-        b: usize,
-        t: usize,
-    ) {
-        let h = l.hidden;
-        let (dw, col) = l.out_columns(dir);
-        let DirCache { h: hs, cell: s, .. } = dc;
+    /// Fills `d_in = d_pre` from the hidden states alone (`tanh' = 1 - h^2`).
+    fn backward_steps<T: Real>(pass: &Pass<'_, Self, T>, dy: &[T], dc: &mut DirCache<T, ()>) {
+        let h = pass.layer.hidden;
+        let (dw, col) = pass.out_columns();
         // Walk the steps in the opposite order of forward; dh_rec carries the
         // recurrent part of dL/dh_t, i.e. d_pre_{next} W_hh (zero after the last
         // step).
-        s.dh_rec.fill(T::ZERO);
-        for step in (0..t).rev() {
-            let ti = dir.time(step, t);
-            let cur = dir.cur_slot(ti);
-            for bi in 0..b {
-                let yo = (bi * t + ti) * dw + col;
-                let si = (bi * t + ti) * h;
-                let at = (bi * (t + 1) + cur) * h;
+        dc.dh_rec.fill(T::ZERO);
+        for st in pass.steps().rev() {
+            for bi in 0..pass.b {
+                let (r, at) = (pass.row(st, bi), pass.slot(bi, st.cur));
+                let yo = r * dw + col;
                 rnn_cell::backward(
-                    &hs[at..at + h],
+                    &dc.h[at..at + h],
                     &dy[yo..yo + h],
-                    &s.dh_rec[bi * h..(bi + 1) * h],
-                    &mut s.pre[si..si + h],
+                    &dc.dh_rec[bi * h..(bi + 1) * h],
+                    &mut dc.d_in[r * h..(r + 1) * h],
                 );
             }
-            // pre_t = .. + h_prev W_hh^T, so dh_prev = d_pre_t W_hh. Not needed
-            // after the first forward step (h_prev = h0 is a constant).
-            if step > 0 {
-                l.dh_prev_gemm(&mut s.dh_rec, false, &s.pre, w.w_hh, ti, b, t);
-            }
+            // pre_t = .. + h_prev W_hh^T, so dh_prev = d_pre_t W_hh.
+            pass.dh_prev_gemm(&mut dc.dh_rec, false, &dc.d_in, st);
         }
-    }
-
-    fn d_in<T: Real>(s: &RnnState<T>) -> &[T] {
-        &s.pre
     }
 }
