@@ -28,7 +28,7 @@
 //! GEMM) and then the weight gradients in a few big GEMMs over all steps.
 
 use super::{prev_and_cur, transpose_into, Cell, DirCache, Pass};
-use crate::kernels::{gemm, gru_cell, Mat, MatMut, Op};
+use crate::kernels::gru_cell;
 use crate::Real;
 
 kind_types!(
@@ -38,75 +38,50 @@ kind_types!(
     GruCache
 );
 
-/// What one GRU direction keeps besides the core's buffers, whose gate rows
+/// What one GRU direction keeps besides the core's buffers: its gate rows
 /// `(B, T, 3H)` `r z n` hold the input projection plus biases and then (after
-/// the cell) the gate activations.
+/// the cell) the gate activations; its `rec` each step's `h_prev W_hh^T`.
 #[derive(Clone, Debug)]
 pub struct GruState<T> {
     /// (B, T, H) the recurrent part of `n`: `h_prev W_hn^T + b_hn`.
     pub hn: Vec<T>,
-    /// (B, 3H) forward scratch: one step's `h_prev W_hh^T`.
-    pub hg: Vec<T>,
-    /// (B, T, 3H) backward: gradient of the recurrent pre-activations.
-    pub d_rec: Vec<T>,
 }
 
 impl Cell for GruCell {
     const NAME: &'static str = "gru";
     const GATES: usize = 3;
+    const SEPARATE_REC: bool = true;
     type State<T: Real> = GruState<T>;
 
     fn state<T: Real>(_c_in: usize, hidden: usize, b: usize, t: usize) -> GruState<T> {
-        let h = hidden;
         GruState {
-            hn: vec![T::ZERO; b * t * h],
-            hg: vec![T::ZERO; b * 3 * h],
-            d_rec: vec![T::ZERO; b * t * 3 * h],
+            hn: vec![T::ZERO; b * t * hidden],
         }
     }
 
-    fn forward_dir<T: Real>(pass: &Pass<'_, Self, T>, x: &[T], dc: &mut DirCache<T, GruState<T>>) {
-        let (w, b, t) = (&pass.w, pass.b, pass.t);
-        let (c, h, g3) = (pass.layer.c_in, pass.layer.hidden, 3 * pass.layer.hidden);
-        let s = &mut dc.cell;
-        // Input projection for all steps at once: gates = x W_ih^T + b_ih, with
-        // b_hr and b_hz folded in (they enter r and z additively); b_hn is added
-        // in the cell, inside r * (.).
-        for row in dc.gates.chunks_exact_mut(g3) {
-            let (rz, n) = row.split_at_mut(2 * h);
-            for ((v, &bi), &bh) in rz.iter_mut().zip(w.b_ih).zip(w.b_hh) {
-                *v = bi + bh;
-            }
-            n.copy_from_slice(&w.b_ih[2 * h..]);
-        }
-        gemm(
-            MatMut::new(&mut dc.gates, b * t, g3),
-            true,
-            Mat::new(x, b * t, c),
-            Op::N,
-            Mat::new(w.w_ih, g3, c),
-            Op::T,
-            T::ONE,
-        );
-        transpose_into(w.w_hh, g3, h, &mut dc.pack);
-        let b_hn = &w.b_hh[2 * h..];
+    /// `b_hr` and `b_hz` enter r and z additively; `b_hn` is added in the
+    /// cell, inside `r * (.)`.
+    fn folded_hh_bias(hidden: usize) -> usize {
+        2 * hidden
+    }
+
+    fn forward_dir<T: Real>(pass: &Pass<'_, Self, T>, dc: &mut DirCache<T, GruState<T>>) {
+        let (t, h, g3) = (pass.t, pass.layer.hidden, 3 * pass.layer.hidden);
+        transpose_into(pass.w.w_hh, g3, h, &mut dc.pack);
+        let b_hn = &pass.w.b_hh[2 * h..];
         for st in pass.steps() {
-            // hg = h_prev W_hh^T, zero on the first step where h_prev = 0.
-            if st.step > 0 {
-                pass.step_gemm(MatMut::new(&mut s.hg, b, g3), false, &dc.h, st, &dc.pack);
-            } else {
-                s.hg.fill(T::ZERO);
-            }
-            for bi in 0..b {
+            // hg_t = h_prev W_hh^T into the rec rows.
+            pass.step_product(&mut dc.rec, false, &dc.h, st, &dc.pack);
+            for bi in 0..pass.b {
                 let (r, row) = (pass.row(st, bi), pass.slot(bi, 0));
                 let states = &mut dc.h[row..row + (t + 1) * h];
                 let (h_prev, h_cur) = prev_and_cur(states, st.prev, st.cur, h);
                 gru_cell::forward(
                     &mut dc.gates[r * g3..(r + 1) * g3],
-                    &s.hg[bi * g3..(bi + 1) * g3],
+                    &dc.rec[r * g3..(r + 1) * g3],
                     b_hn,
                     h_prev,
-                    &mut s.hn[r * h..(r + 1) * h],
+                    &mut dc.cell.hn[r * h..(r + 1) * h],
                     h_cur,
                 );
             }
@@ -119,33 +94,19 @@ impl Cell for GruCell {
         dc: &mut DirCache<T, GruState<T>>,
     ) {
         let (h, g3) = (pass.layer.hidden, 3 * pass.layer.hidden);
-        let (dw, col) = pass.out_columns();
-        let s = &mut dc.cell;
-        // Walk the steps in the opposite order of forward. dh_rec carries the
-        // recurrent part of dL/dh_t (zero after the last step): the cell turns
-        // it into its direct share of dL/dh_prev (dh_total z), and the GEMM adds
-        // the share through W_hh.
-        dc.dh_rec.fill(T::ZERO);
-        for st in pass.steps().rev() {
-            for bi in 0..pass.b {
-                let (r, hp) = (pass.row(st, bi), pass.slot(bi, st.prev));
-                let yo = r * dw + col;
-                gru_cell::backward(
-                    &dc.gates[r * g3..(r + 1) * g3],
-                    &s.hn[r * h..(r + 1) * h],
-                    &dc.h[hp..hp + h],
-                    &dy[yo..yo + h],
-                    &mut dc.dh_rec[bi * h..(bi + 1) * h],
-                    &mut dc.d_in[r * g3..(r + 1) * g3],
-                    &mut s.d_rec[r * g3..(r + 1) * g3],
-                );
-            }
-            // hg_t = h_prev W_hh^T + b_hh, so dh_prev += d_rec_t W_hh.
-            pass.dh_prev_gemm(&mut dc.dh_rec, true, &s.d_rec, st);
-        }
-    }
-
-    fn d_rec<T: Real>(s: &GruState<T>) -> Option<&[T]> {
-        Some(&s.d_rec)
+        // The cell turns dh_rec into its direct share of dL/dh_prev (dh_total
+        // z); hg_t = h_prev W_hh^T + b_hh adds the share through W_hh.
+        pass.backward_walk(dy, dc, true, |dc, st, bi, dy_t| {
+            let (r, hp) = (pass.row(st, bi), pass.slot(bi, st.prev));
+            gru_cell::backward(
+                &dc.gates[r * g3..(r + 1) * g3],
+                &dc.cell.hn[r * h..(r + 1) * h],
+                &dc.h[hp..hp + h],
+                dy_t,
+                &mut dc.dh_rec[bi * h..(bi + 1) * h],
+                &mut dc.d_in[r * g3..(r + 1) * g3],
+                &mut dc.rec[r * g3..(r + 1) * g3],
+            );
+        });
     }
 }

@@ -20,7 +20,7 @@
 //! per-step loop here.
 
 use super::{prev_and_cur, transpose_into, zero_start, Cell, Dir, DirCache, Pass};
-use crate::kernels::{gemm, gemm_bias, lstm_cell, lstm_seq, Mat, MatMut, Op};
+use crate::kernels::{gemm, lstm_cell, lstm_seq, Mat, MatMut, Op};
 use crate::Real;
 
 kind_types!(
@@ -45,8 +45,6 @@ pub struct LstmState<T> {
     pub dh: Vec<T>,
     /// (B, H) backward: gradient reaching `c_t`, then `c_prev`.
     pub dc: Vec<T>,
-    /// (4H) forward: `b_ih + b_hh`, the row every step's pre-activation starts from.
-    pub bias: Vec<T>,
     /// (C, 4H) backward: `dW_ih` transposed, before it is added to the gradient.
     pub dw_ih_t: Vec<T>,
 }
@@ -73,7 +71,6 @@ impl Cell for LstmCell {
             tanh_c: vec![T::ZERO; b * t * h],
             dh: vec![T::ZERO; b * h],
             dc: vec![T::ZERO; b * h],
-            bias: vec![T::ZERO; 4 * h],
             dw_ih_t: vec![T::ZERO; c * 4 * h],
         }
     }
@@ -85,22 +82,10 @@ impl Cell for LstmCell {
         lstm_seq::forward_pack_len(hidden).max(lstm_seq::backward_pack_len(hidden))
     }
 
-    fn forward_dir<T: Real>(pass: &Pass<'_, Self, T>, x: &[T], dc: &mut DirCache<T, LstmState<T>>) {
+    fn forward_dir<T: Real>(pass: &Pass<'_, Self, T>, dc: &mut DirCache<T, LstmState<T>>) {
         let (w, b, t) = (&pass.w, pass.b, pass.t);
-        let (c, h, g4) = (pass.layer.c_in, pass.layer.hidden, 4 * pass.layer.hidden);
+        let (h, g4) = (pass.layer.hidden, 4 * pass.layer.hidden);
         let s = &mut dc.cell;
-        // Input projection for all steps at once: pre = (b_ih + b_hh) + x W_ih^T.
-        for ((r, &bi), &bh) in s.bias.iter_mut().zip(w.b_ih).zip(w.b_hh) {
-            *r = bi + bh;
-        }
-        gemm_bias(
-            MatMut::new(&mut dc.gates, b * t, g4),
-            &s.bias,
-            Mat::new(x, b * t, c),
-            Op::N,
-            Mat::new(w.w_ih, g4, c),
-            Op::T,
-        );
         zero_start(&mut s.c, pass.dir, b, t, h);
         // The whole recurrence in one kernel call where the CPU has it (same
         // bits as the per-step loop below, see `kernels::lstm_seq`).
@@ -121,7 +106,8 @@ impl Cell for LstmCell {
         transpose_into(w.w_hh, g4, h, &mut dc.pack[..h * g4]);
         let w_hh_t = &dc.pack[..h * g4];
         for st in pass.steps() {
-            pass.add_step_product(&mut dc.gates, &dc.h, st, w_hh_t);
+            // pre_t += h_prev W_hh^T.
+            pass.step_product(&mut dc.gates, true, &dc.h, st, w_hh_t);
             for bi in 0..b {
                 let (r, row) = (pass.row(st, bi), pass.slot(bi, 0));
                 let states = &mut s.c[row..row + (t + 1) * h];
@@ -147,7 +133,6 @@ impl Cell for LstmCell {
         dc: &mut DirCache<T, LstmState<T>>,
     ) {
         let (h, g4) = (pass.layer.hidden, 4 * pass.layer.hidden);
-        let (dw, col) = pass.out_columns();
         let s = &mut dc.cell;
         if lstm_seq::backward(
             pass.w.w_hh,
@@ -156,7 +141,7 @@ impl Cell for LstmCell {
             &s.c,
             &s.tanh_c,
             dy,
-            (dw, col),
+            pass.out_columns(),
             &mut s.dh,
             &mut dc.dh_rec,
             &mut s.dc,
@@ -165,35 +150,29 @@ impl Cell for LstmCell {
         ) {
             return;
         }
-        // Walk the steps in the opposite order of forward. dc carries dL/dc_t
-        // from the later step (zero after the last one); dh_rec carries the
-        // recurrent part of dL/dh_t, i.e. d_pre_{next} W_hh.
-        s.dc.fill(T::ZERO);
-        dc.dh_rec.fill(T::ZERO);
-        for st in pass.steps().rev() {
-            for bi in 0..pass.b {
-                let dh = &mut s.dh[bi * h..(bi + 1) * h];
-                let (r, ci) = (pass.row(st, bi), pass.slot(bi, st.prev));
-                let yo = r * dw + col;
-                for ((d, &a), &rec) in dh
-                    .iter_mut()
-                    .zip(&dy[yo..yo + h])
-                    .zip(&dc.dh_rec[bi * h..(bi + 1) * h])
-                {
-                    *d = a + rec;
-                }
-                lstm_cell::backward(
-                    &dc.gates[r * g4..(r + 1) * g4],
-                    &s.c[ci..ci + h],
-                    &s.tanh_c[r * h..(r + 1) * h],
-                    dh,
-                    &mut s.dc[bi * h..(bi + 1) * h],
-                    &mut dc.d_in[r * g4..(r + 1) * g4],
-                );
+        // dc carries dL/dc_t from the later step (zero after the last one);
+        // pre_t = .. + h_prev W_hh^T, so dh_prev = d_pre_t W_hh.
+        dc.cell.dc.fill(T::ZERO);
+        pass.backward_walk(dy, dc, false, |dc, st, bi, dy_t| {
+            let s = &mut dc.cell;
+            let dh = &mut s.dh[bi * h..(bi + 1) * h];
+            for ((d, &a), &rec) in dh
+                .iter_mut()
+                .zip(dy_t)
+                .zip(&dc.dh_rec[bi * h..(bi + 1) * h])
+            {
+                *d = a + rec;
             }
-            // pre_t = .. + h_prev W_hh^T, so dh_prev = d_pre_t W_hh.
-            pass.dh_prev_gemm(&mut dc.dh_rec, false, &dc.d_in, st);
-        }
+            let (r, ci) = (pass.row(st, bi), pass.slot(bi, st.prev));
+            lstm_cell::backward(
+                &dc.gates[r * g4..(r + 1) * g4],
+                &s.c[ci..ci + h],
+                &s.tanh_c[r * h..(r + 1) * h],
+                dh,
+                &mut s.dc[bi * h..(bi + 1) * h],
+                &mut dc.d_in[r * g4..(r + 1) * g4],
+            );
+        });
     }
 
     /// `dW_ih += d_pre^T x` over all steps, computed transposed: `dW_ih^T (C, 4H)

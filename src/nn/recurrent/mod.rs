@@ -41,7 +41,7 @@ use core::marker::PhantomData;
 use core::ops::Range;
 use std::any::Any;
 
-use crate::kernels::{gemm, reduce, AlignedVec, Mat, MatMut, Op};
+use crate::kernels::{gemm, gemm_bias, reduce, AlignedVec, Mat, MatMut, Op};
 use crate::Real;
 
 /// Declares a kind's marker type `$cell` (its [`Cell`] impl is the kind's
@@ -67,20 +67,24 @@ pub mod rnn;
 
 /// The gate math of one recurrent kind, plugged into [`RecurrentLayer`].
 ///
-/// The core owns the buffers every kind has (see [`DirCache`]): the hidden
-/// states `h`, the gate rows, the `W_hh` scratch, the gradients of the
-/// input-side pre-activations `d_in` and of the recurrent part of `h_t`, the
-/// bias gradient scratch and the reverse direction's input gradient; the cell
-/// keeps only its own buffers in [`Cell::State`]. Backward leaves two
+/// The core owns the buffers every kind has (see [`DirCache`]) and does what
+/// does not depend on the gate math: the input projection of all steps into
+/// the gate rows, the weight and bias gradients, `dx`; the cell keeps only its
+/// own buffers in [`Cell::State`] and runs the recurrence. Backward leaves two
 /// gradients: of the input-side pre-activations (`DirCache::d_in`, feeding
-/// `W_ih`, `b_ih` and `dx`) and of the recurrent ones ([`Cell::d_rec`], feeding
-/// `W_hh` and `b_hh`); both are `(B, T, G H)` and the same buffer unless the
-/// cell keeps its own `d_rec`.
+/// `W_ih`, `b_ih` and `dx`) and of the recurrent ones (`d_rec`, feeding `W_hh`
+/// and `b_hh`); both are `(B, T, G H)` and the same buffer unless
+/// [`Cell::SEPARATE_REC`].
 pub trait Cell: Copy + Debug + PartialEq + Eq + Send + Sync + 'static {
     /// The PyTorch module name (`lstm`), which starts every panic message.
     const NAME: &'static str;
     /// Gate blocks G per direction: `weight_ih` is `(G H, C)`.
     const GATES: usize;
+    /// Whether the recurrent pre-activations stay apart from the gate rows
+    /// (the GRU scales part of them by a gate): then [`DirCache::rec`] holds
+    /// each step's `h_prev W_hh^T` in forward and their gradient `d_rec` in
+    /// backward, and `b_hh` gets its own column sum.
+    const SEPARATE_REC: bool = false;
 
     /// What one direction keeps besides the core's buffers.
     type State<T: Real>: Clone + Debug + Send + Sync;
@@ -88,35 +92,31 @@ pub trait Cell: Copy + Debug + PartialEq + Eq + Send + Sync + 'static {
     /// Allocates one direction's state for `(B, T)` batches.
     fn state<T: Real>(c_in: usize, hidden: usize, b: usize, t: usize) -> Self::State<T>;
 
+    /// Leading gate rows into which the input projection folds `b_hh` (it
+    /// starts from `b_ih + b_hh` there, from `b_ih` after): all `G H` unless
+    /// the cell adds the rest of `b_hh` itself.
+    fn folded_hh_bias(hidden: usize) -> usize {
+        Self::GATES * hidden
+    }
+
     /// Length of [`DirCache::pack`]: `W_hh^T (H, G H)` unless the kind streams
     /// `W_hh` in another layout.
     fn pack_len(hidden: usize) -> usize {
         Self::GATES * hidden * hidden
     }
 
-    /// One direction's forward: fills `dc` (its gate rows, its state and the
-    /// shifted hidden states `dc.h`, whose zero slots the core has cleared)
-    /// from `x (B, T, C)`.
-    fn forward_dir<T: Real>(
-        pass: &Pass<'_, Self, T>,
-        x: &[T],
-        dc: &mut DirCache<T, Self::State<T>>,
-    );
+    /// One direction's recurrence in forward: fills `dc` (its gate rows, its
+    /// state and the shifted hidden states `dc.h`) from the input projection
+    /// the core has put into the gate rows and the zero slots it has cleared.
+    fn forward_dir<T: Real>(pass: &Pass<'_, Self, T>, dc: &mut DirCache<T, Self::State<T>>);
 
     /// One direction's backward recurrence through time, from `dy (B, T, D*H)`:
-    /// fills `dc.d_in` and, if the kind keeps one, its [`Cell::d_rec`].
+    /// fills `dc.d_in` and, if [`Cell::SEPARATE_REC`], `dc.rec` with `d_rec`.
     fn backward_steps<T: Real>(
         pass: &Pass<'_, Self, T>,
         dy: &[T],
         dc: &mut DirCache<T, Self::State<T>>,
     );
-
-    /// `(B, T, G H)` gradient of the recurrent pre-activations where it differs
-    /// from `d_in` (then `b_hh` gets its own column sum); `None` where they
-    /// are the same.
-    fn d_rec<T: Real>(_s: &Self::State<T>) -> Option<&[T]> {
-        None
-    }
 
     /// `dW_ih (G H, C) += d_in^T x`: one `(G H, B*T) x (B*T, C)` GEMM over all steps.
     fn w_ih_grad<T: Real>(
@@ -209,27 +209,26 @@ impl<C: Cell, T: Real> Pass<'_, C, T> {
         (self.layer.out_dim(), col)
     }
 
-    /// One forward step's recurrent product `out (B, G H) (+)= h_prev W_hh^T`,
-    /// `h_prev` the `st.prev` slot of every batch row of the shifted states
-    /// `hs` and `w_hh_t` the transposed `W_hh (H, G H)`.
-    pub(crate) fn step_gemm(
-        &self,
-        out: MatMut<'_, T>,
-        acc: bool,
-        hs: &[T],
-        st: Step,
-        w_hh_t: &[T],
-    ) {
-        let (h, gh) = (self.layer.hidden, self.layer.gate_rows());
+    /// One forward step's recurrent product `h_prev W_hh^T` (B, G H) into the
+    /// rows of step `st`'s time of `out (B, T, G H)`: added if `acc`, else
+    /// assigned. `h_prev` is the `st.prev` slot of every batch row of the
+    /// shifted states `hs`, `w_hh_t` the transposed `W_hh (H, G H)`. At the
+    /// first step `h_prev = 0`: nothing to add, zeros to assign.
+    pub(crate) fn step_product(&self, out: &mut [T], acc: bool, hs: &[T], st: Step, w_hh_t: &[T]) {
+        let (b, t, h, gh) = (self.b, self.t, self.layer.hidden, self.layer.gate_rows());
+        if st.step == 0 {
+            if !acc {
+                for bi in 0..b {
+                    let r = self.row(st, bi);
+                    out[r * gh..(r + 1) * gh].fill(T::ZERO);
+                }
+            }
+            return;
+        }
         gemm(
-            out,
+            MatMut::strided(&mut out[st.ti * gh..], b, gh, /* ld = */ t * gh),
             acc,
-            Mat::strided(
-                &hs[st.prev * h..],
-                self.b,
-                h,
-                /* ld = */ (self.t + 1) * h,
-            ),
+            Mat::strided(&hs[st.prev * h..], b, h, /* ld = */ (t + 1) * h),
             Op::N,
             Mat::new(w_hh_t, h, gh),
             Op::N,
@@ -237,14 +236,30 @@ impl<C: Cell, T: Real> Pass<'_, C, T> {
         );
     }
 
-    /// `pre_t += h_prev W_hh^T` into the rows of step `st`'s time of the gate
-    /// rows `gates (B, T, G H)`; nothing at the first step, where `h_prev = 0`.
-    pub(crate) fn add_step_product(&self, gates: &mut [T], hs: &[T], st: Step, w_hh_t: &[T]) {
-        if st.step > 0 {
-            let gh = self.layer.gate_rows();
-            let ld = self.t * gh;
-            let out = MatMut::strided(&mut gates[st.ti * gh..], self.b, gh, ld);
-            self.step_gemm(out, true, hs, st, w_hh_t);
+    /// The backward recurrence: the steps in the opposite order of forward,
+    /// with `dc.dh_rec` (the recurrent part of `dL/dh_t`) zero after the last
+    /// one. At each step `cell(dc, st, bi, dy_t)` runs the cell backward of
+    /// every batch row `bi` (`dy_t` its `(H)` share of `dy (B, T, D*H)`), then
+    /// `dh_rec (+)= d_rec_t W_hh` carries the gradient to the step before
+    /// (added if `acc`: the cell has left its direct share of `dL/dh_prev`
+    /// there).
+    pub(crate) fn backward_walk<S>(
+        &self,
+        dy: &[T],
+        dc: &mut DirCache<T, S>,
+        acc: bool,
+        mut cell: impl FnMut(&mut DirCache<T, S>, Step, usize, &[T]),
+    ) {
+        let h = self.layer.hidden;
+        let (dw, col) = self.out_columns();
+        dc.dh_rec.fill(T::ZERO);
+        for st in self.steps().rev() {
+            for bi in 0..self.b {
+                let yo = self.row(st, bi) * dw + col;
+                cell(dc, st, bi, &dy[yo..yo + h]);
+            }
+            let d_rec: &[T] = if C::SEPARATE_REC { &dc.rec } else { &dc.d_in };
+            self.dh_prev_gemm(&mut dc.dh_rec, acc, d_rec, st);
         }
     }
 
@@ -282,6 +297,12 @@ pub struct DirCache<T, S> {
     /// (B, T, G H) the gate rows: input projection plus biases, then what the
     /// cell leaves there (the kind's docs say what).
     pub gates: AlignedVec<T>,
+    /// (G H) forward: the row every step's gate rows start from (`b_ih`, plus
+    /// `b_hh` where [`Cell::folded_hh_bias`]).
+    pub bias: Vec<T>,
+    /// (B, T, G H) if [`Cell::SEPARATE_REC`] (empty otherwise): forward, each
+    /// step's recurrent product `h_prev W_hh^T`; backward, its gradient `d_rec`.
+    pub rec: Vec<T>,
     /// ([`Cell::pack_len`]) scratch for `W_hh` in the layout the recurrence
     /// streams; `W_hh^T (H, G H)` for the per-step GEMM.
     pub pack: Vec<T>,
@@ -320,6 +341,12 @@ impl<C: Cell, T: Real> RecurrentCache<C, T> {
             .map(|d| DirCache {
                 h: vec![T::ZERO; b * (t + 1) * h],
                 gates: AlignedVec::zeroed(b * t * gh),
+                bias: vec![T::ZERO; gh],
+                rec: if C::SEPARATE_REC {
+                    vec![T::ZERO; b * t * gh]
+                } else {
+                    Vec::new()
+                },
                 pack: vec![T::ZERO; C::pack_len(h)],
                 d_in: AlignedVec::zeroed(b * t * gh),
                 dh_rec: vec![T::ZERO; b * h],
@@ -517,14 +544,33 @@ impl<C: Cell> RecurrentLayer<C> {
         t: usize,
     ) {
         zero_start(&mut dc.h, dir, b, t, self.hidden);
+        let (c, gh) = (self.c_in, self.gate_rows());
+        let w = self.split_params(p);
+        // Input projection for all steps at once: gates = bias + x W_ih^T.
+        let folded = C::folded_hh_bias(self.hidden);
+        for (i, r) in dc.bias.iter_mut().enumerate() {
+            *r = if i < folded {
+                w.b_ih[i] + w.b_hh[i]
+            } else {
+                w.b_ih[i]
+            };
+        }
+        gemm_bias(
+            MatMut::new(&mut dc.gates, b * t, gh),
+            &dc.bias,
+            Mat::new(x, b * t, c),
+            Op::N,
+            Mat::new(w.w_ih, gh, c),
+            Op::T,
+        );
         let pass = Pass {
             layer: self,
             dir,
-            w: self.split_params(p),
+            w,
             b,
             t,
         };
-        C::forward_dir(&pass, x, dc);
+        C::forward_dir(&pass, dc);
     }
 
     /// Backward pass after [`RecurrentLayer::forward`] with the same `p`, `x`
@@ -640,8 +686,7 @@ impl<C: Cell> RecurrentLayer<C> {
         // dW_hh += sum_t d_rec_t^T h_prev(t): per batch row the h_prev of all
         // steps are T consecutive rows of the shifted state buffer, so this is one
         // (G H, T) x (T, H) GEMM per batch row (the zero slot contributes nothing).
-        let own_rec = C::d_rec(&dc.cell);
-        let d_rec = own_rec.unwrap_or(&dc.d_in);
+        let d_rec: &[T] = if C::SEPARATE_REC { &dc.rec } else { &dc.d_in };
         for bi in 0..b {
             let hs = (bi * (t + 1) + dir.shift()) * h;
             gemm(
@@ -657,21 +702,18 @@ impl<C: Cell> RecurrentLayer<C> {
         // The biases enter the pre-activations additively: db_ih = sum d_in,
         // db_hh = sum d_rec (one column sum when they are the same).
         reduce::col_sum(&dc.d_in, gh, &mut dc.db);
-        match own_rec {
-            Some(d_rec) => {
-                for (a, &s) in gw.b_ih.iter_mut().zip(&dc.db) {
-                    *a += s;
-                }
-                reduce::col_sum(d_rec, gh, &mut dc.db);
-                for (a, &s) in gw.b_hh.iter_mut().zip(&dc.db) {
-                    *a += s;
-                }
+        if C::SEPARATE_REC {
+            for (a, &s) in gw.b_ih.iter_mut().zip(&dc.db) {
+                *a += s;
             }
-            None => {
-                for ((a, b_), &s) in gw.b_ih.iter_mut().zip(gw.b_hh.iter_mut()).zip(&dc.db) {
-                    *a += s;
-                    *b_ += s;
-                }
+            reduce::col_sum(d_rec, gh, &mut dc.db);
+            for (a, &s) in gw.b_hh.iter_mut().zip(&dc.db) {
+                *a += s;
+            }
+        } else {
+            for ((a, b_), &s) in gw.b_ih.iter_mut().zip(gw.b_hh.iter_mut()).zip(&dc.db) {
+                *a += s;
+                *b_ += s;
             }
         }
     }

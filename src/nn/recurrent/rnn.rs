@@ -17,7 +17,7 @@
 //! big GEMMs over all steps.
 
 use super::{transpose_into, Cell, DirCache, Pass};
-use crate::kernels::{gemm, rnn_cell, Mat, MatMut, Op};
+use crate::kernels::rnn_cell;
 use crate::Real;
 
 kind_types!(
@@ -37,28 +37,13 @@ impl Cell for RnnCell {
 
     fn state<T: Real>(_c_in: usize, _hidden: usize, _b: usize, _t: usize) {}
 
-    fn forward_dir<T: Real>(pass: &Pass<'_, Self, T>, x: &[T], dc: &mut DirCache<T, ()>) {
-        let (w, b, t) = (&pass.w, pass.b, pass.t);
-        let (c, h) = (pass.layer.c_in, pass.layer.hidden);
-        // Input projection for all steps at once: pre = (b_ih + b_hh) + x W_ih^T.
-        for row in dc.gates.chunks_exact_mut(h) {
-            for ((v, &bi), &bh) in row.iter_mut().zip(w.b_ih).zip(w.b_hh) {
-                *v = bi + bh;
-            }
-        }
-        gemm(
-            MatMut::new(&mut dc.gates, b * t, h),
-            true,
-            Mat::new(x, b * t, c),
-            Op::N,
-            Mat::new(w.w_ih, h, c),
-            Op::T,
-            T::ONE,
-        );
-        transpose_into(w.w_hh, h, h, &mut dc.pack);
+    fn forward_dir<T: Real>(pass: &Pass<'_, Self, T>, dc: &mut DirCache<T, ()>) {
+        let h = pass.layer.hidden;
+        transpose_into(pass.w.w_hh, h, h, &mut dc.pack);
         for st in pass.steps() {
-            pass.add_step_product(&mut dc.gates, &dc.h, st, &dc.pack);
-            for bi in 0..b {
+            // pre_t += h_prev W_hh^T.
+            pass.step_product(&mut dc.gates, true, &dc.h, st, &dc.pack);
+            for bi in 0..pass.b {
                 let (r, at) = (pass.row(st, bi), pass.slot(bi, st.cur));
                 rnn_cell::forward(&dc.gates[r * h..(r + 1) * h], &mut dc.h[at..at + h]);
             }
@@ -68,24 +53,15 @@ impl Cell for RnnCell {
     /// Fills `d_in = d_pre` from the hidden states alone (`tanh' = 1 - h^2`).
     fn backward_steps<T: Real>(pass: &Pass<'_, Self, T>, dy: &[T], dc: &mut DirCache<T, ()>) {
         let h = pass.layer.hidden;
-        let (dw, col) = pass.out_columns();
-        // Walk the steps in the opposite order of forward; dh_rec carries the
-        // recurrent part of dL/dh_t, i.e. d_pre_{next} W_hh (zero after the last
-        // step).
-        dc.dh_rec.fill(T::ZERO);
-        for st in pass.steps().rev() {
-            for bi in 0..pass.b {
-                let (r, at) = (pass.row(st, bi), pass.slot(bi, st.cur));
-                let yo = r * dw + col;
-                rnn_cell::backward(
-                    &dc.h[at..at + h],
-                    &dy[yo..yo + h],
-                    &dc.dh_rec[bi * h..(bi + 1) * h],
-                    &mut dc.d_in[r * h..(r + 1) * h],
-                );
-            }
-            // pre_t = .. + h_prev W_hh^T, so dh_prev = d_pre_t W_hh.
-            pass.dh_prev_gemm(&mut dc.dh_rec, false, &dc.d_in, st);
-        }
+        // pre_t = .. + h_prev W_hh^T, so dh_prev = d_pre_t W_hh.
+        pass.backward_walk(dy, dc, false, |dc, st, bi, dy_t| {
+            let (r, at) = (pass.row(st, bi), pass.slot(bi, st.cur));
+            rnn_cell::backward(
+                &dc.h[at..at + h],
+                dy_t,
+                &dc.dh_rec[bi * h..(bi + 1) * h],
+                &mut dc.d_in[r * h..(r + 1) * h],
+            );
+        });
     }
 }
