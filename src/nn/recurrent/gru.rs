@@ -14,12 +14,13 @@
 //!
 //! Where it differs from the LSTM: the recurrent part of `n` is multiplied by `r`,
 //! so it cannot be summed into the gate row before the cell. Each step's recurrent
-//! product `h_prev W_hh^T` (all three gates) goes into its own `(B, 3H)` row and the
-//! cell combines it (adding `b_hn` inside `r * (.)`); `b_hr` and `b_hz` are folded
-//! into the input projection like the LSTM's biases. In backward the gradient of
-//! the input-side pre-activations (`d_in`, feeding `W_ih`, `b_ih`, `dx`) and of the
-//! recurrent ones (`d_rec`, feeding `W_hh`, `b_hh`, `dh_prev`) differ in the `n`
-//! rows by the factor `r`, so both are kept.
+//! product `h_prev W_hh^T` (all three gates) goes into its own `(B, 3H)` rows of the
+//! core's `rec` buffer and the cell combines it (adding `b_hn` inside `r * (.)`);
+//! `b_hr` and `b_hz` are folded into the input projection like the LSTM's biases.
+//! In backward the gradient of the input-side pre-activations (`d_in`, feeding
+//! `W_ih`, `b_ih`, `dx`) and of the recurrent ones (`d_rec`, feeding `W_hh`, `b_hh`,
+//! `dh_prev`) differ in the `n` rows by the factor `r`, so both are kept (`d_rec`
+//! over the recurrent products, which backward no longer needs).
 //!
 //! Cost structure: per direction, the input projection of all `B*T` rows is one
 //! GEMM `(B*T, C) x (C, 3H)`; each step is one recurrent GEMM `(B, H) x (H, 3H)`

@@ -1,10 +1,12 @@
 //! The recurrent core shared by the LSTM, the GRU and the Elman RNN: a layer's
 //! shape ([`RecurrentLayer`]: `c_in`, `hidden`, directions, `offset`, and the
 //! cell's gate count), its PyTorch tensors, the parameter split, the shape
-//! checks, the two directions run side by side and joined, the output
-//! interleave and the weight gradients that do not depend on the gate math.
-//! What a kind computes per step is its [`Cell`] (`lstm.rs`, `gru.rs`,
-//! `rnn.rs`): a new kind is one file implementing the trait.
+//! checks, the buffers every kind has ([`DirCache`]), the input projection of
+//! all steps, the walk through time ([`Pass`]), the two directions run side by
+//! side and joined, the output interleave and the weight gradients that do not
+//! depend on the gate math. What a kind computes per step is its [`Cell`]
+//! (`lstm.rs`, `gru.rs`, `rnn.rs`): a new kind is one file implementing the
+//! trait.
 //!
 //! PyTorch semantics for every kind (`batch_first=True`, sequence output,
 //! zero initial state): the forward direction walks `t = 0..T` with
@@ -983,6 +985,18 @@ mod tests {
                     dir.cur_slot(dir.time(step - 1, t))
                 };
                 assert_eq!(prev, expect_prev, "{dir:?} t={ti}");
+            }
+        }
+        // The walk names the same times and slots, in forward's order.
+        for dir in [Dir::Forward, Dir::Reverse] {
+            let walk: Vec<Step> = dir.steps(t).collect();
+            assert_eq!(walk.len(), t);
+            for (i, st) in walk.iter().enumerate() {
+                assert_eq!((st.step, st.ti), (i, dir.time(i, t)));
+                assert_eq!(
+                    (st.prev, st.cur),
+                    (st.ti + dir.shift(), dir.cur_slot(st.ti))
+                );
             }
         }
     }
