@@ -18,6 +18,7 @@ use std::path::{Path, PathBuf};
 use crate::data::dataset::{DatasetError, Preprocess, Sequences, OUTPUTS};
 use crate::data::features::FeatureSet;
 use crate::data::normalise::{NormaliseError, Normaliser};
+use crate::data::timing::{analyse, DataTiming};
 use crate::data::trial::RawTrial;
 use crate::nn::weights::{load_model, model_from_bytes, WeightsError};
 use crate::nn::{Mode, Model, Workspace};
@@ -136,6 +137,9 @@ pub struct Predictor {
     /// The simulator profile of the training data (`None`: imported logs, or a
     /// file written before profiles were recorded).
     pub profile: Option<ProfileStamp>,
+    /// What the training data's time stamps showed (`None`: a file written
+    /// before it was recorded).
+    pub timing: Option<DataTiming>,
 }
 
 /// Metadata entry `key` of the file `path`.
@@ -164,6 +168,11 @@ pub(crate) fn parse_meta<T: serde::de::DeserializeOwned>(
         message: e.to_string(),
     })
 }
+
+/// The record rate of every simulator profile fivebar has shipped, Hz: the
+/// training rate of a model file from simulated data that predates the stored
+/// rate.
+pub const LEGACY_SIMULATED_RATE_HZ: f64 = 1000.0;
 
 impl Predictor {
     /// Reads a model file (`model.safetensors` from `fivebar train`).
@@ -205,15 +214,40 @@ impl Predictor {
                 ),
             });
         }
-        let p = Predictor {
+        let mut p = Predictor {
             normaliser: parse_meta(meta, "normaliser", path)?,
             preprocess: parse_meta(meta, "preprocess", path)?,
             profile: match meta.get("profile_stamp") {
                 Some(_) => Some(parse_meta(meta, "profile_stamp", path)?),
                 None => None,
             },
+            timing: match meta.get("data_timing") {
+                Some(_) => Some(parse_meta(meta, "data_timing", path)?),
+                None => None,
+            },
             model,
         };
+        if p.preprocess.rate_hz.is_none() {
+            // A file written before the training data's rate was stored. One
+            // trained on simulated data (it carries the profile's stamp) was
+            // trained at the 1 kHz every shipped profile records at; of one
+            // trained on imported logs the rate is not known, and its inputs are
+            // kept at their own rate.
+            p.preprocess.rate_hz = match (&p.timing, &p.profile) {
+                (Some(t), _) => Some(t.rate_hz),
+                (None, Some(_)) => Some(LEGACY_SIMULATED_RATE_HZ),
+                (None, None) => None,
+            };
+        }
+        if let Some(rate) = p.preprocess.rate_hz {
+            if !(rate.is_finite() && rate > 0.0) {
+                return Err(InferError::BadKey {
+                    path: path.to_path_buf(),
+                    key: "preprocess",
+                    message: format!("rate_hz {rate} is not a positive rate"),
+                });
+            }
+        }
         let t = p.preprocess.seq_len;
         if !(2..=MAX_SEQ_LEN).contains(&t) {
             return Err(InferError::BadKey {
@@ -238,6 +272,30 @@ impl Predictor {
                 message: format!("the stored normaliser does not fit the model: {e}"),
             })?;
         Ok(p)
+    }
+
+    /// Where `trial`'s time stamps lie outside what the model was trained on
+    /// (its rate, regularity, dropped samples, length), one sentence each; empty
+    /// when inside, or when neither the trial's stamps nor the model's rate can
+    /// be read. A model file without the training data's timing is compared by
+    /// its rate alone.
+    pub fn timing_warnings(&self, trial: &RawTrial) -> Vec<String> {
+        let Some(t) = analyse(&trial.time) else {
+            return Vec::new();
+        };
+        match (&self.timing, self.preprocess.rate_hz) {
+            (Some(d), _) => d.check(&t),
+            (None, Some(rate_hz)) => DataTiming {
+                trials: 0,
+                rate_hz,
+                duration_s: [0.0, f64::INFINITY],
+                jitter_max: 0.0,
+                dropped_max: 0.0,
+                off_grid: 0,
+            }
+            .check(&t),
+            (None, None) => Vec::new(),
+        }
     }
 
     /// The model's input channels.
@@ -475,6 +533,7 @@ mod tests {
                 ..Preprocess::default()
             },
             profile: None,
+            timing: None,
         }
     }
 

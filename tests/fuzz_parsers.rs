@@ -75,6 +75,7 @@ fn preprocess() -> Preprocess {
         seq_len: 8,
         ma_window: 3,
         features: FeatureSet::Two,
+        rate_hz: None,
     }
 }
 
@@ -96,6 +97,7 @@ fn trained() -> TrainedModel {
         config: TrainConfig::default(),
         losses: vec![1.0, 0.5],
         profile: None,
+        timing: None,
     }
 }
 

@@ -28,6 +28,12 @@ pub struct Preprocess {
     pub ma_window: usize,
     /// The input channels (paper Table 2: 2, 4 or 12).
     pub features: FeatureSet,
+    /// The sample rate the trials are brought to before resampling, Hz
+    /// ([`crate::data::timing::regularise`]): at inference, the rate of the
+    /// model's training data; `None` (training) keeps each trial's own rate,
+    /// its stamps still put back on their grid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rate_hz: Option<f64>,
 }
 
 impl Default for Preprocess {
@@ -36,6 +42,7 @@ impl Default for Preprocess {
             seq_len: SEQ_LEN,
             ma_window: DEFAULT_MA_WINDOW,
             features: FeatureSet::Twelve,
+            rate_hz: None,
         }
     }
 }
@@ -210,7 +217,8 @@ fn featurise(
     time: Option<&mut Vec<f64>>,
 ) -> Result<(), DatasetError> {
     let t = pre.seq_len;
-    let r = resample_trial(trial, t).map_err(|source| DatasetError::Resample {
+    let trial = crate::data::timing::regularise(trial, pre.rate_hz).0;
+    let r = resample_trial(&trial, t).map_err(|source| DatasetError::Resample {
         index,
         position: trial.meta.position_index,
         trial: trial.meta.trial_index,
@@ -501,6 +509,7 @@ mod tests {
             seq_len: 6,
             ma_window: 3,
             features: FeatureSet::Four,
+            rate_hz: None,
         };
         let s = Sequences::from_trials(&trials, &pre).unwrap();
         assert_eq!((s.len(), s.c_in()), (2, 4));
@@ -528,6 +537,7 @@ mod tests {
             seq_len: 4,
             ma_window: 3,
             features: FeatureSet::Two,
+            rate_hz: None,
         };
         let s = Sequences::from_trials(&trials, &pre).unwrap();
         let norm = s.fit_normaliser().unwrap();

@@ -8,4 +8,5 @@ pub mod features;
 pub mod normalise;
 pub mod resample;
 pub mod store;
+pub mod timing;
 pub mod trial;

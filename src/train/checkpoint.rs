@@ -20,6 +20,7 @@ use safetensors::tensor::Dtype;
 
 use crate::data::dataset::{Preprocess, Sequences};
 use crate::data::normalise::Normaliser;
+use crate::data::timing::DataTiming;
 use crate::infer::{parse_meta, InferError};
 use crate::nn::weights::{load_model, save_model, WeightsError};
 use crate::nn::{Model, Store};
@@ -67,6 +68,9 @@ pub struct TrainedModel {
     /// The simulator profile of the training data (`None`: imported logs, or a
     /// file written before profiles were recorded).
     pub profile: Option<ProfileStamp>,
+    /// What the training data's time stamps showed (`None`: a file written
+    /// before it was recorded).
+    pub timing: Option<DataTiming>,
 }
 
 /// `v` as the JSON of metadata entry `key`.
@@ -104,6 +108,9 @@ impl TrainedModel {
         if let Some(p) = &self.profile {
             m.insert("profile_stamp".into(), json("profile_stamp", p)?);
         }
+        if let Some(t) = &self.timing {
+            m.insert("data_timing".into(), json("data_timing", t)?);
+        }
         m.insert(
             "num_batches_tracked".into(),
             self.model.num_batches_tracked.to_string(),
@@ -127,6 +134,7 @@ impl TrainedModel {
             config: parse_meta(meta, "train_config", path)?,
             losses: parse_meta(meta, "loss_history", path)?,
             profile: p.profile,
+            timing: p.timing,
         };
         Ok(t)
     }
@@ -326,6 +334,7 @@ mod tests {
                 seq_len: 8,
                 ma_window: 3,
                 features: FeatureSet::Two,
+                rate_hz: Some(1000.0),
             },
             config: TrainConfig::default(),
             losses: vec![1.0, 0.5],
@@ -334,6 +343,8 @@ mod tests {
                 revision: 1,
                 hash: "00000000deadbeef".into(),
             }),
+            timing: crate::data::timing::analyse(&[0.0, 0.001, 0.002])
+                .and_then(|t| DataTiming::summarise([&t])),
         }
     }
 
@@ -348,6 +359,8 @@ mod tests {
         assert_eq!(back.normaliser, t.normaliser);
         assert_eq!(back.preprocess, t.preprocess);
         assert_eq!(back.losses, t.losses);
+        assert_eq!(back.timing, t.timing);
+        assert!(back.timing.is_some());
         let bytes = std::fs::read(&p).unwrap();
         let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
         let meta = header.metadata().clone().unwrap();

@@ -14,7 +14,8 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use crate::data::dataset::{self, batches, epoch_order, Tensors, TrialSource, OUTPUTS};
+use crate::data::dataset::{self, batches, epoch_order, Preprocess, Tensors, TrialSource, OUTPUTS};
+use crate::data::timing::{analyse, DataTiming};
 use crate::data::normalise::Normaliser;
 use crate::nn::config::HeadData;
 use crate::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
@@ -277,6 +278,16 @@ pub(crate) fn train_locked<S: TrialSource + ?Sized>(
     train_inner(train, cfg, opts, Some(lock))
 }
 
+/// What the training trials' time stamps show ([`DataTiming`]).
+fn data_timing<S: TrialSource + ?Sized>(train: &S) -> Result<Option<DataTiming>, TrainError> {
+    let mut all = Vec::with_capacity(train.trial_count());
+    train.for_each_trial(&mut |_, t| {
+        all.extend(analyse(&t.time));
+        Ok(())
+    })?;
+    Ok(DataTiming::summarise(&all))
+}
+
 fn train_inner<S: TrialSource + ?Sized>(
     train: &S,
     cfg: &TrainConfig,
@@ -310,6 +321,7 @@ fn train_inner<S: TrialSource + ?Sized>(
         (trained, Some(c.optim), c.next_epoch)
     } else {
         let normaliser = dataset::fit_normaliser(train, &cfg.data)?;
+        let timing = data_timing(train)?;
         let model = Model::<f32>::try_new(
             model_config(cfg, Some(&normaliser), train.profile_toml())?,
             crate::seed::derive(cfg.seed, &[INIT_STREAM]),
@@ -318,10 +330,16 @@ fn train_inner<S: TrialSource + ?Sized>(
             TrainedModel {
                 model,
                 normaliser,
-                preprocess: cfg.data.clone(),
+                // A log is brought to the training data's rate before it is
+                // resampled (`data::timing`).
+                preprocess: Preprocess {
+                    rate_hz: timing.as_ref().map(|t| t.rate_hz),
+                    ..cfg.data.clone()
+                },
                 config: cfg.clone(),
                 losses: Vec::new(),
                 profile: train.profile_stamp().cloned(),
+                timing,
             },
             None,
             0,
@@ -343,6 +361,7 @@ fn train_inner<S: TrialSource + ?Sized>(
         config,
         mut losses,
         profile,
+        timing,
     } = trained;
     losses.truncate(start);
     let mut s = Stepper::new(model, cfg, optim, cfg.data.seq_len);
@@ -396,6 +415,7 @@ fn train_inner<S: TrialSource + ?Sized>(
                 config: config.clone(),
                 losses: losses.clone(),
                 profile: profile.clone(),
+                timing: timing.clone(),
             },
             optim,
             next_epoch: epoch + 1,
@@ -410,6 +430,7 @@ fn train_inner<S: TrialSource + ?Sized>(
         config,
         losses,
         profile,
+        timing,
     };
     let model_path = opts.out_dir.join(MODEL_FILE);
     trained.save(&model_path)?;
@@ -494,6 +515,7 @@ mod tests {
                 seq_len: 16,
                 ma_window: 3,
                 features: FeatureSet::Twelve,
+                rate_hz: None,
             },
             model: Arch {
                 conv: crate::nn::ConvBlock::repeat(1, 4, 3),

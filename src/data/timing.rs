@@ -1,0 +1,509 @@
+//! A log's time stamps as a logger records them, and the log on the uniform grid
+//! a model was trained on.
+//!
+//! A logger samples at a nominal rate, but what it writes differs from that rate in
+//! three ways: the time stamps jitter around the instants the values were taken
+//! (a host stamping a USB logger's packets), samples are dropped (the time axis
+//! has a gap of two or more periods), and the rate itself is not the one the
+//! model was trained on. The network reads its inputs on a fixed grid of
+//! `seq_len` steps over the trial, through per-step features (DIFF, the encoder
+//! increments) whose texture depends on where the new grid falls between the
+//! recorded samples. So a log is first put back on a uniform grid of its own rate
+//! (**ours**):
+//!
+//! - [`analyse`] fits a uniform grid `t_k = a + b k` to the stamps (the median
+//!   spacing first, then least squares on the rounded slot numbers, twice) and
+//!   measures the residuals in periods (the jitter) and the empty slots (the
+//!   drops);
+//! - [`regularise`] moves each sample onto its slot when the residuals are those
+//!   of jitter (at most [`MAX_SNAP_JITTER`] of a period, RMS at most
+//!   [`MAX_SNAP_JITTER_RMS`]), fills an empty slot from its two neighbours (linear
+//!   in time), and then, when the log's rate differs from the model's, resamples
+//!   it onto the model's rate (when the two differ by more than [`SAME_RATE`]) with a windowed-sinc (band-limited) kernel cut at the
+//!   lower of the two Nyquist frequencies, normalised to unit gain so a constant
+//!   stays constant. A log that is already uniform at the model's rate is returned
+//!   as it is, bit for bit.
+//!
+//! Stamps whose residuals are larger than jitter (an event-driven logger, say)
+//! are not moved: the trial keeps its stamps and the resampling onto the
+//! model's grid interpolates between them as before.
+
+use crate::data::trial::RawTrial;
+use std::borrow::Cow;
+
+/// The largest residual, in sample periods, that [`regularise`] treats as jitter
+/// and removes (uniform jitter of +-25 % of the period reads 0.25).
+pub const MAX_SNAP_JITTER: f64 = 0.45;
+
+/// The largest RMS residual, in periods, treated as jitter (uniform jitter of
+/// +-25 % has an RMS of 0.14; a log with no grid has about 0.29).
+pub const MAX_SNAP_JITTER_RMS: f64 = 0.2;
+
+/// Residuals below this, in periods, are the rounding of a uniform axis: the
+/// stamps are kept as they are.
+const EXACT: f64 = 1e-6;
+
+/// A log whose fitted rate is within this fraction of the model's is taken to
+/// be at the model's rate (the fit of a jittered 150-sample axis is good to about
+/// 0.1 %).
+pub const SAME_RATE: f64 = 0.002;
+
+/// Half-width of the sinc kernel, in periods of the slower of the two rates.
+const SINC_HALF_WIDTH: f64 = 8.0;
+
+/// What a log's time stamps show.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Timing {
+    /// Samples in the log.
+    pub samples: usize,
+    /// The fitted rate, Hz (1 / period).
+    pub rate_hz: f64,
+    /// Last stamp minus first, s.
+    pub duration_s: f64,
+    /// The largest distance of a stamp from its slot of the fitted grid, in
+    /// periods.
+    pub jitter_max: f64,
+    /// The RMS of those distances, in periods.
+    pub jitter_rms: f64,
+    /// Empty slots of the grid between the first sample and the last (dropped
+    /// samples).
+    pub dropped: usize,
+    /// Whether the stamps are those of a uniform grid with jitter and drops (and
+    /// [`regularise`] puts them back on it).
+    pub on_grid: bool,
+}
+
+impl Timing {
+    /// The fraction of the grid's slots that are empty.
+    pub fn dropped_fraction(&self) -> f64 {
+        self.dropped as f64 / (self.samples + self.dropped).max(1) as f64
+    }
+}
+
+/// Slot numbers of `time` on the grid `a + b k` (rounded), and the least-squares
+/// refit of `a`, `b` to them.
+fn fit_grid(time: &[f64], a: f64, b: f64) -> (Vec<i64>, f64, f64) {
+    let k: Vec<i64> = time.iter().map(|t| ((t - a) / b).round() as i64).collect();
+    let n = time.len() as f64;
+    let mk = k.iter().map(|&v| v as f64).sum::<f64>() / n;
+    let mt = time.iter().sum::<f64>() / n;
+    let (mut skk, mut skt) = (0.0, 0.0);
+    for (&ki, &ti) in k.iter().zip(time) {
+        let dk = ki as f64 - mk;
+        skk += dk * dk;
+        skt += dk * (ti - mt);
+    }
+    if skk <= 0.0 {
+        return (k, a, b);
+    }
+    let b2 = skt / skk;
+    (k, mt - b2 * mk, b2)
+}
+
+/// The grid `(a, b, slots)` of a strictly increasing time axis of at least two
+/// samples, and what it shows. `None` for fewer than two samples or stamps that
+/// do not increase (the resampler names those).
+fn grid(time: &[f64]) -> Option<(f64, f64, Vec<i64>, Timing)> {
+    let n = time.len();
+    if n < 2 || time.windows(2).any(|w| !(w[1] > w[0])) || time.iter().any(|t| !t.is_finite()) {
+        return None;
+    }
+    let mut d: Vec<f64> = time.windows(2).map(|w| w[1] - w[0]).collect();
+    d.sort_by(f64::total_cmp);
+    let period0 = d[d.len() / 2];
+    let (mut a, mut b) = (time[0], period0);
+    for _ in 0..2 {
+        let (_, a2, b2) = fit_grid(time, a, b);
+        if b2 > 0.0 && b2.is_finite() {
+            (a, b) = (a2, b2);
+        }
+    }
+    // Slot numbers as the final fit rounds them, shifted to start at 0.
+    let mut k: Vec<i64> = time.iter().map(|t| ((t - a) / b).round() as i64).collect();
+    let k0 = k[0];
+    k.iter_mut().for_each(|v| *v -= k0);
+    a += k0 as f64 * b;
+    let increasing = k.windows(2).all(|w| w[1] > w[0]);
+    let res: Vec<f64> = time
+        .iter()
+        .zip(&k)
+        .map(|(t, &ki)| (t - a - b * ki as f64) / b)
+        .collect();
+    let jitter_max = res.iter().fold(0.0f64, |m, r| m.max(r.abs()));
+    let jitter_rms = (res.iter().map(|r| r * r).sum::<f64>() / n as f64).sqrt();
+    let slots = k[n - 1] as usize + 1;
+    let dropped = slots.saturating_sub(n);
+    let on_grid = increasing
+        && jitter_max <= MAX_SNAP_JITTER
+        && jitter_rms <= MAX_SNAP_JITTER_RMS
+        && dropped <= n;
+    let timing = Timing {
+        samples: n,
+        rate_hz: 1.0 / b,
+        duration_s: time[n - 1] - time[0],
+        jitter_max,
+        jitter_rms,
+        dropped: if increasing { dropped } else { 0 },
+        on_grid,
+    };
+    Some((a, b, k, timing))
+}
+
+/// What the time stamps `time` show; `None` for fewer than two samples or stamps
+/// that do not increase strictly.
+pub fn analyse(time: &[f64]) -> Option<Timing> {
+    grid(time).map(|g| g.3)
+}
+
+/// `trial` on a uniform grid at `rate_hz` (or at its own rate, `None`): stamps
+/// moved onto their slots, dropped samples filled, the rate converted (see the
+/// module's doc), with what its stamps showed. A trial that is not on a grid,
+/// or whose stamps cannot be analysed, is returned unchanged (the resampler
+/// reports a bad time axis).
+pub fn regularise(trial: &RawTrial, rate_hz: Option<f64>) -> (Cow<'_, RawTrial>, Option<Timing>) {
+    let Some((a, b, k, timing)) = grid(&trial.time) else {
+        return (Cow::Borrowed(trial), None);
+    };
+    if !timing.on_grid {
+        return (Cow::Borrowed(trial), Some(timing));
+    }
+    let exact = timing.jitter_max <= EXACT && timing.dropped == 0;
+    let same_rate = rate_hz.is_none_or(|r| (r * b - 1.0).abs() <= SAME_RATE);
+    if exact && same_rate {
+        return (Cow::Borrowed(trial), Some(timing));
+    }
+    let mut out = trial.clone();
+    if !exact {
+        let slots = k[k.len() - 1] as usize + 1;
+        let grid_time: Vec<f64> = (0..slots).map(|s| a + b * s as f64).collect();
+        for (i, v) in out.signals_mut().into_iter().enumerate() {
+            if i == 0 || v.len() != k.len() {
+                continue;
+            }
+            *v = fill_slots(&k, v, slots);
+        }
+        out.time = grid_time;
+    }
+    if let (false, Some(rate)) = (same_rate, rate_hz) {
+        let (t0, t1) = (out.time[0], out.time[out.time.len() - 1]);
+        let m = ((t1 - t0) * rate + EXACT).floor() as usize + 1;
+        let at: Vec<f64> = (0..m).map(|j| t0 + j as f64 / rate).collect();
+        let cutoff = 0.5 * rate.min(1.0 / b);
+        let src_time = out.time.clone();
+        for (i, v) in out.signals_mut().into_iter().enumerate() {
+            if i == 0 || v.len() != src_time.len() {
+                continue;
+            }
+            *v = sinc_resample(t0, b, v, &at, cutoff);
+        }
+        out.time = at;
+    }
+    (Cow::Owned(out), Some(timing))
+}
+
+/// The values `v` at slots `k` (increasing, from 0) spread onto `slots` slots,
+/// each empty slot linear between its nearest filled neighbours.
+fn fill_slots(k: &[i64], v: &[f64], slots: usize) -> Vec<f64> {
+    let mut out = vec![0.0; slots];
+    for w in 0..k.len() {
+        let (s, val) = (k[w] as usize, v[w]);
+        out[s] = val;
+        if w + 1 < k.len() {
+            let (s2, val2) = (k[w + 1] as usize, v[w + 1]);
+            for (j, o) in out.iter_mut().enumerate().take(s2).skip(s + 1) {
+                let f = (j - s) as f64 / (s2 - s) as f64;
+                *o = val + f * (val2 - val);
+            }
+        }
+    }
+    out
+}
+
+/// The uniform samples `v` (at `t0 + i period`) at the times `at`, through a
+/// Hann-windowed sinc low-pass at `cutoff` Hz, its weights normalised to sum to
+/// one at each output time. Beyond its ends the signal is continued by point
+/// reflection about the end sample (`2 v[0] - v[i]`), which keeps a straight
+/// line straight, so the ends are not pulled towards the inside.
+fn sinc_resample(t0: f64, period: f64, v: &[f64], at: &[f64], cutoff: f64) -> Vec<f64> {
+    use std::f64::consts::PI;
+    let half = SINC_HALF_WIDTH / (2.0 * cutoff);
+    let last = v.len() as i64 - 1;
+    let value = |i: i64| -> f64 {
+        if last == 0 {
+            v[0]
+        } else if i < 0 {
+            2.0 * v[0] - v[(-i).min(last) as usize]
+        } else if i > last {
+            2.0 * v[last as usize] - v[(2 * last - i).max(0) as usize]
+        } else {
+            v[i as usize]
+        }
+    };
+    at.iter()
+        .map(|&t| {
+            let lo = ((t - half - t0) / period).ceil() as i64;
+            let hi = ((t + half - t0) / period).floor() as i64;
+            let (mut acc, mut wsum) = (0.0, 0.0);
+            for i in lo..=hi {
+                let x = t - (t0 + i as f64 * period);
+                let u = 2.0 * cutoff * x;
+                let sinc = if u.abs() < 1e-12 {
+                    1.0
+                } else {
+                    (PI * u).sin() / (PI * u)
+                };
+                let w = sinc * (0.5 + 0.5 * (PI * x / half).cos());
+                acc += w * value(i);
+                wsum += w;
+            }
+            acc / wsum
+        })
+        .collect()
+}
+
+/// What the time stamps of a model's training data showed, stored with the model
+/// (`data_timing`) so that a log can be compared with it ([`DataTiming::check`]).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataTiming {
+    /// Trials looked at.
+    pub trials: usize,
+    /// The median of the trials' fitted rates, Hz.
+    pub rate_hz: f64,
+    /// The shortest and the longest trial, s.
+    pub duration_s: [f64; 2],
+    /// The largest jitter of a trial, in periods.
+    pub jitter_max: f64,
+    /// The largest fraction of dropped samples of a trial.
+    pub dropped_max: f64,
+    /// Trials whose stamps were not on a uniform grid.
+    pub off_grid: usize,
+}
+
+/// A log's jitter, in periods, above which it is said to be outside what a model
+/// was checked on (uniform jitter of +-25 % of the period reads 0.25, plus the
+/// grid fit's own error).
+pub const WARN_JITTER: f64 = 0.3;
+
+/// The largest fraction of dropped samples a log may have without a warning.
+pub const WARN_DROPPED: f64 = 0.05;
+
+/// The rates, as a factor of the model's either way, that a log may be recorded
+/// at without a warning.
+pub const WARN_RATE_FACTOR: f64 = 4.0;
+
+impl DataTiming {
+    /// The summary of the trials' timings (`None` for a trial whose stamps could
+    /// not be analysed is skipped); `None` when there is no timing at all.
+    pub fn summarise<'a>(timings: impl IntoIterator<Item = &'a Timing>) -> Option<DataTiming> {
+        let mut rates = Vec::new();
+        let mut d = DataTiming {
+            trials: 0,
+            rate_hz: 0.0,
+            duration_s: [f64::INFINITY, 0.0],
+            jitter_max: 0.0,
+            dropped_max: 0.0,
+            off_grid: 0,
+        };
+        for t in timings {
+            d.trials += 1;
+            rates.push(t.rate_hz);
+            d.duration_s = [d.duration_s[0].min(t.duration_s), d.duration_s[1].max(t.duration_s)];
+            d.jitter_max = d.jitter_max.max(t.jitter_max);
+            d.dropped_max = d.dropped_max.max(t.dropped_fraction());
+            d.off_grid += usize::from(!t.on_grid);
+        }
+        if rates.is_empty() {
+            return None;
+        }
+        rates.sort_by(f64::total_cmp);
+        d.rate_hz = rates[rates.len() / 2];
+        Some(d)
+    }
+
+    /// Where a log's timing lies outside what the model was trained and checked
+    /// on, one sentence each (empty: inside).
+    pub fn check(&self, t: &Timing) -> Vec<String> {
+        let mut out = Vec::new();
+        let ratio = t.rate_hz / self.rate_hz;
+        if !(1.0 / WARN_RATE_FACTOR..=WARN_RATE_FACTOR).contains(&ratio) {
+            out.push(format!(
+                "sample rate {:.0} Hz is {ratio:.2}x the model's {:.0} Hz (outside 1/{WARN_RATE_FACTOR}x..{WARN_RATE_FACTOR}x)",
+                t.rate_hz, self.rate_hz
+            ));
+        }
+        if !t.on_grid {
+            out.push(format!(
+                "time stamps are not on a uniform grid (RMS {:.2} periods from the best one): resampled as recorded",
+                t.jitter_rms
+            ));
+        } else if t.jitter_max > WARN_JITTER.max(self.jitter_max) {
+            out.push(format!(
+                "time-stamp jitter {:.0} % of the period (up to {:.0} % is handled)",
+                100.0 * t.jitter_max,
+                100.0 * WARN_JITTER.max(self.jitter_max)
+            ));
+        }
+        if t.dropped_fraction() > WARN_DROPPED.max(self.dropped_max) {
+            out.push(format!(
+                "{:.1} % of the samples are missing (up to {:.0} % is handled)",
+                100.0 * t.dropped_fraction(),
+                100.0 * WARN_DROPPED.max(self.dropped_max)
+            ));
+        }
+        let slack = 2.0 / self.rate_hz.min(t.rate_hz);
+        let [lo, hi] = self.duration_s;
+        if t.duration_s < lo - slack || t.duration_s > hi + slack {
+            out.push(format!(
+                "the trial lasts {:.4} s, the model's trials {lo:.4}..{hi:.4} s",
+                t.duration_s
+            ));
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trial(time: Vec<f64>, f: impl Fn(f64) -> f64) -> RawTrial {
+        let v: Vec<f64> = time.iter().map(|&t| f(t)).collect();
+        RawTrial {
+            tau1: vec![1.0; v.len()],
+            tau4: vec![-1.0; v.len()],
+            fx: v.clone(),
+            fy: v.iter().map(|a| -a).collect(),
+            enc1: v.clone(),
+            enc2: v.clone(),
+            x: v.clone(),
+            y: v,
+            time,
+            ..Default::default()
+        }
+    }
+
+    fn axis(n: usize, rate: f64) -> Vec<f64> {
+        (0..n).map(|k| k as f64 / rate).collect()
+    }
+
+    #[test]
+    fn a_uniform_log_at_the_model_rate_is_returned_bit_for_bit() {
+        let t = trial(axis(150, 1000.0), |t| (40.0 * t).sin());
+        let (r, timing) = regularise(&t, Some(1000.0));
+        assert!(matches!(r, Cow::Borrowed(_)));
+        assert_eq!(*r, t);
+        let timing = timing.unwrap();
+        assert!(timing.on_grid && timing.dropped == 0);
+        assert!((timing.rate_hz - 1000.0).abs() < 1e-6, "{timing:?}");
+        assert!(timing.jitter_max < 1e-9);
+    }
+
+    #[test]
+    fn jittered_stamps_go_back_onto_their_slots() {
+        let clean = trial(axis(150, 1000.0), |t| (40.0 * t).sin());
+        let mut jit = clean.clone();
+        // Uniform in +-0.25 ms, independent from sample to sample.
+        let mut s = 7u64;
+        for t in jit.time.iter_mut() {
+            s = crate::seed::splitmix64(s);
+            *t += 0.00025 * ((s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0);
+        }
+        let timing = analyse(&jit.time).unwrap();
+        assert!(timing.on_grid, "{timing:?}");
+        // The grid is fitted to the jittered stamps, so the residuals are the
+        // jitter plus the fit's own error (a few hundredths of a period).
+        assert!(timing.jitter_max > 0.2 && timing.jitter_max <= 0.35, "{timing:?}");
+        assert!((timing.rate_hz - 1000.0).abs() < 2.0, "{timing:?}");
+        let (r, _) = regularise(&jit, Some(1000.0));
+        assert_eq!(r.fx, clean.fx, "values are kept, only the stamps move");
+        let step = (r.time[149] - r.time[0]) / 149.0;
+        for (i, (a, b)) in r.time.iter().zip(&clean.time).enumerate() {
+            assert!((a - r.time[0] - i as f64 * step).abs() < 1e-12, "uniform");
+            assert!((a - b).abs() < 1e-4, "{a} {b}");
+        }
+    }
+
+    #[test]
+    fn dropped_samples_are_counted_and_filled() {
+        let clean = trial(axis(150, 1000.0), |t| 3.0 + 2.0 * t);
+        let mut dropped = clean.clone();
+        for s in dropped.signals_mut() {
+            s.remove(100);
+            s.remove(40);
+            s.remove(39);
+        }
+        let timing = analyse(&dropped.time).unwrap();
+        assert_eq!(timing.dropped, 3, "{timing:?}");
+        let (r, _) = regularise(&dropped, Some(1000.0));
+        assert_eq!(r.len(), 150);
+        for (a, b) in r.fx.iter().zip(&clean.fx) {
+            assert!((a - b).abs() < 1e-9, "a line is filled exactly");
+        }
+    }
+
+    #[test]
+    fn another_rate_is_resampled_band_limited() {
+        // A 40 Hz sine recorded at 500 Hz and at 4 kHz, both onto 1 kHz.
+        let f = |t: f64| (2.0 * std::f64::consts::PI * 40.0 * t).sin();
+        for rate in [500.0, 4000.0] {
+            let n = (0.15 * rate) as usize;
+            let log = trial(axis(n, rate), f);
+            let (r, timing) = regularise(&log, Some(1000.0));
+            assert!((timing.unwrap().rate_hz - rate).abs() < 1e-6);
+            assert!((r.time[1] - r.time[0] - 0.001).abs() < 1e-12);
+            // Away from the ends (the kernel's half-width), the sine is kept.
+            let edge = 16;
+            for (t, v) in r.time.iter().zip(&r.fx).skip(edge).take(r.len() - 2 * edge) {
+                assert!((v - f(*t)).abs() < 2e-3, "{rate} Hz at {t}: {v} vs {}", f(*t));
+            }
+            // A constant stays a constant and a line a line, ends included.
+            assert!(r.tau1.iter().all(|&v| (v - 1.0).abs() < 1e-12));
+            let log = trial(axis(n, rate), |t| 2.0 + 30.0 * t);
+            let line = regularise(&log, Some(1000.0)).0;
+            for (t, v) in line.time.iter().zip(&line.fx) {
+                assert!((v - 2.0 - 30.0 * t).abs() < 1e-9, "{rate} Hz at {t}: {v}");
+            }
+        }
+    }
+
+    #[test]
+    fn stamps_without_a_grid_are_left_alone() {
+        // Random-looking spacing between 0.2 and 1.8 ms.
+        let mut t = vec![0.0];
+        for i in 0..149 {
+            let u = ((i * 7919 + 13) % 97) as f64 / 96.0;
+            t.push(t[i] + 0.0002 + 0.0016 * u);
+        }
+        let tr = trial(t, |t| t);
+        let (r, timing) = regularise(&tr, Some(1000.0));
+        assert!(!timing.unwrap().on_grid);
+        assert_eq!(*r, tr);
+        assert!(analyse(&[0.0]).is_none());
+        assert!(analyse(&[0.0, 0.0]).is_none());
+    }
+
+    #[test]
+    fn a_log_outside_the_training_timing_is_named() {
+        let clean = analyse(&axis(150, 1000.0)).unwrap();
+        let d = DataTiming::summarise([&clean, &clean]).unwrap();
+        assert_eq!((d.trials, d.off_grid), (2, 0));
+        assert!((d.rate_hz - 1000.0).abs() < 1e-6);
+        assert!(d.check(&clean).is_empty());
+        let slow = analyse(&axis(30, 200.0)).unwrap();
+        let w = d.check(&slow);
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert!(w[0].contains("sample rate 200 Hz"), "{w:?}");
+        // Every tenth sample missing: 10 %.
+        let t: Vec<f64> = axis(150, 1000.0)
+            .into_iter()
+            .enumerate()
+            .filter(|(i, _)| i % 10 != 5)
+            .map(|(_, t)| t)
+            .collect();
+        let w = d.check(&analyse(&t).unwrap());
+        assert!(w.iter().any(|m| m.contains("missing")), "{w:?}");
+        let short = analyse(&axis(100, 1000.0)).unwrap();
+        assert!(d.check(&short).iter().any(|m| m.contains("lasts")));
+    }
+}
