@@ -239,6 +239,9 @@ impl Predictor {
                 (None, None) => None,
             };
         }
+        if p.preprocess.duration_s.is_none() {
+            p.preprocess.duration_s = p.timing.as_ref().map(|t| t.duration_s[1]);
+        }
         if let Some(rate) = p.preprocess.rate_hz {
             if !(rate.is_finite() && rate > 0.0) {
                 return Err(InferError::BadKey {

@@ -76,6 +76,7 @@ fn preprocess() -> Preprocess {
         ma_window: 3,
         features: FeatureSet::Two,
         rate_hz: None,
+        duration_s: None,
     }
 }
 

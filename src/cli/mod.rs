@@ -9,6 +9,7 @@ pub mod gradcheck;
 pub mod kinematics;
 pub mod logs;
 pub mod parity;
+pub mod perturb;
 pub mod predict;
 pub mod rehome;
 pub mod reproduce;
@@ -51,6 +52,8 @@ pub enum Command {
     ExportCsv(simulate::ExportCsvArgs),
     /// Import CSV trials (e.g. real robot logs) into a data set.
     Import(simulate::ImportArgs),
+    /// A data set's trials as a real logger records them: time-stamp jitter, dropped samples, force bias and noise.
+    Perturb(perturb::PerturbArgs),
     /// Draw a few trials of a data set (signals over time, paths on the workspace).
     PlotTrials(simulate::PlotTrialsArgs),
     /// Exact five-bar kinematics at one pose: ik, fk, jacobian.
@@ -93,6 +96,7 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Simulate(a) => simulate::run(a),
         Command::ExportCsv(a) => simulate::run_export_csv(a),
         Command::Import(a) => simulate::run_import(a),
+        Command::Perturb(a) => perturb::run(a),
         Command::PlotTrials(a) => simulate::run_plot_trials(a),
         Command::Kinematics(a) => kinematics::run(a),
         Command::Manipulability(a) => kinematics::run_manipulability(a),

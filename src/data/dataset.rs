@@ -34,6 +34,11 @@ pub struct Preprocess {
     /// its stamps still put back on their grid.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rate_hz: Option<f64>,
+    /// The model's trials' length (last stamp minus first), s: a log within
+    /// two samples of it is brought to the same number of samples. `None`
+    /// (training): each trial keeps its own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration_s: Option<f64>,
 }
 
 impl Default for Preprocess {
@@ -43,6 +48,7 @@ impl Default for Preprocess {
             ma_window: DEFAULT_MA_WINDOW,
             features: FeatureSet::Twelve,
             rate_hz: None,
+            duration_s: None,
         }
     }
 }
@@ -217,7 +223,7 @@ fn featurise(
     time: Option<&mut Vec<f64>>,
 ) -> Result<(), DatasetError> {
     let t = pre.seq_len;
-    let trial = crate::data::timing::regularise(trial, pre.rate_hz).0;
+    let trial = crate::data::timing::regularise(trial, pre.rate_hz, pre.duration_s).0;
     let r = resample_trial(&trial, t).map_err(|source| DatasetError::Resample {
         index,
         position: trial.meta.position_index,
@@ -510,6 +516,7 @@ mod tests {
             ma_window: 3,
             features: FeatureSet::Four,
             rate_hz: None,
+            duration_s: None,
         };
         let s = Sequences::from_trials(&trials, &pre).unwrap();
         assert_eq!((s.len(), s.c_in()), (2, 4));
@@ -538,6 +545,7 @@ mod tests {
             ma_window: 3,
             features: FeatureSet::Two,
             rate_hz: None,
+            duration_s: None,
         };
         let s = Sequences::from_trials(&trials, &pre).unwrap();
         let norm = s.fit_normaliser().unwrap();

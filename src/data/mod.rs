@@ -5,6 +5,8 @@
 pub mod csv;
 pub mod dataset;
 pub mod features;
+#[cfg(feature = "full")]
+pub mod logger;
 pub mod normalise;
 pub mod resample;
 pub mod store;

@@ -80,10 +80,8 @@ impl Timing {
     }
 }
 
-/// Slot numbers of `time` on the grid `a + b k` (rounded), and the least-squares
-/// refit of `a`, `b` to them.
-fn fit_grid(time: &[f64], a: f64, b: f64) -> (Vec<i64>, f64, f64) {
-    let k: Vec<i64> = time.iter().map(|t| ((t - a) / b).round() as i64).collect();
+/// The least-squares line `t = a + b k` through the stamps `time` at slots `k`.
+fn line_fit(time: &[f64], k: &[i64]) -> Option<(f64, f64)> {
     let n = time.len() as f64;
     let mk = k.iter().map(|&v| v as f64).sum::<f64>() / n;
     let mt = time.iter().sum::<f64>() / n;
@@ -93,11 +91,8 @@ fn fit_grid(time: &[f64], a: f64, b: f64) -> (Vec<i64>, f64, f64) {
         skk += dk * dk;
         skt += dk * (ti - mt);
     }
-    if skk <= 0.0 {
-        return (k, a, b);
-    }
-    let b2 = skt / skk;
-    (k, mt - b2 * mk, b2)
+    let b = skt / skk;
+    (skk > 0.0 && b > 0.0 && b.is_finite()).then(|| (mt - b * mk, b))
 }
 
 /// The grid `(a, b, slots)` of a strictly increasing time axis of at least two
@@ -111,12 +106,23 @@ fn grid(time: &[f64]) -> Option<(f64, f64, Vec<i64>, Timing)> {
     let mut d: Vec<f64> = time.windows(2).map(|w| w[1] - w[0]).collect();
     d.sort_by(f64::total_cmp);
     let period0 = d[d.len() / 2];
+    // Slots first from one stamp to the next: the median spacing's error does
+    // not add up along the log, as it would if each stamp were rounded from the
+    // first. A gap is a dropped sample from 1.6 periods on: jitter of +-25 %
+    // spaces two stamps by at most 1.5, and a median taken from jittered
+    // stamps may be a little short. Then the line through the slots, and the
+    // slots rounded from that line, three times.
+    let mut k = vec![0i64; n];
+    for i in 1..n {
+        let gap = ((time[i] - time[i - 1]) / period0 + 0.4).floor() as i64;
+        k[i] = k[i - 1] + gap.max(1);
+    }
     let (mut a, mut b) = (time[0], period0);
-    for _ in 0..2 {
-        let (_, a2, b2) = fit_grid(time, a, b);
-        if b2 > 0.0 && b2.is_finite() {
+    for _ in 0..3 {
+        if let Some((a2, b2)) = line_fit(time, &k) {
             (a, b) = (a2, b2);
         }
+        k = time.iter().map(|t| ((t - a) / b).round() as i64).collect();
     }
     // Slot numbers as the final fit rounds them, shifted to start at 0.
     let mut k: Vec<i64> = time.iter().map(|t| ((t - a) / b).round() as i64).collect();
@@ -157,48 +163,74 @@ pub fn analyse(time: &[f64]) -> Option<Timing> {
 
 /// `trial` on a uniform grid at `rate_hz` (or at its own rate, `None`): stamps
 /// moved onto their slots, dropped samples filled, the rate converted (see the
-/// module's doc), with what its stamps showed. A trial that is not on a grid,
-/// or whose stamps cannot be analysed, is returned unchanged (the resampler
-/// reports a bad time axis).
-pub fn regularise(trial: &RawTrial, rate_hz: Option<f64>) -> (Cow<'_, RawTrial>, Option<Timing>) {
+/// module's doc), with what its stamps showed. The new grid starts at the
+/// fitted first slot and covers the log's recording (its samples times the
+/// period: a 0.15 s recording is 75 samples at 500 Hz and 150 at 1 kHz); when
+/// `duration_s` (the model's trials' last stamp minus first) is given and within
+/// two samples of that, the grid has the model's number of samples, the last
+/// ones continued from the log's end. A trial that is not on a grid, or whose
+/// stamps cannot be analysed, is returned unchanged (the resampler reports a
+/// bad time axis).
+pub fn regularise(
+    trial: &RawTrial,
+    rate_hz: Option<f64>,
+    duration_s: Option<f64>,
+) -> (Cow<'_, RawTrial>, Option<Timing>) {
     let Some((a, b, k, timing)) = grid(&trial.time) else {
         return (Cow::Borrowed(trial), None);
     };
     if !timing.on_grid {
         return (Cow::Borrowed(trial), Some(timing));
     }
+    let (rate, same_rate) = match rate_hz {
+        Some(r) => (r, (r * b - 1.0).abs() <= SAME_RATE),
+        None => (1.0 / b, true),
+    };
+    let slots = k[k.len() - 1] as usize + 1;
+    let mut m = if same_rate {
+        slots
+    } else {
+        ((slots as f64 * b * rate).round() as usize).max(2)
+    };
+    if let Some(d) = duration_s {
+        let wanted = (d * rate).round() as usize + 1;
+        if wanted.abs_diff(m) <= 2 {
+            m = wanted.max(2);
+        }
+    }
     let exact = timing.jitter_max <= EXACT && timing.dropped == 0;
-    let same_rate = rate_hz.is_none_or(|r| (r * b - 1.0).abs() <= SAME_RATE);
-    if exact && same_rate {
+    if exact && same_rate && m == slots {
         return (Cow::Borrowed(trial), Some(timing));
     }
     let mut out = trial.clone();
-    if !exact {
-        let slots = k[k.len() - 1] as usize + 1;
-        let grid_time: Vec<f64> = (0..slots).map(|s| a + b * s as f64).collect();
-        for (i, v) in out.signals_mut().into_iter().enumerate() {
-            if i == 0 || v.len() != k.len() {
-                continue;
-            }
-            *v = fill_slots(&k, v, slots);
+    let cutoff = 0.5 * rate.min(1.0 / b);
+    for (i, v) in out.signals_mut().into_iter().enumerate() {
+        if i == 0 || v.len() != k.len() {
+            continue;
         }
-        out.time = grid_time;
+        let filled = fill_slots(&k, v, slots);
+        *v = if same_rate {
+            extend_to(filled, m)
+        } else {
+            let at: Vec<f64> = (0..m).map(|j| a + j as f64 / rate).collect();
+            sinc_resample(a, b, &filled, &at, cutoff)
+        };
     }
-    if let (false, Some(rate)) = (same_rate, rate_hz) {
-        let (t0, t1) = (out.time[0], out.time[out.time.len() - 1]);
-        let m = ((t1 - t0) * rate + EXACT).floor() as usize + 1;
-        let at: Vec<f64> = (0..m).map(|j| t0 + j as f64 / rate).collect();
-        let cutoff = 0.5 * rate.min(1.0 / b);
-        let src_time = out.time.clone();
-        for (i, v) in out.signals_mut().into_iter().enumerate() {
-            if i == 0 || v.len() != src_time.len() {
-                continue;
-            }
-            *v = sinc_resample(t0, b, v, &at, cutoff);
-        }
-        out.time = at;
-    }
+    out.time = (0..m).map(|j| a + j as f64 / rate).collect();
     (Cow::Owned(out), Some(timing))
+}
+
+/// `v` cut or continued to `m` samples; a continuation follows the line through
+/// the last two samples.
+fn extend_to(mut v: Vec<f64>, m: usize) -> Vec<f64> {
+    let n = v.len();
+    if n >= 2 && m > n {
+        let step = v[n - 1] - v[n - 2];
+        let last = v[n - 1];
+        v.extend((1..=m - n).map(|i| last + i as f64 * step));
+    }
+    v.truncate(m);
+    v
 }
 
 /// The values `v` at slots `k` (increasing, from 0) spread onto `slots` slots,
@@ -308,7 +340,10 @@ impl DataTiming {
         for t in timings {
             d.trials += 1;
             rates.push(t.rate_hz);
-            d.duration_s = [d.duration_s[0].min(t.duration_s), d.duration_s[1].max(t.duration_s)];
+            d.duration_s = [
+                d.duration_s[0].min(t.duration_s),
+                d.duration_s[1].max(t.duration_s),
+            ];
             d.jitter_max = d.jitter_max.max(t.jitter_max);
             d.dropped_max = d.dropped_max.max(t.dropped_fraction());
             d.off_grid += usize::from(!t.on_grid);
@@ -390,7 +425,7 @@ mod tests {
     #[test]
     fn a_uniform_log_at_the_model_rate_is_returned_bit_for_bit() {
         let t = trial(axis(150, 1000.0), |t| (40.0 * t).sin());
-        let (r, timing) = regularise(&t, Some(1000.0));
+        let (r, timing) = regularise(&t, Some(1000.0), None);
         assert!(matches!(r, Cow::Borrowed(_)));
         assert_eq!(*r, t);
         let timing = timing.unwrap();
@@ -413,9 +448,12 @@ mod tests {
         assert!(timing.on_grid, "{timing:?}");
         // The grid is fitted to the jittered stamps, so the residuals are the
         // jitter plus the fit's own error (a few hundredths of a period).
-        assert!(timing.jitter_max > 0.2 && timing.jitter_max <= 0.35, "{timing:?}");
+        assert!(
+            timing.jitter_max > 0.2 && timing.jitter_max <= 0.35,
+            "{timing:?}"
+        );
         assert!((timing.rate_hz - 1000.0).abs() < 2.0, "{timing:?}");
-        let (r, _) = regularise(&jit, Some(1000.0));
+        let (r, _) = regularise(&jit, Some(1000.0), None);
         assert_eq!(r.fx, clean.fx, "values are kept, only the stamps move");
         let step = (r.time[149] - r.time[0]) / 149.0;
         for (i, (a, b)) in r.time.iter().zip(&clean.time).enumerate() {
@@ -435,7 +473,7 @@ mod tests {
         }
         let timing = analyse(&dropped.time).unwrap();
         assert_eq!(timing.dropped, 3, "{timing:?}");
-        let (r, _) = regularise(&dropped, Some(1000.0));
+        let (r, _) = regularise(&dropped, Some(1000.0), None);
         assert_eq!(r.len(), 150);
         for (a, b) in r.fx.iter().zip(&clean.fx) {
             assert!((a - b).abs() < 1e-9, "a line is filled exactly");
@@ -449,18 +487,22 @@ mod tests {
         for rate in [500.0, 4000.0] {
             let n = (0.15 * rate) as usize;
             let log = trial(axis(n, rate), f);
-            let (r, timing) = regularise(&log, Some(1000.0));
+            let (r, timing) = regularise(&log, Some(1000.0), None);
             assert!((timing.unwrap().rate_hz - rate).abs() < 1e-6);
             assert!((r.time[1] - r.time[0] - 0.001).abs() < 1e-12);
             // Away from the ends (the kernel's half-width), the sine is kept.
             let edge = 16;
             for (t, v) in r.time.iter().zip(&r.fx).skip(edge).take(r.len() - 2 * edge) {
-                assert!((v - f(*t)).abs() < 2e-3, "{rate} Hz at {t}: {v} vs {}", f(*t));
+                assert!(
+                    (v - f(*t)).abs() < 2e-3,
+                    "{rate} Hz at {t}: {v} vs {}",
+                    f(*t)
+                );
             }
             // A constant stays a constant and a line a line, ends included.
             assert!(r.tau1.iter().all(|&v| (v - 1.0).abs() < 1e-12));
             let log = trial(axis(n, rate), |t| 2.0 + 30.0 * t);
-            let line = regularise(&log, Some(1000.0)).0;
+            let line = regularise(&log, Some(1000.0), None).0;
             for (t, v) in line.time.iter().zip(&line.fx) {
                 assert!((v - 2.0 - 30.0 * t).abs() < 1e-9, "{rate} Hz at {t}: {v}");
             }
@@ -476,7 +518,7 @@ mod tests {
             t.push(t[i] + 0.0002 + 0.0016 * u);
         }
         let tr = trial(t, |t| t);
-        let (r, timing) = regularise(&tr, Some(1000.0));
+        let (r, timing) = regularise(&tr, Some(1000.0), None);
         assert!(!timing.unwrap().on_grid);
         assert_eq!(*r, tr);
         assert!(analyse(&[0.0]).is_none());

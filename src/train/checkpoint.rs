@@ -335,6 +335,7 @@ mod tests {
                 ma_window: 3,
                 features: FeatureSet::Two,
                 rate_hz: Some(1000.0),
+                duration_s: Some(0.149),
             },
             config: TrainConfig::default(),
             losses: vec![1.0, 0.5],

@@ -15,8 +15,8 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use crate::data::dataset::{self, batches, epoch_order, Preprocess, Tensors, TrialSource, OUTPUTS};
-use crate::data::timing::{analyse, DataTiming};
 use crate::data::normalise::Normaliser;
+use crate::data::timing::{analyse, DataTiming};
 use crate::nn::config::HeadData;
 use crate::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
 use crate::runlock::RunLock;
@@ -334,6 +334,7 @@ fn train_inner<S: TrialSource + ?Sized>(
                 // resampled (`data::timing`).
                 preprocess: Preprocess {
                     rate_hz: timing.as_ref().map(|t| t.rate_hz),
+                    duration_s: timing.as_ref().map(|t| t.duration_s[1]),
                     ..cfg.data.clone()
                 },
                 config: cfg.clone(),
@@ -516,6 +517,7 @@ mod tests {
                 ma_window: 3,
                 features: FeatureSet::Twelve,
                 rate_hz: None,
+                duration_s: None,
             },
             model: Arch {
                 conv: crate::nn::ConvBlock::repeat(1, 4, 3),
