@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use crate::data::dataset::{DatasetError, Preprocess, Sequences, OUTPUTS};
 use crate::data::features::FeatureSet;
 use crate::data::normalise::{NormaliseError, Normaliser};
-use crate::data::timing::{analyse, DataTiming};
+use crate::data::timing::DataTiming;
 use crate::data::trial::RawTrial;
 use crate::nn::weights::{load_model, model_from_bytes, WeightsError};
 use crate::nn::{Mode, Model, Workspace};
@@ -283,22 +283,7 @@ impl Predictor {
     /// be read. A model file without the training data's timing is compared by
     /// its rate alone.
     pub fn timing_warnings(&self, trial: &RawTrial) -> Vec<String> {
-        let Some(t) = analyse(&trial.time) else {
-            return Vec::new();
-        };
-        match (&self.timing, self.preprocess.rate_hz) {
-            (Some(d), _) => d.check(&t),
-            (None, Some(rate_hz)) => DataTiming {
-                trials: 0,
-                rate_hz,
-                duration_s: [0.0, f64::INFINITY],
-                jitter_max: 0.0,
-                dropped_max: 0.0,
-                off_grid: 0,
-            }
-            .check(&t),
-            (None, None) => Vec::new(),
-        }
+        crate::data::timing::warnings(self.timing.as_ref(), self.preprocess.rate_hz, trial)
     }
 
     /// The model's input channels.

@@ -150,6 +150,14 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
                 f,
             );
         }
+        for (ds, f) in draws.iter().zip(&files) {
+            super::logs::warn_on_timing(
+                model.timing.as_ref(),
+                model.preprocess.rate_hz,
+                &ds.trials,
+                f,
+            );
+        }
     }
     let model_names = args
         .model

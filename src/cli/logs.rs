@@ -114,6 +114,21 @@ pub(crate) fn warn_on_profile_mismatch(
     }
 }
 
+/// Prints a warning when trials of `path` lie outside the timing (rate,
+/// regularity, dropped samples, length) of a model's training data.
+pub(crate) fn warn_on_timing(
+    record: Option<&crate::data::timing::DataTiming>,
+    rate_hz: Option<f64>,
+    trials: &[RawTrial],
+    path: &Path,
+) {
+    if let Some(w) =
+        crate::data::timing::summary_warning(record, rate_hz, trials, &path.display().to_string())
+    {
+        eprintln!("{w}");
+    }
+}
+
 /// The simulator profile of the input at `path`: a data set's (read from its
 /// header), or none for a CSV log or a file that is not a data set (reading the
 /// trials reports that).

@@ -38,6 +38,12 @@ pub fn run(args: PredictArgs) -> anyhow::Result<()> {
         super::logs::input_profile(&args.input).as_ref(),
         &args.input,
     );
+    super::logs::warn_on_timing(
+        model.timing.as_ref(),
+        model.preprocess.rate_hz,
+        &trials,
+        &args.input,
+    );
     let Predictions { seqs, xy: pred } = match model.predict_trials(&trials, DEFAULT_BATCH) {
         Ok(p) => p,
         Err(e @ InferError::Dataset(_)) => {

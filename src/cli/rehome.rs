@@ -229,6 +229,12 @@ pub fn run(args: RehomeArgs) -> anyhow::Result<()> {
     let mut p = Predictor::load(&args.model).context("loading the model")?;
     let fmt = args.log.format()?;
     let trial = read_one_trial(&args.input, &fmt)?;
+    super::logs::warn_on_timing(
+        p.timing.as_ref(),
+        p.preprocess.rate_hz,
+        std::slice::from_ref(&trial),
+        &args.input,
+    );
     let r = rehome(&mut p, &trial)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&r)?);

@@ -317,11 +317,10 @@ pub struct DataTiming {
 /// grid fit's own error).
 pub const WARN_JITTER: f64 = 0.3;
 
-/// The largest fraction of dropped samples a log may have without a warning.
-pub const WARN_DROPPED: f64 = 0.05;
-
-/// The rates, as a factor of the model's either way, that a log may be recorded
-/// at without a warning.
+/// The highest rate, as a factor of the model's, that a log may be recorded at
+/// without a warning (brought down to the model's rate, 2 and 4 kHz logs score
+/// as 1 kHz ones do on the 1 kHz reference models). A log recorded more slowly
+/// than the model's data lacks the bandwidth the model reads: warned.
 pub const WARN_RATE_FACTOR: f64 = 4.0;
 
 impl DataTiming {
@@ -361,9 +360,14 @@ impl DataTiming {
     pub fn check(&self, t: &Timing) -> Vec<String> {
         let mut out = Vec::new();
         let ratio = t.rate_hz / self.rate_hz;
-        if !(1.0 / WARN_RATE_FACTOR..=WARN_RATE_FACTOR).contains(&ratio) {
+        if ratio < 1.0 - SAME_RATE {
             out.push(format!(
-                "sample rate {:.0} Hz is {ratio:.2}x the model's {:.0} Hz (outside 1/{WARN_RATE_FACTOR}x..{WARN_RATE_FACTOR}x)",
+                "sample rate {:.0} Hz is below the model's {:.0} Hz (the log lacks the bandwidth the model reads)",
+                t.rate_hz, self.rate_hz
+            ));
+        } else if ratio > WARN_RATE_FACTOR * (1.0 + SAME_RATE) {
+            out.push(format!(
+                "sample rate {:.0} Hz is {ratio:.1}x the model's {:.0} Hz (up to {WARN_RATE_FACTOR}x is handled)",
                 t.rate_hz, self.rate_hz
             ));
         }
@@ -379,11 +383,12 @@ impl DataTiming {
                 100.0 * WARN_JITTER.max(self.jitter_max)
             ));
         }
-        if t.dropped_fraction() > WARN_DROPPED.max(self.dropped_max) {
+        if t.dropped > 0 && t.dropped_fraction() > self.dropped_max {
             out.push(format!(
-                "{:.1} % of the samples are missing (up to {:.0} % is handled)",
+                "{} samples ({:.1} %) are missing, filled by interpolation (the model's data: at most {:.1} %)",
+                t.dropped,
                 100.0 * t.dropped_fraction(),
-                100.0 * WARN_DROPPED.max(self.dropped_max)
+                100.0 * self.dropped_max
             ));
         }
         let slack = 2.0 / self.rate_hz.min(t.rate_hz);
@@ -396,6 +401,59 @@ impl DataTiming {
         }
         out
     }
+}
+
+/// Where `trial`'s time stamps lie outside what a model was trained on, one
+/// sentence each ([`DataTiming::check`]); `record` is the model's training
+/// data's timing, `rate_hz` its rate where only that is known (a model file
+/// written before the record: its rate alone is compared). Empty when inside,
+/// or when neither the trial's stamps nor the model's rate can be read.
+pub fn warnings(
+    record: Option<&DataTiming>,
+    rate_hz: Option<f64>,
+    trial: &RawTrial,
+) -> Vec<String> {
+    let Some(t) = analyse(&trial.time) else {
+        return Vec::new();
+    };
+    match (record, rate_hz) {
+        (Some(d), _) => d.check(&t),
+        (None, Some(rate_hz)) => DataTiming {
+            trials: 0,
+            rate_hz,
+            duration_s: [0.0, f64::INFINITY],
+            jitter_max: 0.0,
+            dropped_max: 0.0,
+            off_grid: 0,
+        }
+        .check(&t),
+        (None, None) => Vec::new(),
+    }
+}
+
+/// One line about the trials of `source` that lie outside a model's training
+/// timing: how many, and the first one's reasons; `None` when all lie inside.
+pub fn summary_warning(
+    record: Option<&DataTiming>,
+    rate_hz: Option<f64>,
+    trials: &[RawTrial],
+    source: &str,
+) -> Option<String> {
+    let mut first: Option<(usize, Vec<String>)> = None;
+    let mut count = 0;
+    for (i, t) in trials.iter().enumerate() {
+        let w = warnings(record, rate_hz, t);
+        if !w.is_empty() {
+            count += 1;
+            first.get_or_insert((i, w));
+        }
+    }
+    let (i, w) = first?;
+    Some(format!(
+        "warning: {count} of {} trials of {source} lie outside the model's training data (trial {i}: {}); expect a larger error",
+        trials.len(),
+        w.join("; ")
+    ))
 }
 
 #[cfg(test)]
@@ -535,7 +593,10 @@ mod tests {
         let slow = analyse(&axis(30, 200.0)).unwrap();
         let w = d.check(&slow);
         assert_eq!(w.len(), 1, "{w:?}");
-        assert!(w[0].contains("sample rate 200 Hz"), "{w:?}");
+        assert!(w[0].contains("sample rate 200 Hz is below"), "{w:?}");
+        assert!(d.check(&analyse(&axis(600, 4000.0)).unwrap()).is_empty());
+        let fast = d.check(&analyse(&axis(1200, 8000.0)).unwrap());
+        assert!(fast.len() == 1 && fast[0].contains("8.0x"), "{fast:?}");
         // Every tenth sample missing: 10 %.
         let t: Vec<f64> = axis(150, 1000.0)
             .into_iter()

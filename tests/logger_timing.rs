@@ -1,0 +1,124 @@
+//! Logs as real loggers record them, against a committed reference model
+//! (`fixtures/reference-full/model_12.safetensors`, trained on 1 kHz simulated
+//! trials): jittered time stamps are put back on their grid, a faster log is
+//! brought down to the model's rate, and what the preprocessing cannot undo is
+//! named in a warning.
+
+use fivebar::data::logger::LoggerEffects;
+use fivebar::data::trial::RawTrial;
+use fivebar::infer::Predictor;
+use fivebar::robot::experiment::simulate_trial;
+use fivebar::robot::profile::Profile;
+use std::path::Path;
+
+const MODEL: &str = "fixtures/reference-full/model_12.safetensors";
+
+fn trials(profile: &Profile) -> Vec<RawTrial> {
+    [(10.0, -310.0), (-170.0, -250.0), (120.0, -380.0)]
+        .iter()
+        .enumerate()
+        .map(|(i, &p)| simulate_trial(profile, i, 0, p, 40 + i as u64).unwrap())
+        .collect()
+}
+
+fn predict(p: &mut Predictor, trials: &[RawTrial]) -> Vec<f64> {
+    p.predict_trials(trials, 8).unwrap().xy
+}
+
+/// RMS error of the predictions against the trials' labels, mm.
+fn rmse(p: &mut Predictor, trials: &[RawTrial]) -> f64 {
+    let out = p.predict_trials(trials, 8).unwrap();
+    let d = max_diff(&out.xy, &out.seqs.targets);
+    assert!(d.is_finite());
+    let ss: f64 = out
+        .xy
+        .iter()
+        .zip(&out.seqs.targets)
+        .map(|(a, b)| (a - b) * (a - b))
+        .sum();
+    (ss / out.xy.len() as f64).sqrt()
+}
+
+fn max_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
+}
+
+#[test]
+fn jittered_stamps_predict_as_the_clean_log_does() {
+    let mut p = Predictor::load(Path::new(MODEL)).unwrap();
+    let clean = trials(&Profile::paper());
+    let want = predict(&mut p, &clean);
+    for jitter in [0.05, 0.25] {
+        let fx = LoggerEffects {
+            jitter,
+            ..Default::default()
+        };
+        let jit: Vec<RawTrial> = clean.iter().map(|t| fx.apply(t, 7)).collect();
+        assert_ne!(jit[0].time, clean[0].time);
+        let got = predict(&mut p, &jit);
+        assert!(
+            max_diff(&got, &want) < 1e-6,
+            "jitter {jitter}: {} mm",
+            max_diff(&got, &want)
+        );
+        assert!(jit.iter().all(|t| p.timing_warnings(t).is_empty()));
+    }
+}
+
+#[test]
+fn a_faster_log_is_brought_to_the_model_rate() {
+    let mut p = Predictor::load(Path::new(MODEL)).unwrap();
+    assert_eq!(
+        p.preprocess.rate_hz,
+        Some(1000.0),
+        "a simulated model's legacy rate"
+    );
+    let clean = trials(&Profile::paper());
+    let want = rmse(&mut p, &clean);
+    let mut fast = Profile::paper();
+    fast.trial.record_rate_hz = 4000.0;
+    fast.trial.integration_rate_hz = 20000.0;
+    let fast = trials(&fast);
+    assert_eq!(fast[0].len(), 600);
+    assert!(fast.iter().all(|t| p.timing_warnings(t).is_empty()));
+    // The same starts recorded 4x faster (other noise draws): decimated with a
+    // low-pass, they score as the 1 kHz trials do; read as recorded, they do not.
+    let got = rmse(&mut p, &fast);
+    p.preprocess.rate_hz = None;
+    let raw = rmse(&mut p, &fast);
+    eprintln!("RMSE clean {want:.3} mm, 4 kHz {got:.3} mm, 4 kHz unconverted {raw:.3} mm");
+    assert!(got < 1.5 * want, "{got} vs {want} mm");
+    assert!(raw > got, "{raw} vs {got} mm");
+}
+
+#[test]
+fn what_is_not_undone_is_named() {
+    let p = Predictor::load(Path::new(MODEL)).unwrap();
+    let clean = trials(&Profile::paper());
+    assert!(p.timing_warnings(&clean[0]).is_empty());
+    let mut slow = Profile::paper();
+    slow.trial.record_rate_hz = 500.0;
+    let slow = trials(&slow);
+    let w = p.timing_warnings(&slow[0]);
+    assert!(w.len() == 1 && w[0].contains("500 Hz is below"), "{w:?}");
+    let dropped = LoggerEffects {
+        drop: 0.05,
+        ..Default::default()
+    }
+    .apply(&clean[1], 3);
+    let w = p.timing_warnings(&dropped);
+    assert!(w.iter().any(|m| m.contains("missing")), "{w:?}");
+    let line = fivebar::data::timing::summary_warning(
+        p.timing.as_ref(),
+        p.preprocess.rate_hz,
+        &slow,
+        "slow.csv",
+    )
+    .unwrap();
+    assert!(
+        line.starts_with("warning: 3 of 3 trials of slow.csv"),
+        "{line}"
+    );
+}
