@@ -92,7 +92,7 @@ fn line_fit(time: &[f64], k: &[i64]) -> Option<(f64, f64)> {
         skt += dk * (ti - mt);
     }
     let b = skt / skk;
-    (skk > 0.0 && b > 0.0 && b.is_finite()).then(|| (mt - b * mk, b))
+    (skk > 0.0 && b > 0.0 && b.is_finite()).then_some((mt - b * mk, b))
 }
 
 /// The grid `(a, b, slots)` of a strictly increasing time axis of at least two
@@ -100,7 +100,7 @@ fn line_fit(time: &[f64], k: &[i64]) -> Option<(f64, f64)> {
 /// do not increase (the resampler names those).
 fn grid(time: &[f64]) -> Option<(f64, f64, Vec<i64>, Timing)> {
     let n = time.len();
-    if n < 2 || time.windows(2).any(|w| !(w[1] > w[0])) || time.iter().any(|t| !t.is_finite()) {
+    if n < 2 || time.iter().any(|t| !t.is_finite()) || time.windows(2).any(|w| w[1] <= w[0]) {
         return None;
     }
     let mut d: Vec<f64> = time.windows(2).map(|w| w[1] - w[0]).collect();
