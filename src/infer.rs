@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use crate::data::dataset::{DatasetError, Preprocess, Sequences, OUTPUTS};
 use crate::data::features::FeatureSet;
 use crate::data::normalise::{NormaliseError, Normaliser};
-use crate::data::timing::DataTiming;
+use crate::data::timing::DataRecord;
 use crate::data::trial::RawTrial;
 use crate::nn::weights::{load_model, model_from_bytes, WeightsError};
 use crate::nn::{Mode, Model, Workspace};
@@ -139,7 +139,7 @@ pub struct Predictor {
     pub profile: Option<ProfileStamp>,
     /// What the training data's time stamps showed (`None`: a file written
     /// before it was recorded).
-    pub timing: Option<DataTiming>,
+    pub timing: Option<DataRecord>,
 }
 
 /// Metadata entry `key` of the file `path`.
@@ -221,8 +221,8 @@ impl Predictor {
                 Some(_) => Some(parse_meta(meta, "profile_stamp", path)?),
                 None => None,
             },
-            timing: match meta.get("data_timing") {
-                Some(_) => Some(parse_meta(meta, "data_timing", path)?),
+            timing: match meta.get("data_record") {
+                Some(_) => Some(parse_meta(meta, "data_record", path)?),
                 None => None,
             },
             model,
@@ -283,7 +283,12 @@ impl Predictor {
     /// be read. A model file without the training data's timing is compared by
     /// its rate alone.
     pub fn timing_warnings(&self, trial: &RawTrial) -> Vec<String> {
-        crate::data::timing::warnings(self.timing.as_ref(), self.preprocess.rate_hz, trial)
+        crate::data::timing::warnings(
+            self.timing.as_ref(),
+            self.preprocess.rate_hz,
+            self.preprocess.duration_s,
+            trial,
+        )
     }
 
     /// The model's input channels.

@@ -4,6 +4,9 @@
 //! brought down to the model's rate, and what the preprocessing cannot undo is
 //! named in a warning.
 
+mod common;
+
+use common::{fivebar, run_ok, stderr};
 use fivebar::data::logger::LoggerEffects;
 use fivebar::data::trial::RawTrial;
 use fivebar::infer::Predictor;
@@ -113,12 +116,66 @@ fn what_is_not_undone_is_named() {
     let line = fivebar::data::timing::summary_warning(
         p.timing.as_ref(),
         p.preprocess.rate_hz,
+        p.preprocess.duration_s,
         &slow,
         "slow.csv",
     )
     .unwrap();
     assert!(
-        line.starts_with("warning: 3 of 3 trials of slow.csv"),
+        line.starts_with("warning: slow.csv: 3 of 3 trials lie outside"),
         "{line}"
     );
+}
+
+/// `predict` with a model file from before the record (trained on the built-in
+/// paper profile) names a force bias and extra noise, and stays quiet on the
+/// clean log.
+#[test]
+fn predict_names_a_force_bias_and_more_noise() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let data = d.join("data");
+    run_ok(&mut fivebar([
+        "simulate",
+        "--out",
+        data.to_str().unwrap(),
+        "--seed",
+        "5",
+        "--train-trials",
+        "1",
+    ]));
+    let test = data.join("test.safetensors");
+    let predict = |input: &Path| {
+        let out = run_ok(&mut fivebar([
+            "predict",
+            "--model",
+            MODEL,
+            "--input",
+            input.to_str().unwrap(),
+            "--out",
+            d.join("xy.csv").to_str().unwrap(),
+        ]));
+        stderr(&out)
+    };
+    assert!(!predict(&test).contains("warning: "), "{}", predict(&test));
+    for (flag, value, said) in [
+        ("--bias-fx", "0.2", "a force bias of about +0.2"),
+        ("--noise-rms", "0.035", "Fy noise"),
+    ] {
+        let out = d.join(format!("{}.safetensors", &flag[2..]));
+        run_ok(&mut fivebar([
+            "perturb",
+            "--data",
+            test.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            flag,
+            value,
+        ]));
+        let err = predict(&out);
+        assert!(
+            err.contains("warning: ") && err.contains(said),
+            "{flag}: {err}"
+        );
+    }
 }

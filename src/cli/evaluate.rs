@@ -151,9 +151,10 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
             );
         }
         for (ds, f) in draws.iter().zip(&files) {
-            super::logs::warn_on_timing(
+            super::logs::warn_on_data(
                 model.timing.as_ref(),
-                model.preprocess.rate_hz,
+                model.profile.as_ref(),
+                &model.preprocess,
                 &ds.trials,
                 f,
             );

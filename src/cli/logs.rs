@@ -7,8 +7,11 @@ use std::path::Path;
 use anyhow::Context;
 
 use crate::data::csv::{AngleUnit, ForceUnit, LengthUnit, LogFormat, TimeUnit, TorqueSide};
+use crate::data::dataset::Preprocess;
+use crate::data::timing::{analyse, DataRecord, ForceFacts};
 use crate::data::trial::RawTrial;
 use crate::provenance::ProfileStamp;
+use crate::robot::profile::Profile;
 
 /// How the CSV logs name and scale their columns (`predict`, `import`, `evaluate`).
 #[derive(clap::Args, Debug, Clone, Default)]
@@ -114,19 +117,53 @@ pub(crate) fn warn_on_profile_mismatch(
     }
 }
 
-/// Prints a warning when trials of `path` lie outside the timing (rate,
-/// regularity, dropped samples, length) of a model's training data.
-pub(crate) fn warn_on_timing(
-    record: Option<&crate::data::timing::DataTiming>,
-    rate_hz: Option<f64>,
+/// Prints a warning when trials of `path` lie outside a model's training data:
+/// their timing (rate, regularity, dropped samples, length) or their force
+/// channels (at-rest reading, noise). `record` is the model file's; a file that
+/// predates it and was trained on the built-in paper profile is compared with
+/// that profile's record ([`paper_record`]).
+pub(crate) fn warn_on_data(
+    record: Option<&DataRecord>,
+    profile: Option<&ProfileStamp>,
+    pre: &Preprocess,
     trials: &[RawTrial],
     path: &Path,
 ) {
-    if let Some(w) =
-        crate::data::timing::summary_warning(record, rate_hz, trials, &path.display().to_string())
-    {
+    let legacy = match (record, profile) {
+        (None, Some(stamp)) if *stamp == Profile::paper().stamp() => paper_record(),
+        _ => None,
+    };
+    if let Some(w) = crate::data::timing::summary_warning(
+        record.or(legacy),
+        pre.rate_hz,
+        pre.duration_s,
+        trials,
+        &path.display().to_string(),
+    ) {
         eprintln!("{w}");
     }
+}
+
+/// The record of the built-in paper profile's training data, as `fivebar train`
+/// stores it: its 152 training positions, one trial each, at the default data
+/// seed (simulated once per process, about a second).
+fn paper_record() -> Option<&'static DataRecord> {
+    static RECORD: std::sync::OnceLock<Option<DataRecord>> = std::sync::OnceLock::new();
+    RECORD
+        .get_or_init(|| {
+            let ds = crate::robot::experiment::simulate_dataset(
+                &Profile::paper(),
+                crate::robot::experiment::Grid::Train,
+                1,
+                crate::seed::DEFAULT_DATA_SEED,
+                None,
+            )
+            .ok()?;
+            let timings: Vec<_> = ds.trials.iter().filter_map(|t| analyse(&t.time)).collect();
+            let force: Vec<_> = ds.trials.iter().filter_map(ForceFacts::of).collect();
+            DataRecord::summarise(&timings, &force)
+        })
+        .as_ref()
 }
 
 /// The simulator profile of the input at `path`: a data set's (read from its

@@ -38,9 +38,10 @@ pub fn run(args: PredictArgs) -> anyhow::Result<()> {
         super::logs::input_profile(&args.input).as_ref(),
         &args.input,
     );
-    super::logs::warn_on_timing(
+    super::logs::warn_on_data(
         model.timing.as_ref(),
-        model.preprocess.rate_hz,
+        model.profile.as_ref(),
+        &model.preprocess,
         &trials,
         &args.input,
     );

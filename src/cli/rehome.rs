@@ -229,9 +229,10 @@ pub fn run(args: RehomeArgs) -> anyhow::Result<()> {
     let mut p = Predictor::load(&args.model).context("loading the model")?;
     let fmt = args.log.format()?;
     let trial = read_one_trial(&args.input, &fmt)?;
-    super::logs::warn_on_timing(
+    super::logs::warn_on_data(
         p.timing.as_ref(),
-        p.preprocess.rate_hz,
+        p.profile.as_ref(),
+        &p.preprocess,
         std::slice::from_ref(&trial),
         &args.input,
     );

@@ -293,11 +293,50 @@ fn sinc_resample(t0: f64, period: f64, v: &[f64], at: &[f64], cutoff: f64) -> Ve
         .collect()
 }
 
+/// A trial's force channels as the model reads them: the first reading, taken
+/// at rest before the torque step has moved the sensor's filter (the residual
+/// bias of its tare, plus one sample of noise; only when the log starts at the
+/// step, time 0, within half a sample), and the noise per sample,
+/// estimated from the second differences (`median |F[i+1] - 2 F[i] + F[i-1]|`
+/// over `0.6745 sqrt 6`, which is the noise's RMS for white noise and
+/// insensitive to the smooth motion and the step's transient).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ForceFacts {
+    /// Fx, Fy at the first sample, N (`None`: the log does not start at the
+    /// torque step, e.g. its first sample was dropped).
+    pub rest_n: Option<[f64; 2]>,
+    /// Noise RMS of Fx, Fy, N.
+    pub noise_n: [f64; 2],
+}
+
+impl ForceFacts {
+    /// The facts of `trial` (at least three samples), `None` otherwise.
+    pub fn of(trial: &RawTrial) -> Option<ForceFacts> {
+        let noise = |f: &[f64]| -> Option<f64> {
+            if f.len() < 3 {
+                return None;
+            }
+            let mut d: Vec<f64> = f
+                .windows(3)
+                .map(|w| (w[2] - 2.0 * w[1] + w[0]).abs())
+                .collect();
+            d.sort_by(f64::total_cmp);
+            Some(d[d.len() / 2] / (0.6745 * 6f64.sqrt()))
+        };
+        let period = analyse(&trial.time).map(|t| 1.0 / t.rate_hz)?;
+        let at_step = trial.time[0].abs() < 0.5 * period;
+        Some(ForceFacts {
+            rest_n: at_step.then(|| [trial.fx[0], trial.fy[0]]),
+            noise_n: [noise(&trial.fx)?, noise(&trial.fy)?],
+        })
+    }
+}
+
 /// What the time stamps of a model's training data showed, stored with the model
-/// (`data_timing`) so that a log can be compared with it ([`DataTiming::check`]).
+/// (`data_record`) so that a log can be compared with it ([`DataRecord::check`]).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct DataTiming {
+pub struct DataRecord {
     /// Trials looked at.
     pub trials: usize,
     /// The median of the trials' fitted rates, Hz.
@@ -310,12 +349,128 @@ pub struct DataTiming {
     pub dropped_max: f64,
     /// Trials whose stamps were not on a uniform grid.
     pub off_grid: usize,
+    /// The force channels over the trials (`None`: no trial had three samples).
+    pub force: Option<ForceRecord>,
+}
+
+/// The force channels of a model's training data, per axis Fx, Fy.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForceRecord {
+    /// The mean and the standard deviation of the first (at-rest) reading, N.
+    pub rest_mean_n: [f64; 2],
+    pub rest_sd_n: [f64; 2],
+    /// The median and the largest per-trial noise RMS, N.
+    pub noise_median_n: [f64; 2],
+    pub noise_max_n: [f64; 2],
+}
+
+/// A trial's first reading is said to be off the training data's when it is
+/// this many of their standard deviations from their mean (and at least
+/// [`WARN_REST_MIN_N`] from it).
+pub const WARN_REST_SD: f64 = 5.0;
+
+/// The smallest offset of a first reading that is warned about, N.
+pub const WARN_REST_MIN_N: f64 = 0.02;
+
+/// A trial's noise is said to be above the training data's when it is this
+/// factor above their largest; the median over a log's trials, when it is
+/// [`WARN_NOISE_POOLED`] above their median.
+pub const WARN_NOISE_TRIAL: f64 = 1.25;
+pub const WARN_NOISE_POOLED: f64 = 1.2;
+
+impl ForceRecord {
+    /// The record of the trials' force facts; `None` for none.
+    pub fn summarise(facts: &[ForceFacts]) -> Option<ForceRecord> {
+        if facts.is_empty() {
+            return None;
+        }
+        let rests: Vec<[f64; 2]> = facts.iter().filter_map(|f| f.rest_n).collect();
+        let nr = rests.len().max(1) as f64;
+        let mut r = ForceRecord {
+            rest_mean_n: [0.0; 2],
+            rest_sd_n: [0.0; 2],
+            noise_median_n: [0.0; 2],
+            noise_max_n: [0.0; 2],
+        };
+        for a in 0..2 {
+            let mean = rests.iter().map(|f| f[a]).sum::<f64>() / nr;
+            let var = rests.iter().map(|f| (f[a] - mean).powi(2)).sum::<f64>() / nr;
+            let mut noise: Vec<f64> = facts.iter().map(|f| f.noise_n[a]).collect();
+            noise.sort_by(f64::total_cmp);
+            r.rest_mean_n[a] = mean;
+            r.rest_sd_n[a] = var.sqrt();
+            r.noise_median_n[a] = noise[noise.len() / 2];
+            r.noise_max_n[a] = noise[noise.len() - 1];
+        }
+        Some(r)
+    }
+
+    /// Where one trial's force channels lie outside the record, one sentence
+    /// each.
+    pub fn check(&self, f: &ForceFacts) -> Vec<String> {
+        let mut out = Vec::new();
+        for (a, axis) in ["Fx", "Fy"].into_iter().enumerate() {
+            if let Some(rest) = f.rest_n {
+                let off = rest[a] - self.rest_mean_n[a];
+                if off.abs() > (WARN_REST_SD * self.rest_sd_n[a]).max(WARN_REST_MIN_N) {
+                    out.push(format!(
+                        "{axis} reads {:.3} N at rest, the model's data {:.3} +- {:.3} N (a force bias: tare the sensor)",
+                        rest[a], self.rest_mean_n[a], self.rest_sd_n[a]
+                    ));
+                }
+            }
+            if f.noise_n[a] > WARN_NOISE_TRIAL * self.noise_max_n[a] {
+                out.push(format!(
+                    "{axis} noise {:.3} N RMS is above the model's data's (at most {:.3} N)",
+                    f.noise_n[a], self.noise_max_n[a]
+                ));
+            }
+        }
+        out
+    }
+
+    /// Where the force channels of a log's trials, pooled, lie outside the
+    /// record: a mean at-rest offset (a bias smaller than one trial shows) or a
+    /// median noise above the record's. One sentence each.
+    pub fn check_pooled(&self, facts: &[ForceFacts]) -> Vec<String> {
+        let mut out = Vec::new();
+        if facts.len() < 2 {
+            return out;
+        }
+        let rests: Vec<[f64; 2]> = facts.iter().filter_map(|f| f.rest_n).collect();
+        let n = rests.len() as f64;
+        for (a, axis) in ["Fx", "Fy"].into_iter().enumerate() {
+            let mean = rests.iter().map(|f| f[a]).sum::<f64>() / n.max(1.0);
+            let off = mean - self.rest_mean_n[a];
+            if rests.len() >= 2
+                && off.abs() > (4.0 * self.rest_sd_n[a] / n.sqrt()).max(WARN_REST_MIN_N)
+            {
+                out.push(format!(
+                    "{axis} reads {mean:.3} N at rest on average over {} trials, the model's data {:.3} N (a force bias of about {off:+.3} N)",
+                    rests.len(),
+                    self.rest_mean_n[a]
+                ));
+            }
+            let mut noise: Vec<f64> = facts.iter().map(|f| f.noise_n[a]).collect();
+            noise.sort_by(f64::total_cmp);
+            let med = noise[noise.len() / 2];
+            if med > WARN_NOISE_POOLED * self.noise_median_n[a] {
+                out.push(format!(
+                    "{axis} noise {med:.3} N RMS (median over {} trials) is {:.2}x the model's data's",
+                    facts.len(),
+                    med / self.noise_median_n[a]
+                ));
+            }
+        }
+        out
+    }
 }
 
 /// A log's jitter, in periods, above which it is said to be outside what a model
-/// was checked on (uniform jitter of +-25 % of the period reads 0.25, plus the
-/// grid fit's own error).
-pub const WARN_JITTER: f64 = 0.3;
+/// was checked on (uniform jitter of +-25 % of the period reads up to 0.30 with
+/// the grid fit's own error; slots are assigned right up to +-30 %).
+pub const WARN_JITTER: f64 = 0.35;
 
 /// The highest rate, as a factor of the model's, that a log may be recorded at
 /// without a warning (brought down to the model's rate, 2 and 4 kHz logs score
@@ -323,18 +478,22 @@ pub const WARN_JITTER: f64 = 0.3;
 /// than the model's data lacks the bandwidth the model reads: warned.
 pub const WARN_RATE_FACTOR: f64 = 4.0;
 
-impl DataTiming {
+impl DataRecord {
     /// The summary of the trials' timings (`None` for a trial whose stamps could
     /// not be analysed is skipped); `None` when there is no timing at all.
-    pub fn summarise<'a>(timings: impl IntoIterator<Item = &'a Timing>) -> Option<DataTiming> {
+    pub fn summarise<'a>(
+        timings: impl IntoIterator<Item = &'a Timing>,
+        force: &[ForceFacts],
+    ) -> Option<DataRecord> {
         let mut rates = Vec::new();
-        let mut d = DataTiming {
+        let mut d = DataRecord {
             trials: 0,
             rate_hz: 0.0,
             duration_s: [f64::INFINITY, 0.0],
             jitter_max: 0.0,
             dropped_max: 0.0,
             off_grid: 0,
+            force: ForceRecord::summarise(force),
         };
         for t in timings {
             d.trials += 1;
@@ -403,56 +562,92 @@ impl DataTiming {
     }
 }
 
-/// Where `trial`'s time stamps lie outside what a model was trained on, one
-/// sentence each ([`DataTiming::check`]); `record` is the model's training
-/// data's timing, `rate_hz` its rate where only that is known (a model file
-/// written before the record: its rate alone is compared). Empty when inside,
-/// or when neither the trial's stamps nor the model's rate can be read.
+/// Where `trial` lies outside what a model was trained on, one sentence each:
+/// its time stamps ([`DataRecord::check`]) and its force channels as the model
+/// reads them (brought to `rate_hz` and `duration_s`, [`ForceRecord::check`]).
+/// `record` is the model's training data's; where only the model's rate is
+/// known (a file written before the record), the rate alone is compared.
+/// Empty when inside, or when neither the trial's stamps nor the model's rate
+/// can be read.
 pub fn warnings(
-    record: Option<&DataTiming>,
+    record: Option<&DataRecord>,
     rate_hz: Option<f64>,
+    duration_s: Option<f64>,
     trial: &RawTrial,
 ) -> Vec<String> {
     let Some(t) = analyse(&trial.time) else {
         return Vec::new();
     };
-    match (record, rate_hz) {
+    let mut out = match (record, rate_hz) {
         (Some(d), _) => d.check(&t),
-        (None, Some(rate_hz)) => DataTiming {
+        (None, Some(rate_hz)) => DataRecord {
             trials: 0,
             rate_hz,
             duration_s: [0.0, f64::INFINITY],
             jitter_max: 0.0,
             dropped_max: 0.0,
             off_grid: 0,
+            force: None,
         }
         .check(&t),
         (None, None) => Vec::new(),
+    };
+    if let Some(force) = record.and_then(|r| r.force.as_ref()) {
+        let read = regularise(trial, rate_hz, duration_s).0;
+        if let Some(f) = ForceFacts::of(&read) {
+            out.extend(force.check(&f));
+        }
     }
+    out
 }
 
 /// One line about the trials of `source` that lie outside a model's training
-/// timing: how many, and the first one's reasons; `None` when all lie inside.
+/// data: how many, the first one's reasons, and what the trials show pooled
+/// (a bias or a noise too small for one trial to show); `None` when all lie
+/// inside.
 pub fn summary_warning(
-    record: Option<&DataTiming>,
+    record: Option<&DataRecord>,
     rate_hz: Option<f64>,
+    duration_s: Option<f64>,
     trials: &[RawTrial],
     source: &str,
 ) -> Option<String> {
     let mut first: Option<(usize, Vec<String>)> = None;
     let mut count = 0;
     for (i, t) in trials.iter().enumerate() {
-        let w = warnings(record, rate_hz, t);
+        let w = warnings(record, rate_hz, duration_s, t);
         if !w.is_empty() {
             count += 1;
             first.get_or_insert((i, w));
         }
     }
-    let (i, w) = first?;
+    let pooled = match record.and_then(|r| r.force.as_ref()) {
+        Some(force) => {
+            let facts: Vec<ForceFacts> = trials
+                .iter()
+                .filter_map(|t| ForceFacts::of(&regularise(t, rate_hz, duration_s).0))
+                .collect();
+            force.check_pooled(&facts)
+        }
+        None => Vec::new(),
+    };
+    if first.is_none() && pooled.is_empty() {
+        return None;
+    }
+    let mut parts = Vec::new();
+    if let Some((i, w)) = first {
+        parts.push(format!(
+            "{count} of {} trials lie outside the model's training data (trial {i}: {})",
+            trials.len(),
+            w.join("; ")
+        ));
+    }
+    if !pooled.is_empty() {
+        parts.push(format!("over all its trials, {}", pooled.join("; ")));
+    }
     Some(format!(
-        "warning: {count} of {} trials of {source} lie outside the model's training data (trial {i}: {}); expect a larger error",
-        trials.len(),
-        w.join("; ")
+        "warning: {source}: {}; expect a larger error",
+        parts.join("; ")
     ))
 }
 
@@ -460,7 +655,7 @@ pub fn summary_warning(
 mod tests {
     use super::*;
 
-    fn trial(time: Vec<f64>, f: impl Fn(f64) -> f64) -> RawTrial {
+    fn trial(time: Vec<f64>, mut f: impl FnMut(f64) -> f64) -> RawTrial {
         let v: Vec<f64> = time.iter().map(|&t| f(t)).collect();
         RawTrial {
             tau1: vec![1.0; v.len()],
@@ -586,7 +781,7 @@ mod tests {
     #[test]
     fn a_log_outside_the_training_timing_is_named() {
         let clean = analyse(&axis(150, 1000.0)).unwrap();
-        let d = DataTiming::summarise([&clean, &clean]).unwrap();
+        let d = DataRecord::summarise([&clean, &clean], &[]).unwrap();
         assert_eq!((d.trials, d.off_grid), (2, 0));
         assert!((d.rate_hz - 1000.0).abs() < 1e-6);
         assert!(d.check(&clean).is_empty());
@@ -608,5 +803,37 @@ mod tests {
         assert!(w.iter().any(|m| m.contains("missing")), "{w:?}");
         let short = analyse(&axis(100, 1000.0)).unwrap();
         assert!(d.check(&short).iter().any(|m| m.contains("lasts")));
+    }
+
+    #[test]
+    fn force_facts_read_the_rest_only_at_the_step() {
+        // Noise +-0.02 N (uniform, independent), a ramp from 0.
+        let mut z = 3u64;
+        let mut noisy = |t: f64| {
+            z = crate::seed::splitmix64(z);
+            20.0 * t + 0.02 * ((z >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0)
+        };
+        let t = trial(axis(150, 1000.0), &mut noisy);
+        assert!(t.fx[0].abs() <= 0.02);
+        let f = ForceFacts::of(&t).unwrap();
+        assert_eq!(f.rest_n, Some([t.fx[0], t.fy[0]]));
+        // Uniform noise of half-width w has an RMS of w / sqrt 3 = 0.0115.
+        assert!((f.noise_n[0] - 0.0115).abs() < 0.004, "{:?}", f.noise_n);
+        let mut late = t.clone();
+        for s in late.signals_mut() {
+            s.remove(0);
+        }
+        assert_eq!(ForceFacts::of(&late).unwrap().rest_n, None);
+        let rec = ForceRecord::summarise(&[f, ForceFacts::of(&late).unwrap()]).unwrap();
+        assert_eq!(
+            rec.rest_mean_n,
+            [t.fx[0], t.fy[0]],
+            "only the trial at the step"
+        );
+        let mut biased = f;
+        biased.rest_n = Some([t.fx[0] + 0.2, t.fy[0]]);
+        let w = rec.check(&biased);
+        assert!(w.len() == 1 && w[0].contains("Fx reads"), "{w:?}");
+        assert!(rec.check(&f).is_empty());
     }
 }

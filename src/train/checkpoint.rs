@@ -20,7 +20,7 @@ use safetensors::tensor::Dtype;
 
 use crate::data::dataset::{Preprocess, Sequences};
 use crate::data::normalise::Normaliser;
-use crate::data::timing::DataTiming;
+use crate::data::timing::DataRecord;
 use crate::infer::{parse_meta, InferError};
 use crate::nn::weights::{load_model, save_model, WeightsError};
 use crate::nn::{Model, Store};
@@ -70,7 +70,7 @@ pub struct TrainedModel {
     pub profile: Option<ProfileStamp>,
     /// What the training data's time stamps showed (`None`: a file written
     /// before it was recorded).
-    pub timing: Option<DataTiming>,
+    pub timing: Option<DataRecord>,
 }
 
 /// `v` as the JSON of metadata entry `key`.
@@ -109,7 +109,7 @@ impl TrainedModel {
             m.insert("profile_stamp".into(), json("profile_stamp", p)?);
         }
         if let Some(t) = &self.timing {
-            m.insert("data_timing".into(), json("data_timing", t)?);
+            m.insert("data_record".into(), json("data_record", t)?);
         }
         m.insert(
             "num_batches_tracked".into(),
@@ -345,7 +345,7 @@ mod tests {
                 hash: "00000000deadbeef".into(),
             }),
             timing: crate::data::timing::analyse(&[0.0, 0.001, 0.002])
-                .and_then(|t| DataTiming::summarise([&t])),
+                .and_then(|t| DataRecord::summarise([&t], &[])),
         }
     }
 

@@ -16,7 +16,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use crate::data::dataset::{self, batches, epoch_order, Preprocess, Tensors, TrialSource, OUTPUTS};
 use crate::data::normalise::Normaliser;
-use crate::data::timing::{analyse, DataTiming};
+use crate::data::timing::{analyse, regularise, DataRecord, ForceFacts};
 use crate::nn::config::HeadData;
 use crate::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
 use crate::runlock::RunLock;
@@ -278,14 +278,17 @@ pub(crate) fn train_locked<S: TrialSource + ?Sized>(
     train_inner(train, cfg, opts, Some(lock))
 }
 
-/// What the training trials' time stamps show ([`DataTiming`]).
-fn data_timing<S: TrialSource + ?Sized>(train: &S) -> Result<Option<DataTiming>, TrainError> {
-    let mut all = Vec::with_capacity(train.trial_count());
+/// What the training trials' time stamps and force channels show
+/// ([`DataRecord`]).
+fn data_record<S: TrialSource + ?Sized>(train: &S) -> Result<Option<DataRecord>, TrainError> {
+    let mut timings = Vec::with_capacity(train.trial_count());
+    let mut force = Vec::with_capacity(train.trial_count());
     train.for_each_trial(&mut |_, t| {
-        all.extend(analyse(&t.time));
+        timings.extend(analyse(&t.time));
+        force.extend(ForceFacts::of(&regularise(t, None, None).0));
         Ok(())
     })?;
-    Ok(DataTiming::summarise(&all))
+    Ok(DataRecord::summarise(&timings, &force))
 }
 
 fn train_inner<S: TrialSource + ?Sized>(
@@ -321,7 +324,7 @@ fn train_inner<S: TrialSource + ?Sized>(
         (trained, Some(c.optim), c.next_epoch)
     } else {
         let normaliser = dataset::fit_normaliser(train, &cfg.data)?;
-        let timing = data_timing(train)?;
+        let timing = data_record(train)?;
         let model = Model::<f32>::try_new(
             model_config(cfg, Some(&normaliser), train.profile_toml())?,
             crate::seed::derive(cfg.seed, &[INIT_STREAM]),
