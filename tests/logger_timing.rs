@@ -145,16 +145,10 @@ fn predict_names_a_force_bias_and_more_noise() {
         "1",
     ]));
     let test = data.join("test.safetensors");
+    let xy = d.join("xy.csv");
     let predict = |input: &Path| {
-        let out = run_ok(&mut fivebar([
-            "predict",
-            "--model",
-            MODEL,
-            "--input",
-            input.to_str().unwrap(),
-            "--out",
-            d.join("xy.csv").to_str().unwrap(),
-        ]));
+        let args = ["predict", "--model", MODEL, "--input"];
+        let out = run_ok(fivebar(args).arg(input).arg("--out").arg(&xy));
         stderr(&out)
     };
     assert!(!predict(&test).contains("warning: "), "{}", predict(&test));

@@ -655,20 +655,21 @@ pub fn summary_warning(
 mod tests {
     use super::*;
 
+    /// A trial on `time` whose signals are all `f(t)`, but for constant torques
+    /// +-1 and Fy = -Fx.
     fn trial(time: Vec<f64>, mut f: impl FnMut(f64) -> f64) -> RawTrial {
         let v: Vec<f64> = time.iter().map(|&t| f(t)).collect();
-        RawTrial {
-            tau1: vec![1.0; v.len()],
-            tau4: vec![-1.0; v.len()],
-            fx: v.clone(),
-            fy: v.iter().map(|a| -a).collect(),
-            enc1: v.clone(),
-            enc2: v.clone(),
-            x: v.clone(),
-            y: v,
-            time,
-            ..Default::default()
+        let mut t = RawTrial::default();
+        for (i, s) in t.signals_mut().into_iter().enumerate() {
+            *s = match i {
+                0 => time.clone(),
+                1 => vec![1.0; v.len()],
+                2 => vec![-1.0; v.len()],
+                4 => v.iter().map(|a| -a).collect(),
+                _ => v.clone(),
+            };
         }
+        t
     }
 
     fn axis(n: usize, rate: f64) -> Vec<f64> {
