@@ -7,9 +7,12 @@
 //! tensors and, in the safetensors metadata, `format` = [`MODEL_FORMAT`],
 //! `version` = [`FORMAT_VERSION`], and as JSON the preprocessing (`preprocess`:
 //! sequence length T, moving-average window, feature set) and the z-score
-//! statistics (`normaliser`). A prediction preprocesses a raw trial as training
-//! did ([`Sequences::from_trials`]: resample onto T uniform steps, build the
-//! features), z-scores the inputs, runs the network in evaluation mode
+//! statistics (`normaliser`); a file from this build also records its training
+//! data's rate and length in `preprocess` and what the data showed in
+//! `data_record` ([`DataRecord`]). A prediction
+//! preprocesses a raw trial as training did ([`Sequences::from_trials`]: the log
+//! on the model's uniform grid at its rate, `data::timing`; resampled onto T
+//! uniform steps; the features), z-scores the inputs, runs the network in evaluation mode
 //! (BatchNorm uses its running statistics) and maps the outputs back to mm.
 
 use std::collections::BTreeMap;
@@ -277,11 +280,12 @@ impl Predictor {
         Ok(p)
     }
 
-    /// Where `trial`'s time stamps lie outside what the model was trained on
-    /// (its rate, regularity, dropped samples, length), one sentence each; empty
-    /// when inside, or when neither the trial's stamps nor the model's rate can
-    /// be read. A model file without the training data's timing is compared by
-    /// its rate alone.
+    /// Where `trial` lies outside what the model was trained on, one sentence
+    /// each: its time stamps (rate, regularity, dropped samples, length) and,
+    /// where the file records them, its force channels (at-rest reading, noise);
+    /// empty when inside, or when neither the trial's stamps nor the model's
+    /// rate can be read. A model file without the training data's record is
+    /// compared by its rate alone ([`crate::data::timing::warnings`]).
     pub fn timing_warnings(&self, trial: &RawTrial) -> Vec<String> {
         crate::data::timing::warnings(
             self.timing.as_ref(),

@@ -204,6 +204,7 @@ pub fn regularise(
     }
     let mut out = trial.clone();
     let cutoff = 0.5 * rate.min(1.0 / b);
+    let at: Vec<f64> = (0..m).map(|j| a + j as f64 / rate).collect();
     for (i, v) in out.signals_mut().into_iter().enumerate() {
         if i == 0 || v.len() != k.len() {
             continue;
@@ -212,11 +213,10 @@ pub fn regularise(
         *v = if same_rate {
             extend_to(filled, m)
         } else {
-            let at: Vec<f64> = (0..m).map(|j| a + j as f64 / rate).collect();
             sinc_resample(a, b, &filled, &at, cutoff)
         };
     }
-    out.time = (0..m).map(|j| a + j as f64 / rate).collect();
+    out.time = at;
     (Cow::Owned(out), Some(timing))
 }
 
@@ -575,8 +575,19 @@ pub fn warnings(
     duration_s: Option<f64>,
     trial: &RawTrial,
 ) -> Vec<String> {
+    trial_warnings(record, rate_hz, duration_s, trial).0
+}
+
+/// [`warnings`], and the trial's force facts as the model reads them (`None`
+/// without a force record to compare them with).
+fn trial_warnings(
+    record: Option<&DataRecord>,
+    rate_hz: Option<f64>,
+    duration_s: Option<f64>,
+    trial: &RawTrial,
+) -> (Vec<String>, Option<ForceFacts>) {
     let Some(t) = analyse(&trial.time) else {
-        return Vec::new();
+        return (Vec::new(), None);
     };
     let mut out = match (record, rate_hz) {
         (Some(d), _) => d.check(&t),
@@ -592,13 +603,14 @@ pub fn warnings(
         .check(&t),
         (None, None) => Vec::new(),
     };
+    let mut facts = None;
     if let Some(force) = record.and_then(|r| r.force.as_ref()) {
-        let read = regularise(trial, rate_hz, duration_s).0;
-        if let Some(f) = ForceFacts::of(&read) {
-            out.extend(force.check(&f));
+        facts = ForceFacts::of(&regularise(trial, rate_hz, duration_s).0);
+        if let Some(f) = &facts {
+            out.extend(force.check(f));
         }
     }
-    out
+    (out, facts)
 }
 
 /// One line about the trials of `source` that lie outside a model's training
@@ -614,21 +626,17 @@ pub fn summary_warning(
 ) -> Option<String> {
     let mut first: Option<(usize, Vec<String>)> = None;
     let mut count = 0;
+    let mut facts = Vec::new();
     for (i, t) in trials.iter().enumerate() {
-        let w = warnings(record, rate_hz, duration_s, t);
+        let (w, f) = trial_warnings(record, rate_hz, duration_s, t);
+        facts.extend(f);
         if !w.is_empty() {
             count += 1;
             first.get_or_insert((i, w));
         }
     }
     let pooled = match record.and_then(|r| r.force.as_ref()) {
-        Some(force) => {
-            let facts: Vec<ForceFacts> = trials
-                .iter()
-                .filter_map(|t| ForceFacts::of(&regularise(t, rate_hz, duration_s).0))
-                .collect();
-            force.check_pooled(&facts)
-        }
+        Some(force) => force.check_pooled(&facts),
         None => Vec::new(),
     };
     if first.is_none() && pooled.is_empty() {
