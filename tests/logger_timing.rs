@@ -173,3 +173,69 @@ fn predict_names_a_force_bias_and_more_noise() {
         );
     }
 }
+
+/// A model trained with `[augment]` (a cut-down run on a few trials) keeps
+/// the ranges in its data record, the checks widen to them, and the run has
+/// the same bits twice (the draws are seeded per trial).
+#[test]
+fn a_model_trained_on_loggers_is_checked_against_what_it_saw() {
+    use fivebar::data::timing::LoggerRanges;
+    use fivebar::train::augment::decimate;
+    use fivebar::{train, TrainConfig, TrainOptions};
+    let profile = Profile::paper();
+    let data: Vec<RawTrial> = (0..8)
+        .map(|i| {
+            let p = (-100.0 + 25.0 * i as f64, -300.0 - 5.0 * i as f64);
+            simulate_trial(&profile, i, 0, p, 90 + i as u64).unwrap()
+        })
+        .collect();
+    let mut cfg = TrainConfig {
+        epochs: 1,
+        batch_size: 2,
+        augment: Some(LoggerRanges::default()),
+        ..Default::default()
+    };
+    cfg.data.seq_len = 32;
+    cfg.model.hidden = 4;
+    let root = Path::new(env!("CARGO_TARGET_TMPDIR")).join("logger_augment");
+    let _ = std::fs::remove_dir_all(&root);
+    let run = |name: &str| {
+        let opts = TrainOptions {
+            out_dir: root.join(name),
+            resume: false,
+            progress: false,
+            label: String::new(),
+        };
+        train(&data, &cfg, &opts).unwrap().model_path
+    };
+    let (a, b) = (run("a"), run("b"));
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    let p = Predictor::load(&a).unwrap();
+    let record = p.timing.as_ref().expect("a data record");
+    assert_eq!(record.augmented, Some(LoggerRanges::default()));
+    assert!((p.preprocess.rate_hz.unwrap() - 1000.0).abs() < 1e-6);
+    let t = &data[0];
+    let says = |t: &RawTrial| p.timing_warnings(t).join("; ");
+    assert_eq!(says(t), "");
+    // 250 Hz was trained on, 125 Hz was not.
+    assert_eq!(says(&decimate(t, 4)), "");
+    let slow = says(&decimate(t, 8));
+    assert!(
+        slow.contains("sample rate 125 Hz is below the slowest the model was trained on (250 Hz)"),
+        "{slow}"
+    );
+    // A bias inside the trained +-0.6 N is not named; one beyond it is.
+    let bias = |b: f64| {
+        LoggerEffects {
+            bias_n: [b, 0.0],
+            ..Default::default()
+        }
+        .apply(t, 1)
+    };
+    assert_eq!(says(&bias(0.5)), "");
+    assert!(
+        says(&bias(1.0)).contains("Fx reads"),
+        "{}",
+        says(&bias(1.0))
+    );
+}

@@ -351,6 +351,74 @@ pub struct DataRecord {
     pub off_grid: usize,
     /// The force channels over the trials (`None`: no trial had three samples).
     pub force: Option<ForceRecord>,
+    /// The logger variations the model was trained on besides the trials as
+    /// recorded (`[augment]` of the training config); `None`: none. The checks
+    /// widen to them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub augmented: Option<LoggerRanges>,
+}
+
+/// The logger variations a training run draws per trial (**ours**): each is
+/// applied to a trial with probability `share`, its size drawn uniformly up to
+/// the bound. In a training config as `[augment]`; stored with the model in
+/// its [`DataRecord`].
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoggerRanges {
+    /// The probability that each variation is applied to a trial.
+    pub share: f64,
+    /// The slowest logger, as a whole divisor of the data's rate: a trial is
+    /// recorded at rate / k, k uniform in 2..=`max_decimation` (4: 250 Hz from
+    /// 1 kHz data); 1 for none.
+    pub max_decimation: usize,
+    /// Time-stamp jitter, up to +-this many periods (undone by [`regularise`]).
+    pub jitter: f64,
+    /// The fraction of dropped samples, up to this.
+    pub drop: f64,
+    /// Force bias per axis, uniform in +-this, N.
+    pub bias_n: f64,
+    /// Force noise: the variance is multiplied by a factor uniform in 1..this
+    /// (the added noise is scaled from the data's own noise level).
+    pub noise_variance: f64,
+}
+
+impl Default for LoggerRanges {
+    fn default() -> Self {
+        LoggerRanges {
+            share: 0.5,
+            max_decimation: 4,
+            jitter: 0.3,
+            drop: 0.05,
+            bias_n: 0.6,
+            noise_variance: 4.0,
+        }
+    }
+}
+
+impl LoggerRanges {
+    /// Whether the ranges are possible; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let bad = |name: &str, v: f64, what: &str| Err(format!("{name} = {v} must be {what}"));
+        if !(0.0..=1.0).contains(&self.share) {
+            return bad("share", self.share, "in [0, 1]");
+        }
+        if self.max_decimation == 0 || self.max_decimation > 16 {
+            return bad("max_decimation", self.max_decimation as f64, "in 1..=16");
+        }
+        if !(0.0..0.45).contains(&self.jitter) {
+            return bad("jitter", self.jitter, "in [0, 0.45) periods");
+        }
+        if !(0.0..=0.2).contains(&self.drop) {
+            return bad("drop", self.drop, "in [0, 0.2]");
+        }
+        if !(self.bias_n >= 0.0 && self.bias_n.is_finite()) {
+            return bad("bias_n", self.bias_n, "a finite bound >= 0");
+        }
+        if !(1.0..=100.0).contains(&self.noise_variance) {
+            return bad("noise_variance", self.noise_variance, "in [1, 100]");
+        }
+        Ok(())
+    }
 }
 
 /// The force channels of a model's training data, per axis Fx, Fy.
@@ -408,22 +476,24 @@ impl ForceRecord {
 
     /// Where one trial's force channels lie outside the record, one sentence
     /// each.
-    pub fn check(&self, f: &ForceFacts) -> Vec<String> {
+    pub fn check(&self, f: &ForceFacts, augmented: Option<&LoggerRanges>) -> Vec<String> {
+        let (bias, wider) = widening(augmented);
         let mut out = Vec::new();
         for (a, axis) in ["Fx", "Fy"].into_iter().enumerate() {
             if let Some(rest) = f.rest_n {
                 let off = rest[a] - self.rest_mean_n[a];
-                if off.abs() > (WARN_REST_SD * self.rest_sd_n[a]).max(WARN_REST_MIN_N) {
+                if off.abs() > (WARN_REST_SD * self.rest_sd_n[a]).max(WARN_REST_MIN_N) + bias {
                     out.push(format!(
                         "{axis} reads {:.3} N at rest, the model's data {:.3} +- {:.3} N (a force bias: tare the sensor)",
                         rest[a], self.rest_mean_n[a], self.rest_sd_n[a]
                     ));
                 }
             }
-            if f.noise_n[a] > WARN_NOISE_TRIAL * self.noise_max_n[a] {
+            if f.noise_n[a] > WARN_NOISE_TRIAL * wider * self.noise_max_n[a] {
                 out.push(format!(
                     "{axis} noise {:.3} N RMS is above the model's data's (at most {:.3} N)",
-                    f.noise_n[a], self.noise_max_n[a]
+                    f.noise_n[a],
+                    wider * self.noise_max_n[a]
                 ));
             }
         }
@@ -433,7 +503,12 @@ impl ForceRecord {
     /// Where the force channels of a log's trials, pooled, lie outside the
     /// record: a mean at-rest offset (a bias smaller than one trial shows) or a
     /// median noise above the record's. One sentence each.
-    pub fn check_pooled(&self, facts: &[ForceFacts]) -> Vec<String> {
+    pub fn check_pooled(
+        &self,
+        facts: &[ForceFacts],
+        augmented: Option<&LoggerRanges>,
+    ) -> Vec<String> {
+        let (bias, wider) = widening(augmented);
         let mut out = Vec::new();
         if facts.len() < 2 {
             return out;
@@ -444,7 +519,7 @@ impl ForceRecord {
             let mean = rests.iter().map(|f| f[a]).sum::<f64>() / n.max(1.0);
             let off = mean - self.rest_mean_n[a];
             if rests.len() >= 2
-                && off.abs() > (4.0 * self.rest_sd_n[a] / n.sqrt()).max(WARN_REST_MIN_N)
+                && off.abs() > (4.0 * self.rest_sd_n[a] / n.sqrt()).max(WARN_REST_MIN_N) + bias
             {
                 out.push(format!(
                     "{axis} reads {mean:.3} N at rest on average over {} trials, the model's data {:.3} N (a force bias of about {off:+.3} N)",
@@ -455,7 +530,7 @@ impl ForceRecord {
             let mut noise: Vec<f64> = facts.iter().map(|f| f.noise_n[a]).collect();
             noise.sort_by(f64::total_cmp);
             let med = noise[noise.len() / 2];
-            if med > WARN_NOISE_POOLED * self.noise_median_n[a] {
+            if med > WARN_NOISE_POOLED * wider * self.noise_median_n[a] {
                 out.push(format!(
                     "{axis} noise {med:.3} N RMS (median over {} trials) is {:.2}x the model's data's",
                     facts.len(),
@@ -465,6 +540,14 @@ impl ForceRecord {
         }
         out
     }
+}
+
+/// How far the force checks widen for a model trained on `augmented`: the
+/// bias bound, N, added to the at-rest offsets allowed, and the noise RMS
+/// factor (the square root of the variance factor) the noise limits are
+/// multiplied by.
+fn widening(augmented: Option<&LoggerRanges>) -> (f64, f64) {
+    augmented.map_or((0.0, 1.0), |r| (r.bias_n, r.noise_variance.sqrt()))
 }
 
 /// A log's jitter, in periods, above which it is said to be outside what a model
@@ -494,6 +577,7 @@ impl DataRecord {
             dropped_max: 0.0,
             off_grid: 0,
             force: ForceRecord::summarise(force),
+            augmented: None,
         };
         for t in timings {
             d.trials += 1;
@@ -519,11 +603,23 @@ impl DataRecord {
     pub fn check(&self, t: &Timing) -> Vec<String> {
         let mut out = Vec::new();
         let ratio = t.rate_hz / self.rate_hz;
-        if ratio < 1.0 - SAME_RATE {
-            out.push(format!(
-                "sample rate {:.0} Hz is below the model's {:.0} Hz (the log lacks the bandwidth the model reads)",
-                t.rate_hz, self.rate_hz
-            ));
+        let slowest = self
+            .augmented
+            .as_ref()
+            .map_or(1, |r| r.max_decimation.max(1)) as f64;
+        if ratio < 1.0 / slowest - SAME_RATE {
+            out.push(if slowest > 1.0 {
+                format!(
+                    "sample rate {:.0} Hz is below the slowest the model was trained on ({:.0} Hz)",
+                    t.rate_hz,
+                    self.rate_hz / slowest
+                )
+            } else {
+                format!(
+                    "sample rate {:.0} Hz is below the model's {:.0} Hz (the log lacks the bandwidth the model reads)",
+                    t.rate_hz, self.rate_hz
+                )
+            });
         } else if ratio > WARN_RATE_FACTOR * (1.0 + SAME_RATE) {
             out.push(format!(
                 "sample rate {:.0} Hz is {ratio:.1}x the model's {:.0} Hz (up to {WARN_RATE_FACTOR}x is handled)",
@@ -542,12 +638,16 @@ impl DataRecord {
                 100.0 * WARN_JITTER.max(self.jitter_max)
             ));
         }
-        if t.dropped > 0 && t.dropped_fraction() > self.dropped_max {
+        let dropped_max = self
+            .augmented
+            .as_ref()
+            .map_or(self.dropped_max, |r| self.dropped_max.max(r.drop));
+        if t.dropped > 0 && t.dropped_fraction() > dropped_max {
             out.push(format!(
                 "{} samples ({:.1} %) are missing, filled by interpolation (the model's data: at most {:.1} %)",
                 t.dropped,
                 100.0 * t.dropped_fraction(),
-                100.0 * self.dropped_max
+                100.0 * dropped_max
             ));
         }
         let slack = 2.0 / self.rate_hz.min(t.rate_hz);
@@ -599,6 +699,7 @@ fn trial_warnings(
             dropped_max: 0.0,
             off_grid: 0,
             force: None,
+            augmented: None,
         }
         .check(&t),
         (None, None) => Vec::new(),
@@ -607,7 +708,7 @@ fn trial_warnings(
     if let Some(force) = record.and_then(|r| r.force.as_ref()) {
         facts = ForceFacts::of(&regularise(trial, rate_hz, duration_s).0);
         if let Some(f) = &facts {
-            out.extend(force.check(f));
+            out.extend(force.check(f, record.and_then(|r| r.augmented.as_ref())));
         }
     }
     (out, facts)
@@ -636,7 +737,7 @@ pub fn summary_warning(
         }
     }
     let pooled = match record.and_then(|r| r.force.as_ref()) {
-        Some(force) => force.check_pooled(&facts),
+        Some(force) => force.check_pooled(&facts, record.and_then(|r| r.augmented.as_ref())),
         None => Vec::new(),
     };
     if first.is_none() && pooled.is_empty() {
@@ -841,8 +942,8 @@ mod tests {
         );
         let mut biased = f;
         biased.rest_n = Some([t.fx[0] + 0.2, t.fy[0]]);
-        let w = rec.check(&biased);
+        let w = rec.check(&biased, None);
         assert!(w.len() == 1 && w[0].contains("Fx reads"), "{w:?}");
-        assert!(rec.check(&f).is_empty());
+        assert!(rec.check(&f, None).is_empty());
     }
 }

@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::data::dataset::{Preprocess, OUTPUTS};
 use crate::data::features::FeatureSet;
+use crate::data::timing::LoggerRanges;
 /// The `[model]` section and the errors of a configuration live with the
 /// model's description.
 pub use crate::nn::config::{Arch, ConfigError, PRESETS};
@@ -97,6 +98,10 @@ pub struct TrainConfig {
     pub optim: Optim,
     /// Network sizes.
     pub model: Arch,
+    /// Logger variations drawn per training trial (`[augment]`,
+    /// [`crate::train::augment`]); `None` (the paper): the trials as recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub augment: Option<LoggerRanges>,
 }
 
 impl Default for TrainConfig {
@@ -109,6 +114,7 @@ impl Default for TrainConfig {
             data: Preprocess::default(),
             optim: Optim::default(),
             model: Arch::default(),
+            augment: None,
         }
     }
 }
@@ -206,6 +212,11 @@ impl TrainConfig {
         }
         if self.data.ma_window == 0 {
             return bad("data.ma_window", "must be at least 1");
+        }
+        if let Some(a) = &self.augment {
+            if let Err(problem) = a.validate() {
+                return Err(ConfigError::invalid("augment", &problem).at(origin));
+            }
         }
         let m = &self.model;
         m.describe(self.data.features.c_in(), OUTPUTS)
@@ -408,5 +419,30 @@ mod tests {
             "model":{"conv_layers":2,"filters":36,"kernel":5,"hidden":64,"fc":64}}"#;
         let cfg: TrainConfig = serde_json::from_str(old).unwrap();
         assert_eq!(cfg, TrainConfig::default());
+    }
+
+    #[test]
+    fn an_augment_section_reads_with_its_defaults_and_is_checked() {
+        let cfg = TrainConfig::from_toml_str("[augment]\nshare = 0.25\n", "a.toml").unwrap();
+        assert_eq!(
+            cfg.augment,
+            Some(LoggerRanges {
+                share: 0.25,
+                ..LoggerRanges::default()
+            })
+        );
+        let back = TrainConfig::from_toml_str(&cfg.to_toml().unwrap(), "b").unwrap();
+        assert_eq!(back, cfg);
+        assert!(!TrainConfig::default()
+            .to_toml()
+            .unwrap()
+            .contains("augment"));
+        let bad = TrainConfig::from_toml_str("[augment]\ndrop = 0.7\n", "a.toml").unwrap_err();
+        let msg = format!("{bad}");
+        assert!(
+            msg.contains("augment") && msg.contains("drop = 0.7") && msg.contains("a.toml"),
+            "{msg}"
+        );
+        assert!(TrainConfig::from_toml_str("[augment]\nrate = 2\n", "a.toml").is_err());
     }
 }

@@ -1,6 +1,7 @@
 //! Training: optimiser, gradient clipping, learning-rate schedule, the trainer.
 
 pub mod adam;
+pub mod augment;
 pub mod checkpoint;
 pub mod clip;
 pub mod config;

@@ -21,6 +21,7 @@ use crate::nn::config::HeadData;
 use crate::nn::{mse_backward, mse_forward, Mode, Model, ModelConfig};
 use crate::runlock::RunLock;
 use crate::train::adam::Adam;
+use crate::train::augment::Augmented;
 use crate::train::checkpoint::{Checkpoint, CheckpointError, OptimState, TrainedModel};
 use crate::train::clip::{clip, ClipMethod};
 use crate::train::config::{ClipMode, Shuffle, TrainConfig};
@@ -291,6 +292,46 @@ fn data_record<S: TrialSource + ?Sized>(train: &S) -> Result<Option<DataRecord>,
     Ok(DataRecord::summarise(&timings, &force))
 }
 
+/// The preprocessing the training tensors are built with, and the data record.
+/// Without augmentation: the config's (each trial at its own rate). With it:
+/// every trial is brought to the data's rate and length as a log is at
+/// inference, and the record carries the ranges the checks widen to.
+fn prepared<S: TrialSource + ?Sized>(
+    train: &S,
+    cfg: &TrainConfig,
+) -> Result<(Preprocess, Option<DataRecord>), TrainError> {
+    let mut timing = data_record(train)?;
+    let mut pre = cfg.data.clone();
+    if let Some(ranges) = &cfg.augment {
+        if let Some(t) = timing.as_mut() {
+            t.augmented = Some(ranges.clone());
+            pre.rate_hz = Some(t.rate_hz);
+            pre.duration_s = Some(t.duration_s[1]);
+        }
+    }
+    Ok((pre, timing))
+}
+
+/// `train` with the config's logger variations drawn per trial, the added
+/// noise scaled from the data's own (the median of its two axes'; 0.02 N when
+/// the record has no force channels).
+fn augmented<'a, S: TrialSource + ?Sized>(
+    train: &'a S,
+    cfg: &'a TrainConfig,
+    timing: &Option<DataRecord>,
+) -> Augmented<'a, S> {
+    let noise_n = timing
+        .as_ref()
+        .and_then(|t| t.force.as_ref())
+        .map_or(0.02, |f| 0.5 * (f.noise_median_n[0] + f.noise_median_n[1]));
+    Augmented {
+        inner: train,
+        ranges: cfg.augment.as_ref().expect("called with [augment] only"),
+        noise_n,
+        seed: cfg.seed,
+    }
+}
+
 fn train_inner<S: TrialSource + ?Sized>(
     train: &S,
     cfg: &TrainConfig,
@@ -323,8 +364,11 @@ fn train_inner<S: TrialSource + ?Sized>(
         trained.config = cfg.clone();
         (trained, Some(c.optim), c.next_epoch)
     } else {
-        let normaliser = dataset::fit_normaliser(train, &cfg.data)?;
-        let timing = data_record(train)?;
+        let (pre, timing) = prepared(train, cfg)?;
+        let normaliser = match &cfg.augment {
+            Some(_) => dataset::fit_normaliser(&augmented(train, cfg, &timing), &pre)?,
+            None => dataset::fit_normaliser(train, &pre)?,
+        };
         let model = Model::<f32>::try_new(
             model_config(cfg, Some(&normaliser), train.profile_toml())?,
             crate::seed::derive(cfg.seed, &[INIT_STREAM]),
@@ -349,7 +393,16 @@ fn train_inner<S: TrialSource + ?Sized>(
             0,
         )
     };
-    let tensors: Tensors = dataset::tensors(train, &cfg.data, &trained.normaliser)?;
+    let tensors: Tensors = match &cfg.augment {
+        // The model's preprocessing is the one `prepared` gave (the data's
+        // rate and length), also on resume.
+        Some(_) => dataset::tensors(
+            &augmented(train, cfg, &trained.timing),
+            &trained.preprocess,
+            &trained.normaliser,
+        )?,
+        None => dataset::tensors(train, &cfg.data, &trained.normaliser)?,
+    };
     std::fs::create_dir_all(&opts.out_dir).map_err(|source| TrainError::RunDir {
         dir: opts.out_dir.clone(),
         source,
@@ -522,6 +575,7 @@ mod tests {
                 rate_hz: None,
                 duration_s: None,
             },
+            augment: None,
             model: Arch {
                 conv: crate::nn::ConvBlock::repeat(1, 4, 3),
                 hidden: 6,
