@@ -175,6 +175,33 @@ fn c_example_reproduces_fivebar_predict_to_the_printed_digits() {
 }
 
 #[test]
+fn c_example_warns_of_a_log_outside_the_training_data() {
+    let Some(s) = setup() else { return };
+    let clean = run(Command::new(&s.exe).arg(MODEL).arg(&s.log1));
+    assert!(
+        !String::from_utf8_lossy(&clean.stderr).contains("warning"),
+        "{}",
+        String::from_utf8_lossy(&clean.stderr)
+    );
+    // The same trial as a 500 Hz logger records it.
+    let text = std::fs::read_to_string(&s.log1).unwrap();
+    let mut lines = text.lines();
+    let mut slow = format!("{}\n", lines.next().unwrap());
+    for l in lines.step_by(2) {
+        slow.push_str(l);
+        slow.push('\n');
+    }
+    let log = s.log1.with_file_name("log1_500hz.csv");
+    std::fs::write(&log, slow).unwrap();
+    let out = run(Command::new(&s.exe).arg(MODEL).arg(&log));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("trial 0: sample rate 500 Hz is below the model's 1000 Hz"),
+        "{err}"
+    );
+}
+
+#[test]
 fn c_example_is_clean_under_valgrind() {
     let Some(s) = setup() else { return };
     if !have("valgrind") {

@@ -84,12 +84,19 @@ static int push(struct trial *t, const double row[FIVEBAR_SAMPLE_COLUMNS]) {
     return 0;
 }
 
-/* Predicts one trial and prints its rows; 0 on success. */
+/* Predicts one trial and prints its rows, after a warning on stderr if the
+ * trial lies outside the model's training data; 0 on success. */
 static int predict_trial(const fivebar_model *model, const struct trial *t,
                          size_t index, const char *csv, double *time_s,
                          double *xy_mm, size_t steps) {
-    fivebar_result r =
-        fivebar_predict(model, t->samples, t->n, time_s, xy_mm, steps);
+    char warnings[1024];
+    size_t count = 0;
+    fivebar_result r = fivebar_check(model, t->samples, t->n, warnings,
+                                     sizeof warnings, &count);
+    if (r == FIVEBAR_OK && count > 0)
+        fprintf(stderr, "warning: %s: trial %zu: %s; expect a larger error\n", csv,
+                index, warnings);
+    r = fivebar_predict(model, t->samples, t->n, time_s, xy_mm, steps);
     if (r != FIVEBAR_OK) {
         fprintf(stderr, "error: %s: trial %zu: %s (%s)\n", csv, index,
                 fivebar_last_error(), fivebar_result_text((int)r));

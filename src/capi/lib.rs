@@ -505,6 +505,81 @@ pub unsafe extern "C" fn fivebar_predict(
     })
 }
 
+/// Where one trial lies outside what the model was trained on, as text; see
+/// `fivebar.h`.
+///
+/// # Safety
+/// `model` is NULL or a live handle; `samples` is NULL or points to
+/// `n_samples * FIVEBAR_SAMPLE_COLUMNS` readable doubles; `text` is NULL or
+/// points to `capacity` writable bytes; `count` is NULL or points to a
+/// writable `size_t`. No other thread writes these buffers meanwhile.
+#[no_mangle]
+pub unsafe extern "C" fn fivebar_check(
+    model: *const fivebar_model,
+    samples: *const f64,
+    n_samples: usize,
+    text: *mut c_char,
+    capacity: usize,
+    count: *mut usize,
+) -> fivebar_result {
+    guard(|| {
+        // SAFETY: NULL or a live handle (the contract); shared access only.
+        let m = unsafe { model.as_ref() }.ok_or_else(|| Failure::null("model"))?;
+        if samples.is_null() {
+            return Err(Failure::null("samples"));
+        }
+        if count.is_null() {
+            return Err(Failure::null("count"));
+        }
+        if text.is_null() && capacity > 0 {
+            return Err(Failure::null("text"));
+        }
+        let n_values = n_samples
+            .checked_mul(FIVEBAR_SAMPLE_COLUMNS)
+            .filter(|n| n.checked_mul(8).is_some_and(|b| b <= isize::MAX as usize))
+            .ok_or_else(|| {
+                Failure::new(
+                    FIVEBAR_BAD_LENGTH,
+                    format!("n_samples {n_samples} is larger than any buffer"),
+                )
+            })?;
+        if samples as usize % std::mem::align_of::<f64>() != 0 {
+            return Err(Failure::new(
+                FIVEBAR_BAD_BUFFER,
+                "a buffer is not aligned for double",
+            ));
+        }
+        // SAFETY: non-NULL, aligned (checked), `n_values` readable doubles
+        // (the contract; the byte size was checked <= isize::MAX).
+        let input = unsafe { std::slice::from_raw_parts(samples, n_values) };
+        let trial = fivebar::infer::trial_from_samples(input)?;
+        let warnings = {
+            let inner = m.inner.lock().map_err(|_| {
+                Failure::new(
+                    FIVEBAR_PANIC,
+                    "an earlier call on this model panicked; free it and open the model again",
+                )
+            })?;
+            inner.predictor.timing_warnings(&trial)
+        };
+        if capacity > 0 {
+            let joined = warnings.join("; ");
+            let mut end = joined.len().min(capacity - 1);
+            while !joined.is_char_boundary(end) {
+                end -= 1;
+            }
+            // SAFETY: `text` is non-NULL (checked) and points to `capacity`
+            // writable bytes (the contract); `end + 1 <= capacity`.
+            let out = unsafe { std::slice::from_raw_parts_mut(text.cast::<u8>(), end + 1) };
+            out[..end].copy_from_slice(&joined.as_bytes()[..end]);
+            out[end] = 0;
+        }
+        // SAFETY: non-NULL (checked), writable (the contract).
+        unsafe { count.write(warnings.len()) };
+        Ok(())
+    })
+}
+
 /// The message of this thread's last failed call (`""` before any), valid
 /// until the next failed call on this thread; see `fivebar.h`.
 #[no_mangle]

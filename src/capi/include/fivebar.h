@@ -181,6 +181,34 @@ fivebar_result fivebar_predict(const fivebar_model *model, const double *samples
                                size_t steps);
 
 /**
+ * Where one trial lies outside what the model was trained on: a sample rate
+ * below the slowest it was trained on or more than 4x its own, time stamps
+ * off any grid or jittered beyond what is undone, more dropped samples, another
+ * length, a force reading at rest (a bias) or a force noise beyond its
+ * training data's (the data record of the model file; a file without one is
+ * compared by its rate alone). A prediction of such a trial is still made by
+ * fivebar_predict, but expect a larger error. The same sentences as
+ * `fivebar predict` prints.
+ *
+ * @param model      A handle.
+ * @param samples    As for fivebar_predict.
+ * @param n_samples  As for fivebar_predict.
+ * @param text       Receives the warnings, one sentence each, joined by "; ",
+ *                   NUL-terminated ("" when there are none), cut to fit
+ *                   `capacity` bytes; may be NULL when `capacity` is 0.
+ * @param capacity   The size of `text` in bytes.
+ * @param count      Receives the number of warnings: 0 when the trial lies
+ *                   inside.
+ * @return FIVEBAR_OK; FIVEBAR_NULL_PARAMETER (`model`, `samples`, `count`, or
+ *         `text` with a non-zero `capacity`); FIVEBAR_BAD_LENGTH;
+ *         FIVEBAR_NOT_FINITE; FIVEBAR_BAD_TIME; FIVEBAR_BAD_BUFFER if
+ *         `samples` is not aligned for double; FIVEBAR_PANIC.
+ */
+fivebar_result fivebar_check(const fivebar_model *model, const double *samples,
+                             size_t n_samples, char *text, size_t capacity,
+                             size_t *count);
+
+/**
  * What exactly went wrong in this thread's last failed call (the file, the
  * sample and column, the expected length, ...), in English, without a trailing
  * newline; "" if no call on this thread has failed yet. Successful calls do not
