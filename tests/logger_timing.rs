@@ -176,7 +176,8 @@ fn predict_names_a_force_bias_and_more_noise() {
 
 /// A model trained with `[augment]` (a cut-down run on a few trials) keeps
 /// the ranges in its data record, the checks widen to them, and the run has
-/// the same bits twice (the draws are seeded per trial).
+/// the same bits twice (the draws are seeded per trial). The record also holds
+/// the inputs' ranges.
 #[test]
 fn a_model_trained_on_loggers_is_checked_against_what_it_saw() {
     use fivebar::data::timing::LoggerRanges;
@@ -237,5 +238,14 @@ fn a_model_trained_on_loggers_is_checked_against_what_it_saw() {
         says(&bias(1.0)).contains("Fx reads"),
         "{}",
         says(&bias(1.0))
+    );
+    // The inputs' ranges: a torque the model was not trained on is named.
+    assert!(record.inputs.is_some());
+    let mut strong = t.clone();
+    strong.tau1.iter_mut().for_each(|v| *v *= 1.25);
+    let w = says(&strong);
+    assert!(
+        w.starts_with("commanded tau1") && w.contains("not trained on"),
+        "{w}"
     );
 }

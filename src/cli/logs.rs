@@ -8,6 +8,7 @@ use anyhow::Context;
 
 use crate::data::csv::{AngleUnit, ForceUnit, LengthUnit, LogFormat, TimeUnit, TorqueSide};
 use crate::data::dataset::Preprocess;
+use crate::data::inputs::{InputFacts, InputRanges};
 use crate::data::timing::{analyse, DataRecord, ForceFacts};
 use crate::data::trial::RawTrial;
 use crate::provenance::ProfileStamp;
@@ -118,10 +119,11 @@ pub(crate) fn warn_on_profile_mismatch(
 }
 
 /// Prints a warning when trials of `path` lie outside a model's training data:
-/// their timing (rate, regularity, dropped samples, length) or their force
-/// channels (at-rest reading, noise). `record` is the model file's; a file that
-/// predates it and was trained on the built-in paper profile is compared with
-/// that profile's record ([`paper_record`]).
+/// their timing (rate, regularity, dropped samples, length), their force
+/// channels (at-rest reading, noise) or their inputs (torques, force peaks,
+/// encoder travel). `record` is the model file's; what a file that predates
+/// the record (or its input ranges) and was trained on the built-in paper
+/// profile lacks is taken from that profile's record ([`paper_record`]).
 pub(crate) fn warn_on_data(
     record: Option<&DataRecord>,
     profile: Option<&ProfileStamp>,
@@ -129,12 +131,22 @@ pub(crate) fn warn_on_data(
     trials: &[RawTrial],
     path: &Path,
 ) {
-    let legacy = match (record, profile) {
-        (None, Some(stamp)) if *stamp == Profile::paper().stamp() => paper_record(),
-        _ => None,
+    let paper = profile.is_some_and(|s| *s == Profile::paper().stamp());
+    let filled;
+    let record = match record {
+        None if paper => paper_record(),
+        // A record written before the input ranges: the profile's.
+        Some(r) if paper && r.inputs.is_none() => {
+            filled = DataRecord {
+                inputs: paper_record().and_then(|p| p.inputs.clone()),
+                ..r.clone()
+            };
+            Some(&filled)
+        }
+        r => r,
     };
     if let Some(w) = crate::data::timing::summary_warning(
-        record.or(legacy),
+        record,
         pre.rate_hz,
         pre.duration_s,
         trials,
@@ -161,7 +173,11 @@ fn paper_record() -> Option<&'static DataRecord> {
             .ok()?;
             let timings: Vec<_> = ds.trials.iter().filter_map(|t| analyse(&t.time)).collect();
             let force: Vec<_> = ds.trials.iter().filter_map(ForceFacts::of).collect();
-            DataRecord::summarise(&timings, &force)
+            let inputs: Vec<_> = ds.trials.iter().filter_map(InputFacts::of).collect();
+            DataRecord::summarise(&timings, &force).map(|d| DataRecord {
+                inputs: InputRanges::summarise(&inputs),
+                ..d
+            })
         })
         .as_ref()
 }

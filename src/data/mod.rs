@@ -5,6 +5,7 @@
 pub mod csv;
 pub mod dataset;
 pub mod features;
+pub mod inputs;
 #[cfg(feature = "full")]
 pub mod logger;
 pub mod normalise;

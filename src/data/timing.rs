@@ -28,6 +28,7 @@
 //! are not moved: the trial keeps its stamps and the resampling onto the
 //! model's grid interpolates between them as before.
 
+use crate::data::inputs::{InputFacts, InputRanges};
 use crate::data::trial::RawTrial;
 use std::borrow::Cow;
 
@@ -356,6 +357,10 @@ pub struct DataRecord {
     /// widen to them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub augmented: Option<LoggerRanges>,
+    /// The ranges of the trials' torques, force peaks and encoder travels
+    /// (`None` in files written before them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inputs: Option<InputRanges>,
 }
 
 /// The logger variations a training run draws per trial (**ours**): each is
@@ -578,6 +583,7 @@ impl DataRecord {
             off_grid: 0,
             force: ForceRecord::summarise(force),
             augmented: None,
+            inputs: None,
         };
         for t in timings {
             d.trials += 1;
@@ -700,10 +706,16 @@ fn trial_warnings(
             off_grid: 0,
             force: None,
             augmented: None,
+            inputs: None,
         }
         .check(&t),
         (None, None) => Vec::new(),
     };
+    if let Some(r) = record {
+        if let (Some(ranges), Some(f)) = (&r.inputs, InputFacts::of(trial)) {
+            out.extend(ranges.check(&f, widening(r.augmented.as_ref()).0));
+        }
+    }
     let mut facts = None;
     if let Some(force) = record.and_then(|r| r.force.as_ref()) {
         facts = ForceFacts::of(&regularise(trial, rate_hz, duration_s).0);

@@ -15,6 +15,7 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use crate::data::dataset::{self, batches, epoch_order, Preprocess, Tensors, TrialSource, OUTPUTS};
+use crate::data::inputs::{InputFacts, InputRanges};
 use crate::data::normalise::Normaliser;
 use crate::data::timing::{analyse, regularise, DataRecord, ForceFacts};
 use crate::nn::config::HeadData;
@@ -284,12 +285,17 @@ pub(crate) fn train_locked<S: TrialSource + ?Sized>(
 fn data_record<S: TrialSource + ?Sized>(train: &S) -> Result<Option<DataRecord>, TrainError> {
     let mut timings = Vec::with_capacity(train.trial_count());
     let mut force = Vec::with_capacity(train.trial_count());
+    let mut inputs = Vec::with_capacity(train.trial_count());
     train.for_each_trial(&mut |_, t| {
         timings.extend(analyse(&t.time));
         force.extend(ForceFacts::of(&regularise(t, None, None).0));
+        inputs.extend(InputFacts::of(t));
         Ok(())
     })?;
-    Ok(DataRecord::summarise(&timings, &force))
+    Ok(DataRecord::summarise(&timings, &force).map(|d| DataRecord {
+        inputs: InputRanges::summarise(&inputs),
+        ..d
+    }))
 }
 
 /// The preprocessing the training tensors are built with, and the data record.
