@@ -378,7 +378,7 @@ pub struct LoggerRanges {
     pub max_decimation: usize,
     /// Time-stamp jitter, up to +-this many periods (undone by [`regularise`]).
     pub jitter: f64,
-    /// The fraction of dropped samples, up to this.
+    /// The probability that a sample is dropped, up to this.
     pub drop: f64,
     /// Force bias per axis, uniform in +-this, N.
     pub bias_n: f64,
@@ -644,10 +644,12 @@ impl DataRecord {
                 100.0 * WARN_JITTER.max(self.jitter_max)
             ));
         }
+        // A drop probability of up to `drop` per sample drops up to about
+        // twice that fraction of a trial's samples (the binomial's tail).
         let dropped_max = self
             .augmented
             .as_ref()
-            .map_or(self.dropped_max, |r| self.dropped_max.max(r.drop));
+            .map_or(self.dropped_max, |r| self.dropped_max.max(2.0 * r.drop));
         if t.dropped > 0 && t.dropped_fraction() > dropped_max {
             out.push(format!(
                 "{} samples ({:.1} %) are missing, filled by interpolation (the model's data: at most {:.1} %)",
