@@ -543,7 +543,7 @@ pub unsafe extern "C" fn fivebar_check(
                     format!("n_samples {n_samples} is larger than any buffer"),
                 )
             })?;
-        if samples as usize % std::mem::align_of::<f64>() != 0 {
+        if !samples.is_aligned() {
             return Err(Failure::new(
                 FIVEBAR_BAD_BUFFER,
                 "a buffer is not aligned for double",

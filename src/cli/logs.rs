@@ -152,7 +152,13 @@ pub(crate) fn warn_on_data(
         trials,
         &path.display().to_string(),
     ) {
-        eprintln!("{w}");
+        // Once per process: the models of an ensemble share their record.
+        static SAID: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
+        let mut said = SAID.lock().unwrap_or_else(|e| e.into_inner());
+        if !said.contains(&w) {
+            eprintln!("{w}");
+            said.push(w);
+        }
     }
 }
 
