@@ -399,6 +399,32 @@ pub unsafe extern "C" fn fivebar_model_steps(model: *const fivebar_model) -> usi
     })
 }
 
+impl fivebar_model {
+    /// The handle's mutable state; a failure if an earlier call panicked
+    /// while holding it.
+    fn lock(&self) -> Result<std::sync::MutexGuard<'_, Inner>, Failure> {
+        self.inner.lock().map_err(|_| {
+            Failure::new(
+                FIVEBAR_PANIC,
+                "an earlier call on this model panicked; free it and open the model again",
+            )
+        })
+    }
+}
+
+/// The number of doubles in `n_samples` rows, if a buffer of them can exist.
+fn sample_values(n_samples: usize) -> Result<usize, Failure> {
+    n_samples
+        .checked_mul(FIVEBAR_SAMPLE_COLUMNS)
+        .filter(|n| n.checked_mul(8).is_some_and(|b| b <= isize::MAX as usize))
+        .ok_or_else(|| {
+            Failure::new(
+                FIVEBAR_BAD_LENGTH,
+                format!("n_samples {n_samples} is larger than any buffer"),
+            )
+        })
+}
+
 /// The byte range a buffer of `len` doubles at `p` covers.
 fn span(p: *const f64, len: usize) -> std::ops::Range<usize> {
     let a = p as usize;
@@ -444,15 +470,7 @@ pub unsafe extern "C" fn fivebar_predict(
                 ),
             ));
         }
-        let n_values = n_samples
-            .checked_mul(FIVEBAR_SAMPLE_COLUMNS)
-            .filter(|n| n.checked_mul(8).is_some_and(|b| b <= isize::MAX as usize))
-            .ok_or_else(|| {
-                Failure::new(
-                    FIVEBAR_BAD_LENGTH,
-                    format!("n_samples {n_samples} is larger than any buffer"),
-                )
-            })?;
+        let n_values = sample_values(n_samples)?;
         let align = std::mem::align_of::<f64>();
         let (s_in, s_xy) = (span(samples, n_values), span(xy_mm, 2 * steps));
         let s_t = (!time_s.is_null()).then(|| span(time_s, steps));
@@ -480,12 +498,7 @@ pub unsafe extern "C" fn fivebar_predict(
         // slice aliases no `&mut` below.
         let input = unsafe { std::slice::from_raw_parts(samples, n_values) };
         let path = {
-            let mut inner = m.inner.lock().map_err(|_| {
-                Failure::new(
-                    FIVEBAR_PANIC,
-                    "an earlier call on this model panicked; free it and open the model again",
-                )
-            })?;
+            let mut inner = m.lock()?;
             let Inner { predictor, ws } = &mut *inner;
             predictor.predict_samples(ws, input)?
         };
@@ -534,15 +547,7 @@ pub unsafe extern "C" fn fivebar_check(
         if text.is_null() && capacity > 0 {
             return Err(Failure::null("text"));
         }
-        let n_values = n_samples
-            .checked_mul(FIVEBAR_SAMPLE_COLUMNS)
-            .filter(|n| n.checked_mul(8).is_some_and(|b| b <= isize::MAX as usize))
-            .ok_or_else(|| {
-                Failure::new(
-                    FIVEBAR_BAD_LENGTH,
-                    format!("n_samples {n_samples} is larger than any buffer"),
-                )
-            })?;
+        let n_values = sample_values(n_samples)?;
         if !samples.is_aligned() {
             return Err(Failure::new(
                 FIVEBAR_BAD_BUFFER,
@@ -554,12 +559,7 @@ pub unsafe extern "C" fn fivebar_check(
         let input = unsafe { std::slice::from_raw_parts(samples, n_values) };
         let trial = fivebar::infer::trial_from_samples(input)?;
         let warnings = {
-            let inner = m.inner.lock().map_err(|_| {
-                Failure::new(
-                    FIVEBAR_PANIC,
-                    "an earlier call on this model panicked; free it and open the model again",
-                )
-            })?;
+            let inner = m.lock()?;
             inner.predictor.timing_warnings(&trial)
         };
         if capacity > 0 {
