@@ -30,8 +30,9 @@ pub struct Preprocess {
     pub features: FeatureSet,
     /// The sample rate the trials are brought to before resampling, Hz
     /// ([`crate::data::timing::regularise`]): at inference, the rate of the
-    /// model's training data; `None` (training) keeps each trial's own rate,
-    /// its stamps still put back on their grid.
+    /// model's training data (and in training with `[augment]`, the data's);
+    /// `None` (training without it) keeps each trial's own rate, its stamps
+    /// still put back on their grid.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rate_hz: Option<f64>,
     /// The model's trials' length (last stamp minus first), s: a log within

@@ -17,10 +17,19 @@ pub struct InputFacts {
 }
 
 impl InputFacts {
-    /// The facts of a trial with at least one sample; `None` for an empty one.
+    /// The facts of a trial with at least one sample (its labels x, y, if any,
+    /// are not looked at); `None` for an empty one.
     pub fn of(trial: &crate::data::trial::RawTrial) -> Option<InputFacts> {
         let n = trial.len();
-        if n == 0 || trial.signals().iter().any(|s| s.len() != n) {
+        let inputs = [
+            &trial.tau1,
+            &trial.tau4,
+            &trial.fx,
+            &trial.fy,
+            &trial.enc1,
+            &trial.enc2,
+        ];
+        if n == 0 || inputs.iter().any(|s| s.len() != n) {
             return None;
         }
         let median = |v: &[f64]| {
@@ -156,5 +165,25 @@ mod tests {
             "{w:?}"
         );
         assert!(InputRanges::summarise(&[]).is_none());
+    }
+
+    #[test]
+    fn an_unlabelled_log_has_facts_too() {
+        let n = 5;
+        let t = crate::data::trial::RawTrial {
+            time: (0..n).map(|k| k as f64 * 1e-3).collect(),
+            tau1: vec![-2.0; n],
+            tau4: vec![2.0; n],
+            fx: vec![0.5, -1.5, 1.0, 0.0, 0.2],
+            fy: vec![0.0; n],
+            enc1: vec![0.0, 0.1, 0.2, 0.3, 0.4],
+            enc2: vec![0.0, -0.1, -0.2, -0.3, -0.5],
+            ..Default::default()
+        };
+        assert!(t.x.is_empty());
+        let f = InputFacts::of(&t).unwrap();
+        assert_eq!(f.torque_nm, [-2.0, 2.0]);
+        assert_eq!(f.force_peak_n, [1.5, 0.0]);
+        assert_eq!(f.travel_rad, [0.4, 0.5]);
     }
 }
