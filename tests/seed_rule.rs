@@ -134,3 +134,94 @@ fn zero_trials_or_draws_are_refused_and_nothing_is_written() {
     assert!(!out.status.success() && err.contains("--trials 0"), "{err}");
     assert!(!dir.path().join("r/data").exists());
 }
+
+#[test]
+fn test_positions_other_than_the_grid_are_seeded_or_read_from_a_file() {
+    use fivebar::data::store::{Dataset, DatasetKind};
+    let dir = tempfile::tempdir().unwrap();
+    let read = |d: &Path| Dataset::read(&d.join("test.safetensors")).unwrap();
+    let uniform = |name: &str, seed: &str| {
+        let out = dir.path().join(name);
+        let o = simulate(
+            &[
+                "--seed",
+                seed,
+                "--train-trials",
+                "1",
+                "--test-positions",
+                "uniform:7",
+                "--test-trials",
+                "2",
+            ],
+            &out,
+        );
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        read(&out)
+    };
+    let (a, b, c) = (uniform("a", "5"), uniform("b", "5"), uniform("c", "6"));
+    assert_eq!(a.kind, DatasetKind::Test);
+    assert_eq!(a.trials.len(), 14);
+    let starts = |d: &Dataset| -> Vec<(f64, f64)> {
+        d.trials
+            .iter()
+            .map(|t| (t.meta.grid_x_mm, t.meta.grid_y_mm))
+            .collect()
+    };
+    // The same seed draws the same positions, another seed others.
+    assert_eq!(starts(&a), starts(&b));
+    assert_ne!(starts(&a), starts(&c));
+    for (x, y) in starts(&a) {
+        assert!(
+            (-170.0..=170.0).contains(&x) && (-370.0..=-250.0).contains(&y),
+            "{x}, {y}"
+        );
+        // Not a test-grid point (those are on multiples of 10 mm).
+        assert!((x / 10.0).fract() != 0.0 || (y / 10.0).fract() != 0.0);
+    }
+    // Two trials per position.
+    assert_eq!(a.trials[0].meta.grid_x_mm, a.trials[1].meta.grid_x_mm);
+
+    let csv = dir.path().join("positions.csv");
+    std::fs::write(&csv, "x_mm,y_mm\n10,-300\n-55.5,-260.25\n").unwrap();
+    let out = dir.path().join("f");
+    let o = simulate(
+        &[
+            "--train-trials",
+            "1",
+            "--test-positions",
+            csv.to_str().unwrap(),
+        ],
+        &out,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(starts(&read(&out)), vec![(10.0, -300.0), (-55.5, -260.25)]);
+
+    for (spec, body, needle) in [
+        ("uniform:0", None, "N must be a positive count"),
+        ("missing.csv", None, "reading the positions"),
+        (
+            "bad.csv",
+            Some("x_mm,y_mm\n1,nan\n"),
+            "y_mm \"nan\" is not a finite number",
+        ),
+        ("nocol.csv", Some("x,y\n1,2\n"), "no column x_mm"),
+    ] {
+        let path = dir.path().join(spec);
+        if let Some(b) = body {
+            std::fs::write(&path, b).unwrap();
+        }
+        let arg = if spec.starts_with("uniform") {
+            spec.to_string()
+        } else {
+            path.display().to_string()
+        };
+        let out = dir.path().join(format!("bad-{spec}"));
+        let o = simulate(&["--train-trials", "1", "--test-positions", &arg], &out);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(needle), "{spec}: {err}");
+        assert!(
+            !out.join("train.safetensors").exists(),
+            "{spec}: wrote before refusing"
+        );
+    }
+}

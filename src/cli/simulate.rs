@@ -4,7 +4,7 @@
 
 use crate::data::csv::{trial_to_csv, trials_to_csv};
 use crate::data::store::{Dataset, DatasetKind};
-use crate::robot::experiment::{simulate_dataset, summarize, Grid, Summary};
+use crate::robot::experiment::{simulate_positions, summarize, Grid, Summary};
 use crate::robot::profile::Profile;
 use anyhow::{bail, Context};
 use std::path::{Path, PathBuf};
@@ -37,9 +37,93 @@ pub struct SimulateArgs {
     /// Independent test draws of the test grid (draw 0 is test.safetensors).
     #[arg(long, default_value_t = 1)]
     pub test_draws: usize,
+    /// Where the test trials start: `grid` (the paper's 126 test positions),
+    /// `uniform:N` (N positions drawn uniformly in the test grid's rectangle,
+    /// X -170..170 mm, Y -370..-250 mm, from the data seed: a validation set of
+    /// positions that are neither training nor test positions) or a CSV file of
+    /// positions with columns x_mm,y_mm.
+    #[arg(long, default_value = "grid")]
+    pub test_positions: String,
     /// Also draw a figure of a few training trials to DIR/trials.png.
     #[arg(long)]
     pub figures: bool,
+}
+
+/// The stream of the data seed that draws `uniform:N` test positions (test
+/// draws use streams 1 + k, so this one is far from them).
+pub const UNIFORM_POSITIONS_STREAM: u64 = 0x706f_7369_7469_6f6e;
+
+/// The test grid's rectangle, mm: X from, to; Y from, to.
+pub const TEST_AREA_MM: [[f64; 2]; 2] = [[-170.0, 170.0], [-370.0, -250.0]];
+
+/// The test positions `spec` names (see [`SimulateArgs::test_positions`]).
+pub fn test_positions(spec: &str, data_seed: u64) -> anyhow::Result<Grid> {
+    if spec == "grid" {
+        return Ok(Grid::Test);
+    }
+    if let Some(n) = spec.strip_prefix("uniform:") {
+        let n: usize = n
+            .parse()
+            .ok()
+            .filter(|&n| n > 0)
+            .with_context(|| format!("--test-positions {spec}: N must be a positive count"))?;
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(crate::seed::derive(
+            data_seed,
+            &[UNIFORM_POSITIONS_STREAM],
+        ));
+        let [[x0, x1], [y0, y1]] = TEST_AREA_MM;
+        let v = (0..n)
+            .map(|_| {
+                let x = x0 + (x1 - x0) * rng.gen::<f64>();
+                let y = y0 + (y1 - y0) * rng.gen::<f64>();
+                // 0.01 mm: a position a CSV log and a figure can name exactly.
+                ((x * 100.0).round() / 100.0, (y * 100.0).round() / 100.0)
+            })
+            .collect();
+        return Ok(Grid::Custom(v));
+    }
+    let path = Path::new(spec);
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("--test-positions {spec}: reading the positions (a CSV file with columns x_mm,y_mm, or `grid`, or `uniform:N`)"))?;
+    let mut rdr = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_reader(text.as_bytes());
+    let headers = rdr
+        .headers()
+        .with_context(|| format!("{}: reading the header", path.display()))?
+        .clone();
+    let col = |name: &str| {
+        headers.iter().position(|h| h == name).with_context(|| {
+            format!(
+                "{}: no column {name} (columns x_mm,y_mm are needed)",
+                path.display()
+            )
+        })
+    };
+    let (cx, cy) = (col("x_mm")?, col("y_mm")?);
+    let mut v = Vec::new();
+    for (i, rec) in rdr.records().enumerate() {
+        let rec = rec.with_context(|| format!("{}: row {}", path.display(), i + 2))?;
+        let num = |c: usize, name: &str| -> anyhow::Result<f64> {
+            let s = rec.get(c).unwrap_or("");
+            s.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .with_context(|| {
+                    format!(
+                        "{}: row {}: {name} {s:?} is not a finite number",
+                        path.display(),
+                        i + 2
+                    )
+                })
+        };
+        v.push((num(cx, "x_mm")?, num(cy, "y_mm")?));
+    }
+    if v.is_empty() {
+        bail!("{}: no positions", path.display());
+    }
+    Ok(Grid::Custom(v))
 }
 
 fn load_profile(path: &Option<PathBuf>) -> anyhow::Result<Profile> {
@@ -69,11 +153,13 @@ fn print_summary(name: &str, s: &Summary) {
 fn simulate_with_bar(
     profile: &Profile,
     grid: Grid,
+    kind: DatasetKind,
     trials: usize,
     seed: u64,
     label: &str,
 ) -> anyhow::Result<Dataset> {
-    let total = grid.positions_mm().len() * trials;
+    let positions = grid.positions_mm();
+    let total = positions.len() * trials;
     let bar = indicatif::ProgressBar::new(total as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
@@ -83,7 +169,7 @@ fn simulate_with_bar(
     );
     bar.set_message(label.to_string());
     let progress = |done: usize, _total: usize| bar.set_position(done as u64);
-    let ds = simulate_dataset(profile, grid, trials, seed, Some(&progress))
+    let ds = simulate_positions(profile, &positions, kind, trials, seed, Some(&progress))
         .with_context(|| format!("simulating the {label} set"))?;
     bar.finish();
     Ok(ds)
@@ -111,12 +197,14 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     )?;
     at_least_one("--test-draws", args.test_draws, "draw 0 is the test set")?;
     let profile = load_profile(&args.profile)?;
+    let test_grid = test_positions(&args.test_positions, args.seed)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let start = std::time::Instant::now();
     let train = simulate_with_bar(
         &profile,
         Grid::Train,
+        DatasetKind::Train,
         args.train_trials,
         crate::seed::train_set_seed(args.seed),
         "train",
@@ -136,7 +224,8 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         };
         let test = simulate_with_bar(
             &profile,
-            Grid::Test,
+            test_grid.clone(),
+            DatasetKind::Test,
             args.test_trials,
             crate::seed::test_draw_seed(args.seed, k),
             &label,
