@@ -14,6 +14,85 @@ pub struct InputFacts {
     pub force_peak_n: [f64; 2],
     /// |enc(end) - enc(start)| of the two encoders, rad.
     pub travel_rad: [f64; 2],
+    /// The RMS force over the RMS joint acceleration, N s^2 / rad
+    /// ([`force_per_accel`]): about the payload's mass times the Jacobian's
+    /// scale, so a lighter or heavier load than the training data's moves it.
+    /// `None` for a trial too short to tell.
+    pub force_per_accel: Option<f64>,
+}
+
+/// The step of [`force_per_accel`]'s second differences, s: long against the
+/// force sensor's ringing (its 200 Hz mode) and any logger's sample period,
+/// short against the trial (about 1 s).
+pub const ACCEL_STEP_S: f64 = 0.01;
+
+/// The RMS of (Fx, Fy) over the RMS of the joint accelerations (enc1'',
+/// enc2''), both on a uniform grid of step [`ACCEL_STEP_S`] from the trial's
+/// own time stamps (linear interpolation, so any rate, jitter or dropped
+/// samples read alike): the encoders' second differences, and the forces
+/// averaged over the same +- one step. The encoders' unknown offsets cancel in
+/// a difference. The force a carried payload puts on the sensor is its mass
+/// times the platform's acceleration, and that is the Jacobian times the joint
+/// accelerations (plus velocity terms): their ratio is the payload's mass
+/// times a scale that varies over the workspace within the training trials'
+/// range. `None` with fewer than 3 grid steps or no motion.
+pub fn force_per_accel(trial: &crate::data::trial::RawTrial) -> Option<f64> {
+    let t = &trial.time;
+    let n = t.len();
+    if n < 2 {
+        return None;
+    }
+    let h = ACCEL_STEP_S;
+    let steps = ((t[n - 1] - t[0]) / h).floor() as usize;
+    if steps < 3 {
+        return None;
+    }
+    let grid: Vec<f64> = (0..=steps).map(|k| t[0] + k as f64 * h).collect();
+    let mut e = [vec![0.0; grid.len()], vec![0.0; grid.len()]];
+    for (c, enc) in [&trial.enc1, &trial.enc2].into_iter().enumerate() {
+        // Linear interpolation at increasing times, with a cursor.
+        let mut j = 0usize;
+        for (k, &tau) in grid.iter().enumerate() {
+            while j + 2 < n && t[j + 1] < tau {
+                j += 1;
+            }
+            let (t0, t1) = (t[j], t[j + 1]);
+            let w = if t1 > t0 {
+                ((tau - t0) / (t1 - t0)).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            e[c][k] = enc[j] + w * (enc[j + 1] - enc[j]);
+        }
+    }
+    // Forces averaged over each sample window [tau - h, tau + h].
+    let mut prefix = [vec![0.0; n + 1], vec![0.0; n + 1]];
+    for (c, f) in [&trial.fx, &trial.fy].into_iter().enumerate() {
+        for i in 0..n {
+            prefix[c][i + 1] = prefix[c][i] + f[i];
+        }
+    }
+    let (mut f2, mut a2) = (0.0, 0.0);
+    let (mut lo, mut hi) = (0usize, 0usize);
+    for k in 1..steps {
+        for ec in &e {
+            let a = (ec[k + 1] - 2.0 * ec[k] + ec[k - 1]) / (h * h);
+            a2 += a * a;
+        }
+        while lo < n && t[lo] < grid[k - 1] {
+            lo += 1;
+        }
+        while hi < n && t[hi] <= grid[k + 1] {
+            hi += 1;
+        }
+        if hi > lo {
+            for p in &prefix {
+                let m = (p[hi] - p[lo]) / (hi - lo) as f64;
+                f2 += m * m;
+            }
+        }
+    }
+    (a2 > 0.0 && f2.is_finite() && a2.is_finite()).then(|| (f2 / a2).sqrt())
 }
 
 impl InputFacts {
@@ -45,6 +124,7 @@ impl InputFacts {
                 (trial.enc1[n - 1] - trial.enc1[0]).abs(),
                 (trial.enc2[n - 1] - trial.enc2[0]).abs(),
             ],
+            force_per_accel: force_per_accel(trial),
         })
     }
 }
@@ -57,6 +137,10 @@ pub struct InputRanges {
     pub torque_nm: [[f64; 2]; 2],
     pub force_peak_n: [[f64; 2]; 2],
     pub travel_rad: [[f64; 2]; 2],
+    /// Of [`InputFacts::force_per_accel`], N s^2 / rad (absent in files
+    /// written before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub force_per_accel: Option<[f64; 2]>,
 }
 
 /// A commanded torque is outside the training data's when it is further than
@@ -70,6 +154,14 @@ pub const WARN_FORCE_PEAK: f64 = 1.25;
 /// An encoder travel is warned about below this factor of the training data's
 /// smallest or above its inverse times their largest.
 pub const WARN_TRAVEL: f64 = 0.8;
+
+/// A force per joint acceleration is warned about below the training data's
+/// smallest over this factor or above their largest times it. Over the
+/// workspace the training trials span 0.205..0.277 N s^2 / rad at the paper's
+/// 1.6 kg, and it scales with the payload (1.2 kg: 0.163..0.208, 2.4 kg:
+/// 0.313..0.414, one seeded test draw each), so this names a payload about
+/// 25 % off at most positions and 50 % off at all.
+pub const WARN_FORCE_PER_ACCEL: f64 = 1.08;
 
 impl InputRanges {
     /// The ranges of `facts`; `None` for none.
@@ -88,6 +180,12 @@ impl InputRanges {
             torque_nm: range(&|f| f.torque_nm),
             force_peak_n: range(&|f| f.force_peak_n),
             travel_rad: range(&|f| f.travel_rad),
+            force_per_accel: facts
+                .iter()
+                .filter_map(|f| f.force_per_accel)
+                .fold(None, |r: Option<[f64; 2]>, v| {
+                    Some(r.map_or([v, v], |[lo, hi]| [lo.min(v), hi.max(v)]))
+                }),
         })
     }
 
@@ -116,6 +214,14 @@ impl InputRanges {
                 ));
             }
         }
+        if let (Some([lo, hi]), Some(v)) = (self.force_per_accel, f.force_per_accel) {
+            if v < lo / WARN_FORCE_PER_ACCEL || v > hi * WARN_FORCE_PER_ACCEL {
+                out.push(format!(
+                    "the force per joint acceleration is {v:.3} N s^2/rad, the model's data's {lo:.3}..{hi:.3} (a {} payload?)",
+                    if v < lo { "lighter" } else { "heavier" }
+                ));
+            }
+        }
         for (a, name) in ["enc1", "enc2"].into_iter().enumerate() {
             let [lo, hi] = self.travel_rad[a];
             let v = f.travel_rad[a];
@@ -138,6 +244,7 @@ mod tests {
             torque_nm: [-tau, tau],
             force_peak_n: [force, 2.0 * force],
             travel_rad: [travel, travel],
+            force_per_accel: None,
         }
     }
 
@@ -165,6 +272,68 @@ mod tests {
             "{w:?}"
         );
         assert!(InputRanges::summarise(&[]).is_none());
+    }
+
+    /// A platform on one axis whose payload `m` feels F = m a (the encoders
+    /// read the motion through a scale of 1 rad per mm), at `rate` Hz.
+    fn shaken(m: f64, rate: f64) -> crate::data::trial::RawTrial {
+        let n = rate as usize + 1;
+        let time: Vec<f64> = (0..n).map(|k| k as f64 / rate).collect();
+        let w = 2.0 * std::f64::consts::PI * 3.0;
+        let pos: Vec<f64> = time.iter().map(|t| 1e-3 * (w * t).sin()).collect();
+        let acc: Vec<f64> = time.iter().map(|t| -1e-3 * w * w * (w * t).sin()).collect();
+        crate::data::trial::RawTrial {
+            tau1: vec![-2.0; n],
+            tau4: vec![2.0; n],
+            fx: acc.iter().map(|a| m * a).collect(),
+            fy: vec![0.0; n],
+            enc1: pos.iter().map(|p| 1e3 * p + 0.7).collect(),
+            enc2: vec![0.3; n],
+            time,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn the_force_per_joint_acceleration_is_the_payload_at_any_rate() {
+        for rate in [250.0, 1000.0, 4000.0] {
+            for m in [0.8, 1.6, 3.2] {
+                // F = m a with a = 1e-3 enc'': the ratio is m / 1e3 (the
+                // smoothing over +- 10 ms costs both sides the same 1 %).
+                let v = force_per_accel(&shaken(m, rate)).unwrap();
+                assert!(
+                    (v / (m * 1e-3) - 1.0).abs() < 0.01,
+                    "{rate} Hz, {m} kg: {v}"
+                );
+            }
+        }
+        let r = InputRanges::summarise(&[
+            InputFacts::of(&shaken(1.5, 1000.0)).unwrap(),
+            InputFacts::of(&shaken(1.7, 1000.0)).unwrap(),
+        ])
+        .unwrap();
+        let check = |m: f64| r.check(&InputFacts::of(&shaken(m, 500.0)).unwrap(), 0.0);
+        assert!(check(1.6).is_empty(), "{:?}", check(1.6));
+        assert!(check(1.8).is_empty(), "within the margin");
+        let w = check(2.4);
+        assert!(w.iter().any(|s| s.contains("a heavier payload")), "{w:?}");
+        let w = check(1.2);
+        assert!(w.iter().any(|s| s.contains("a lighter payload")), "{w:?}");
+        // Too short to tell, or no motion: no fact, no warning.
+        let mut still = shaken(1.6, 1000.0);
+        still.enc1 = vec![0.0; still.len()];
+        assert_eq!(force_per_accel(&still), None);
+        let mut short = shaken(1.6, 1000.0);
+        for v in [
+            &mut short.time,
+            &mut short.fx,
+            &mut short.fy,
+            &mut short.enc1,
+            &mut short.enc2,
+        ] {
+            v.truncate(20);
+        }
+        assert_eq!(force_per_accel(&short), None);
     }
 
     #[test]
