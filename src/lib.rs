@@ -137,6 +137,7 @@ pub(crate) mod par;
 #[cfg(feature = "full")]
 pub mod plot;
 pub mod provenance;
+pub mod rehome;
 pub mod robot;
 #[cfg(feature = "full")]
 pub mod runlock;

@@ -927,6 +927,97 @@ fn cases(f: &Files) -> Vec<Case> {
         ],
         &["--working-mode", "up"],
     ));
+    // Re-homing: calibrations that are missing, foreign or for other models,
+    // limits that are not distances, too little validation data.
+    let model = f.p("run/model.safetensors");
+    let not_json = f.write("cal_garbage.json", "not json");
+    let other = f.write(
+        "cal_other.json",
+        r#"{"format":"fivebar-rehome-calibration","version":1,"level":0.95,"models":[{"name":"x","fingerprint":"0000000000000000"}],"measure":"constant","floor_mm":[1.0,1.0],"quantiles":[{"k":1,"groups":100,"axis":[2.0,2.0],"point":2.5}],"validation":{"files":[],"positions":0,"trials":0,"selection_positions":0,"profile":null},"candidates":[]}"#,
+    );
+    v.push(case(
+        "rehome: calibration file missing",
+        &[
+            "rehome",
+            "--model",
+            &model,
+            "--input",
+            &f.p("trial.csv"),
+            "--calibration",
+            &f.p("nope.json"),
+        ],
+        &["nope.json", "reading it"],
+    ));
+    v.push(case(
+        "rehome: calibration not JSON",
+        &[
+            "rehome",
+            "--model",
+            &model,
+            "--input",
+            &f.p("trial.csv"),
+            "--calibration",
+            &not_json,
+        ],
+        &["cal_garbage.json", "not a calibration file"],
+    ));
+    v.push(case(
+        "rehome: calibration for other models",
+        &[
+            "rehome",
+            "--model",
+            &model,
+            "--input",
+            &f.p("trial.csv"),
+            "--calibration",
+            &other,
+        ],
+        &[
+            "cal_other.json",
+            "made for other models",
+            "model.safetensors",
+        ],
+    ));
+    v.push(case(
+        "rehome: limit not a distance",
+        &[
+            "rehome",
+            "--model",
+            &model,
+            "--input",
+            &f.p("trial.csv"),
+            "--max-region-mm=0",
+        ],
+        &["--max-region-mm 0", "positive"],
+    ));
+    v.push(case(
+        "calibrate: too few validation positions",
+        &[
+            "calibrate",
+            "--model",
+            &model,
+            "--data",
+            &f.p("test.safetensors"),
+            "--out",
+            &f.p("cal.json"),
+        ],
+        &["calibrating", "1 validation positions", "at least 80"],
+    ));
+    v.push(case(
+        "coverage: calibration for other models",
+        &[
+            "coverage",
+            "--model",
+            &model,
+            "--calibration",
+            &other,
+            "--data",
+            &f.p("test.safetensors"),
+            "--out",
+            &f.p("cov"),
+        ],
+        &["cal_other.json", "made for other models"],
+    ));
     v
 }
 

@@ -131,20 +131,8 @@ pub(crate) fn warn_on_data(
     trials: &[RawTrial],
     path: &Path,
 ) {
-    let paper = profile.is_some_and(|s| *s == Profile::paper().stamp());
-    let filled;
-    let record = match record {
-        None if paper => paper_record(),
-        // A record written before the input ranges: the profile's.
-        Some(r) if paper && r.inputs.is_none() => {
-            filled = DataRecord {
-                inputs: paper_record().and_then(|p| p.inputs.clone()),
-                ..r.clone()
-            };
-            Some(&filled)
-        }
-        r => r,
-    };
+    let filled = filled_record(record, profile);
+    let record = filled.as_ref();
     if let Some(w) = crate::data::timing::summary_warning(
         record,
         pre.rate_hz,
@@ -159,6 +147,25 @@ pub(crate) fn warn_on_data(
             eprintln!("{w}");
             said.push(w);
         }
+    }
+}
+
+/// A model file's data record as the checks use it: its own, with what a file
+/// that predates the record (or its input ranges) and was trained on the
+/// built-in paper profile lacks taken from that profile's record
+/// ([`paper_record`]).
+pub(crate) fn filled_record(
+    record: Option<&DataRecord>,
+    profile: Option<&ProfileStamp>,
+) -> Option<DataRecord> {
+    let paper = profile.is_some_and(|s| *s == Profile::paper().stamp());
+    match record {
+        None if paper => paper_record().cloned(),
+        Some(r) if paper && r.inputs.is_none() => Some(DataRecord {
+            inputs: paper_record().and_then(|p| p.inputs.clone()),
+            ..r.clone()
+        }),
+        r => r.cloned(),
     }
 }
 

@@ -41,9 +41,13 @@ pub enum Command {
     Ablate(ablate::AblateArgs),
     /// Predict X(t), Y(t) for every sequence of a data set or CSV log.
     Predict(predict::PredictArgs),
-    /// Restore the absolute encoder reference from one trial's log (start, theta1, theta4,
-    /// encoder offsets, spread).
+    /// Restore the absolute encoder reference from the logs of one or more trials at one start
+    /// (start, theta1, theta4, encoder offsets, calibrated region, verdict; exit 3: unreliable).
     Rehome(rehome::RehomeArgs),
+    /// Calibrate the 95 % region of `rehome` for a set of models on validation data.
+    Calibrate(rehome::CalibrateArgs),
+    /// How often `rehome`'s region holds the true start, and its verdicts, on labelled data.
+    Coverage(rehome::CoverageArgs),
     /// Simulate, train, evaluate, ablate and write the report (the paper end to end).
     Reproduce(reproduce::ReproduceArgs),
     /// Simulate the paper's experiment: train and test data sets (safetensors).
@@ -78,6 +82,8 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
+        // The answer and its reasons are printed already.
+        Err(e) if e.is::<rehome::Unreliable>() => ExitCode::from(rehome::EXIT_UNRELIABLE),
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
@@ -92,6 +98,8 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Ablate(a) => ablate::run(a),
         Command::Predict(a) => predict::run(a),
         Command::Rehome(a) => rehome::run(a),
+        Command::Calibrate(a) => rehome::run_calibrate(a),
+        Command::Coverage(a) => rehome::run_coverage(a),
         Command::Reproduce(a) => reproduce::run(a),
         Command::Simulate(a) => simulate::run(a),
         Command::ExportCsv(a) => simulate::run_export_csv(a),

@@ -1,215 +1,92 @@
-//! `fivebar rehome`: the absolute reference of a robot that lost it (the
-//! paper's future work 3), from the log of one trial.
-//!
-//! The model estimates the start (x0, y0); the start's inverse kinematics
-//! gives the absolute motor angles theta1(0), theta4(0), and the offsets
-//! `theta_abs(0) - enc(0)` added to the encoder readings restore the absolute
-//! reference: theta_abs(t) = enc(t) + offset.
-//!
-//! - Kinematic head: the start is the head's pooled estimate (the mean over
-//!   time of the per-step start estimates, `src/nn/kinematic.rs`).
-//! - Direct head: every predicted step P(t) gives a start consistent with the
-//!   encoders, q0(t) = IK(P(t)) - dq(t); their mean over time is the start's
-//!   angles, FK of it the start.
-//!
-//! The uncertainty is the RMS spread over time of those per-step estimates
-//! (the start in mm for the kinematic head, mapped to joint angles through
-//! the inverse Jacobian; the angles for the direct head, mapped to mm
-//! through the Jacobian), and so it measures how much the steps agree. That
-//! is not an error bar: a model that is consistently wrong has a small
-//! spread, and the kinematic head's loss sees only the mean of its per-step
-//! estimates, so they need not agree (on the simulated trial of
-//! `tests/rehome.rs` their spread in x was 41 mm with the mean 0.9 mm off). The error to expect is the model's test RMSE (from `evaluate`),
-//! which the model file does not carry.
+//! `fivebar rehome`, `fivebar calibrate` and `fivebar coverage`: the absolute
+//! reference of a robot that lost it (the paper's future work 3), its
+//! calibrated region and verdict, and how well that region covers. The work is
+//! in [`crate::rehome`].
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use serde::Serialize;
 
-use crate::data::dataset::Sequences;
 use crate::data::trial::RawTrial;
-use crate::infer::{predict_into, Predictor};
-use crate::nn::{HeadKind, KinematicParams};
-use crate::robot::kinematics::{self, wrap_angle, Leg};
+use crate::rehome::{
+    self, Calibration, LabelledStart, Limits, Measure, Member, Rehomed, TrialStart, ValidationInfo,
+    Verdict,
+};
+
+/// The exit code of `fivebar rehome` when the verdict is `unreliable` (1 is an
+/// error, 2 a usage error).
+pub const EXIT_UNRELIABLE: u8 = 3;
+
+/// The error `fivebar rehome` ends with when its verdict is `unreliable`: the
+/// answer is printed, the exit code is [`EXIT_UNRELIABLE`].
+#[derive(Debug)]
+pub struct Unreliable;
+
+impl std::fmt::Display for Unreliable {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("the verdict is unreliable")
+    }
+}
+
+impl std::error::Error for Unreliable {}
 
 /// Arguments of `fivebar rehome`.
 #[derive(clap::Args, Debug)]
 #[command(
-    after_help = "Example:\n  fivebar rehome --model runs/kinematic/model.safetensors --input lost_reference.csv\n  fivebar rehome --model runs/kinematic/model.safetensors --input lost_reference.csv --json\n\n\
-The log is one trial as a CSV file with columns time,tau1,tau4,Fx,Fy,enc1,enc2 (x and y may\n\
-be absent: they are not used). Prints the absolute start, theta1 and theta4 at t = 0 and the\n\
-offsets to add to the encoder readings, with the spread of the model's per-step estimates."
+    after_help = "Examples:\n  fivebar rehome --model A.safetensors B.safetensors C.safetensors --calibration cal.json --input lost.csv\n  fivebar rehome --model A.safetensors --calibration cal.json --input lost.csv lost_again.csv --json\n\n\
+Each log is one trial as a CSV file with columns time,tau1,tau4,Fx,Fy,enc1,enc2 (x and y may\n\
+be absent: they are not used); several logs are trials taken at the same unknown start. Prints\n\
+the absolute start, theta1 and theta4 at t = 0, the offsets to add to each log's encoder\n\
+readings, the calibrated 95 % region and the verdict. Exit code 0: ok; 3: unreliable (the\n\
+reasons are printed); 1: an error. Without --calibration the verdict is unreliable (the\n\
+region is not known); `fivebar calibrate` makes one."
 )]
 pub struct RehomeArgs {
-    /// Trained model (model.safetensors from `fivebar train`).
+    /// Trained models (model.safetensors from `fivebar train`); several: their
+    /// ensemble, the mean of their starts.
+    #[arg(long, required = true, num_args = 1..)]
+    pub model: Vec<PathBuf>,
+    /// The logs of one or more trials at the same start (CSV; a data set of one
+    /// trial also reads).
+    #[arg(long, required = true, num_args = 1..)]
+    pub input: Vec<PathBuf>,
+    /// The calibration of these models' region (`fivebar calibrate`).
     #[arg(long)]
-    pub model: PathBuf,
-    /// The log of one trial (CSV; a data set of one trial also reads).
-    #[arg(long)]
-    pub input: PathBuf,
+    pub calibration: Option<PathBuf>,
+    /// The verdict is unreliable when the start's 95 % ellipse reaches further
+    /// than this from the estimate, mm.
+    #[arg(long, default_value_t = rehome::DEFAULT_MAX_REGION_MM)]
+    pub max_region_mm: f64,
     /// Print JSON instead of text.
     #[arg(long)]
     pub json: bool,
-    /// How the log names and scales its columns.
+    /// How the logs name and scale their columns.
     #[command(flatten)]
     pub log: super::logs::LogArgs,
 }
 
-/// The spread of the per-step estimates (see the module docs).
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct Spread {
-    /// Of the start (x, y), mm.
-    pub start_mm: [f64; 2],
-    /// Of theta1, theta4 at t = 0, rad.
-    pub theta_rad: [f64; 2],
-    /// What the numbers are.
-    pub what: String,
-}
-
-/// The restored reference.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct Rehome {
-    /// "kinematic" or "direct".
-    pub head: String,
-    /// How the start was obtained.
-    pub method: String,
-    /// Absolute start (x, y), mm.
-    pub start_mm: [f64; 2],
-    /// Absolute motor angles theta1, theta4 at t = 0, rad, in (-pi, pi].
-    pub theta_rad: [f64; 2],
-    /// The encoder readings at t = 0 (enc1, enc2), rad.
-    pub encoder_at_start_rad: [f64; 2],
-    /// Offsets to add to enc1, enc2 to get theta1, theta4, rad.
-    pub encoder_offsets_rad: [f64; 2],
-    /// The uncertainty, with what it is.
-    pub uncertainty: Spread,
-    /// The working and assembly modes the angles are in.
-    pub working_mode: String,
-    pub assembly_mode: String,
-}
-
-/// The robot of a model: its kinematic head's, or the paper profile's for a
-/// direct-head model (which carries none).
-fn robot_of(p: &Predictor) -> (KinematicParams, bool) {
-    match p.model.cfg.kinematic {
-        Some(k) => (k, true),
-        None => (KinematicParams::default(), false),
-    }
-}
-
-/// Restores the reference of `trial` (its first sequence) with the model `p`.
-pub fn rehome(p: &mut Predictor, trial: &RawTrial) -> anyhow::Result<Rehome> {
-    if trial.enc1.is_empty() || trial.enc2.is_empty() {
-        bail!("the log has no encoder samples");
-    }
-    let seqs = Sequences::from_trials(std::slice::from_ref(trial), &p.preprocess)
-        .context("preprocessing the log")?;
-    let mut ws = p.workspace(1);
-    let xy = predict_into(&mut p.model, &p.normaliser, &p.preprocess, &seqs, &mut ws)
-        .context("predicting")?;
-    let (k, from_model) = robot_of(p);
-    let enc0 = [trial.enc1[0], trial.enc2[0]];
-    let t = seqs.seq_len;
-    let (head, method, start, q0, spread) = match p.model.cfg.head {
-        HeadKind::Kinematic => {
-            let c = ws
-                .kinematic()
-                .context("the kinematic head kept no start estimate")?;
-            let start = [c.start_mm[0], c.start_mm[1]];
-            let s = [c.spread_mm[0], c.spread_mm[1]];
-            let (q0, ji) = k.start_angles(start);
-            // rad/m -> rad/mm; x and y spreads combined as independent.
-            let sq = |r: usize| {
-                ((ji[r][0] * 1e-3 * s[0]).powi(2) + (ji[r][1] * 1e-3 * s[1]).powi(2)).sqrt()
-            };
-            (
-                "kinematic",
-                "the kinematic head's start estimate (mean over time of its per-step estimates)",
-                start,
-                q0,
-                Spread {
-                    start_mm: s,
-                    theta_rad: [sq(0), sq(1)],
-                    what: "RMS spread over time of the per-step start estimates before pooling \
-                           (mm), mapped to joint angles through the inverse Jacobian at the start. \
-                           The loss sees only their mean, so the steps need not agree and this \
-                           spread can be large while the mean is right: a consistency indicator, \
-                           not the error to expect (that is the model's test RMSE from \
-                           `fivebar evaluate`)"
-                        .into(),
-                },
-            )
-        }
-        HeadKind::Direct => {
-            // Per step: the start angles consistent with P(t) and the encoders.
-            let g = &k.geometry;
-            let wm = k.working_mode;
-            let mut est = Vec::with_capacity(t);
-            for s in 0..t {
-                let pt = [xy[2 * s] * 1e-3, xy[2 * s + 1] * 1e-3];
-                let (t1, _) = kinematics::leg_angle_smooth(g, pt, Leg::Left, wm.s1);
-                let (t4, _) = kinematics::leg_angle_smooth(g, pt, Leg::Right, wm.s2);
-                est.push([t1 - seqs.dq[2 * s], t4 - seqs.dq[2 * s + 1]]);
-            }
-            // Mean of the angles relative to the first estimate (no 2 pi jumps).
-            let mut q0 = [0.0; 2];
-            let mut var = [0.0; 2];
-            for c in 0..2 {
-                let r = est[0][c];
-                let d: Vec<f64> = est.iter().map(|e| wrap_angle(e[c] - r)).collect();
-                let m = d.iter().sum::<f64>() / t as f64;
-                var[c] = d.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / t as f64;
-                q0[c] = r + m;
-            }
-            let sd = [var[0].sqrt(), var[1].sqrt()];
-            let (start, j) = k.position_mm(q0);
-            let sm = |r: usize| ((j[r][0] * sd[0]).powi(2) + (j[r][1] * sd[1]).powi(2)).sqrt();
-            (
-                "direct",
-                "direct head: mean over time of the start angles IK(X(t), Y(t)) - dq(t) \
-                 consistent with each predicted step and the encoders, FK of it the start",
-                start,
-                q0,
-                Spread {
-                    start_mm: [sm(0), sm(1)],
-                    theta_rad: sd,
-                    what: "RMS spread over time of the per-step start angles IK(P(t)) - dq(t) \
-                           (rad), mapped to mm through the Jacobian at the start; it says how well \
-                           the steps agree, not the error to expect (that is the model's test RMSE \
-                           from `fivebar evaluate`)"
-                        .into(),
-                },
-            )
-        }
-    };
-    let theta = [wrap_angle(q0[0]), wrap_angle(q0[1])];
-    let mut method = method.to_string();
-    if !from_model {
-        method.push_str("; robot: the paper profile's (a direct-head model carries no geometry)");
-    }
-    if let Some(v) = start
+/// Loads the models of a re-home, with the data record the checks use (a
+/// paper-profile file that predates it takes the profile's).
+pub(crate) fn load_members(paths: &[PathBuf]) -> anyhow::Result<Vec<Member>> {
+    paths
         .iter()
-        .chain(&theta)
-        .chain(&spread.start_mm)
-        .find(|v| !v.is_finite())
-    {
-        bail!("the estimate is not finite ({v})");
+        .map(|p| {
+            let mut m = Member::load(p).with_context(|| format!("--model {}", p.display()))?;
+            m.predictor.timing = super::logs::filled_record(
+                m.predictor.timing.as_ref(),
+                m.predictor.profile.as_ref(),
+            );
+            Ok(m)
+        })
+        .collect()
+}
+
+fn limits(max_region_mm: f64) -> anyhow::Result<Limits> {
+    if !(max_region_mm.is_finite() && max_region_mm > 0.0) {
+        bail!("--max-region-mm {max_region_mm}: a positive distance in mm is needed");
     }
-    Ok(Rehome {
-        head: head.into(),
-        method,
-        start_mm: start,
-        theta_rad: theta,
-        encoder_at_start_rad: enc0,
-        encoder_offsets_rad: [
-            wrap_angle(theta[0] - enc0[0]),
-            wrap_angle(theta[1] - enc0[1]),
-        ],
-        uncertainty: spread,
-        working_mode: k.working_mode.to_string(),
-        assembly_mode: k.assembly_mode.to_string(),
-    })
+    Ok(Limits { max_region_mm })
 }
 
 /// Reads one trial from a CSV log (x and y optional, in `fmt`) or a data set.
@@ -218,7 +95,7 @@ pub fn read_one_trial(path: &Path, fmt: &crate::data::csv::LogFormat) -> anyhow:
     match trials.len() {
         1 => Ok(trials.into_iter().next().unwrap_or_default()),
         n => bail!(
-            "{}: holds {n} trials; rehoming reads the log of one trial",
+            "{}: holds {n} trials; each --input is the log of one trial",
             path.display()
         ),
     }
@@ -226,46 +103,540 @@ pub fn read_one_trial(path: &Path, fmt: &crate::data::csv::LogFormat) -> anyhow:
 
 /// Runs `fivebar rehome`.
 pub fn run(args: RehomeArgs) -> anyhow::Result<()> {
-    let mut p = Predictor::load(&args.model).context("loading the model")?;
+    let lim = limits(args.max_region_mm)?;
+    let mut members = load_members(&args.model)?;
+    let cal = match &args.calibration {
+        Some(p) => Some(Calibration::load(p)?),
+        None => None,
+    };
     let fmt = args.log.format()?;
-    let trial = read_one_trial(&args.input, &fmt)?;
-    super::logs::warn_on_data(
-        p.timing.as_ref(),
-        p.profile.as_ref(),
-        &p.preprocess,
-        std::slice::from_ref(&trial),
-        &args.input,
-    );
-    let r = rehome(&mut p, &trial)?;
+    let trials = args
+        .input
+        .iter()
+        .map(|p| read_one_trial(p, &fmt))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let profiles: Vec<_> = args
+        .input
+        .iter()
+        .filter_map(|p| super::logs::input_profile(p))
+        .collect();
+    let cal_name = args
+        .calibration
+        .as_ref()
+        .map(|p| p.display().to_string())
+        .unwrap_or_default();
+    let r = rehome::rehome(
+        &mut members,
+        &trials,
+        cal.as_ref().map(|c| (c, cal_name.as_str())),
+        profiles.first(),
+        lim,
+    )?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
-        return Ok(());
+    } else {
+        print_text(&r, &args);
     }
+    match r.verdict {
+        Verdict::Ok => Ok(()),
+        Verdict::Unreliable => Err(Unreliable.into()),
+    }
+}
+
+fn print_text(r: &Rehomed, args: &RehomeArgs) {
     let deg = |v: f64| v.to_degrees();
-    println!("model: {} ({} head)", args.model.display(), r.head);
-    println!("method: {}", r.method);
+    let names: Vec<String> = args.model.iter().map(|m| m.display().to_string()).collect();
     println!(
-        "absolute start: x = {:.2} mm, y = {:.2} mm (spread {:.2}, {:.2} mm)",
-        r.start_mm[0], r.start_mm[1], r.uncertainty.start_mm[0], r.uncertainty.start_mm[1]
+        "models: {} ({} head{}); trials: {}",
+        names.join(", "),
+        r.head,
+        if r.models > 1 {
+            ", mean of their starts"
+        } else {
+            ""
+        },
+        r.trials
     );
+    match &r.region {
+        Some(g) => println!(
+            "absolute start: x = {:.2} +- {:.2} mm, y = {:.2} +- {:.2} mm ({:.0} % region; the point within the ellipse of semi-axes {:.2}, {:.2} mm)",
+            r.start_mm[0],
+            g.half_width_mm[0],
+            r.start_mm[1],
+            g.half_width_mm[1],
+            100.0 * g.level,
+            g.ellipse_mm[0],
+            g.ellipse_mm[1]
+        ),
+        None => println!(
+            "absolute start: x = {:.2} mm, y = {:.2} mm (no calibrated region)",
+            r.start_mm[0], r.start_mm[1]
+        ),
+    }
+    let th = r
+        .region
+        .as_ref()
+        .map(|g| {
+            format!(
+                " (+- {:.2e}, {:.2e} rad)",
+                g.theta_half_width_rad[0], g.theta_half_width_rad[1]
+            )
+        })
+        .unwrap_or_default();
     println!(
-        "theta1(0) = {:.6} rad ({:.3} deg), theta4(0) = {:.6} rad ({:.3} deg) (spread {:.2e}, {:.2e} rad); working mode {}, assembly mode {}",
+        "theta1(0) = {:.6} rad ({:.3} deg), theta4(0) = {:.6} rad ({:.3} deg){th}; working mode {}, assembly mode {}",
         r.theta_rad[0],
         deg(r.theta_rad[0]),
         r.theta_rad[1],
         deg(r.theta_rad[1]),
-        r.uncertainty.theta_rad[0],
-        r.uncertainty.theta_rad[1],
         r.working_mode,
         r.assembly_mode
     );
+    for (i, (o, e)) in r
+        .encoder_offsets_rad
+        .iter()
+        .zip(&r.encoder_at_start_rad)
+        .enumerate()
+    {
+        println!(
+            "encoder offsets of {} (add to enc1, enc2): {:+.6} rad, {:+.6} rad (enc(0) = {:.6}, {:.6} rad)",
+            args.input
+                .get(i)
+                .map(|p| p.display().to_string())
+                .unwrap_or_default(),
+            o[0],
+            o[1],
+            e[0],
+            e[1]
+        );
+    }
+    if r.models > 1 {
+        println!(
+            "models' starts: {}; disagreement {:.2}, {:.2} mm",
+            r.member_starts_mm
+                .iter()
+                .map(|s| format!("({:.2}, {:.2})", s[0], s[1]))
+                .collect::<Vec<_>>()
+                .join(", "),
+            r.disagreement_mm[0],
+            r.disagreement_mm[1]
+        );
+    }
+    if let Some(g) = &r.region {
+        println!("region: {}", g.what);
+    }
+    match r.verdict {
+        Verdict::Ok => println!("verdict: ok"),
+        Verdict::Unreliable => {
+            println!("verdict: unreliable");
+            for reason in &r.reasons {
+                println!("  - {reason}");
+            }
+        }
+    }
+}
+
+/// Arguments of `fivebar calibrate`.
+#[derive(clap::Args, Debug)]
+#[command(
+    after_help = "Example:\n  fivebar simulate --out val --seed 4242 --train-trials 1 --test-positions uniform:200 --test-trials 8\n  fivebar calibrate --model A.safetensors B.safetensors C.safetensors --data val/test.safetensors --out cal.json\n\n\
+The validation trials must be labelled and should start at positions that are neither the\n\
+models' training nor their test positions (uniform:N above), several trials per position\n\
+for the regions of k trials. The measure and floor are chosen on every other position, the\n\
+quantiles measured on the rest (split-conformal); see `src/rehome.rs`."
+)]
+pub struct CalibrateArgs {
+    /// The models, as `fivebar rehome` will be given them.
+    #[arg(long, required = true, num_args = 1..)]
+    pub model: Vec<PathBuf>,
+    /// Validation data: data-set files, labelled CSV logs, or folders of test draws.
+    #[arg(long, required = true, num_args = 1..)]
+    pub data: Vec<PathBuf>,
+    /// Only this uncertainty measure (default: the best on the selection half).
+    #[arg(long, value_enum)]
+    pub measure: Option<MeasureArg>,
+    /// The calibration file to write (JSON).
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub log: super::logs::LogArgs,
+}
+
+/// [`Measure`] on the command line.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MeasureArg {
+    Constant,
+    Disagreement,
+    Spread,
+}
+
+impl From<MeasureArg> for Measure {
+    fn from(m: MeasureArg) -> Measure {
+        match m {
+            MeasureArg::Constant => Measure::Constant,
+            MeasureArg::Disagreement => Measure::Disagreement,
+            MeasureArg::Spread => Measure::Spread,
+        }
+    }
+}
+
+/// The labelled trials of `files` with the ensemble's starts; simulated trials
+/// at the same grid point, and imported ones that start at the same point (to
+/// 0.01 mm), share a position.
+pub(crate) struct Labelled {
+    pub trials: Vec<LabelledStart>,
+    pub files: Vec<String>,
+    pub profile: Option<crate::provenance::ProfileStamp>,
+}
+
+pub(crate) fn labelled_starts(
+    members: &mut [Member],
+    data: &[PathBuf],
+    log: &super::logs::LogArgs,
+    command: &str,
+) -> anyhow::Result<Labelled> {
+    let files = super::evaluate::draw_files(data)?;
+    let draws = super::evaluate::read_draws(&files, &log.format()?, command)?;
+    let mut keys: Vec<(i64, i64)> = Vec::new();
+    let mut trials = Vec::new();
+    for (ds, file) in draws.iter().zip(&files) {
+        for (i, t) in ds.trials.iter().enumerate() {
+            if t.is_empty() {
+                continue;
+            }
+            let truth = [t.x[0], t.y[0]];
+            // Simulated trials at one grid point start within the profile's
+            // start error of it (0.05 mm in the paper profile): one position.
+            let at = if ds.kind == crate::data::store::DatasetKind::Imported {
+                truth
+            } else {
+                [t.meta.grid_x_mm, t.meta.grid_y_mm]
+            };
+            let key = (
+                (at[0] * 100.0).round() as i64,
+                (at[1] * 100.0).round() as i64,
+            );
+            let position = match keys.iter().position(|k| *k == key) {
+                Some(p) => p,
+                None => {
+                    keys.push(key);
+                    keys.len() - 1
+                }
+            };
+            let start = rehome::trial_start(members, t, i)
+                .with_context(|| format!("{}: trial {i}", file.display()))?;
+            trials.push(LabelledStart {
+                position,
+                truth_mm: truth,
+                start,
+            });
+        }
+    }
+    Ok(Labelled {
+        trials,
+        files: files.iter().map(|f| f.display().to_string()).collect(),
+        profile: draws.first().and_then(|d| d.profile_stamp.clone()),
+    })
+}
+
+/// Runs `fivebar calibrate`.
+pub fn run_calibrate(args: CalibrateArgs) -> anyhow::Result<()> {
+    let mut members = load_members(&args.model)?;
+    let l = labelled_starts(&mut members, &args.data, &args.log, "calibrate")?;
+    let positions = l
+        .trials
+        .iter()
+        .map(|t| t.position)
+        .max()
+        .map_or(0, |p| p + 1);
+    let info = ValidationInfo {
+        files: l.files.clone(),
+        positions,
+        trials: l.trials.len(),
+        selection_positions: 0,
+        profile: l.profile.clone(),
+    };
+    let cal = rehome::calibrate(&members, &l.trials, info, args.measure.map(Measure::from))
+        .map_err(anyhow::Error::msg)
+        .context("calibrating")?;
+    let text = serde_json::to_string_pretty(&cal)? + "\n";
+    crate::fsio::write_atomic(&args.out, text.as_bytes())
+        .with_context(|| format!("writing {}", args.out.display()))?;
     println!(
-        "encoder offsets (add to enc1, enc2): {:+.6} rad, {:+.6} rad (enc(0) = {:.6}, {:.6} rad)",
-        r.encoder_offsets_rad[0],
-        r.encoder_offsets_rad[1],
-        r.encoder_at_start_rad[0],
-        r.encoder_at_start_rad[1]
+        "{} validation trials at {} positions ({} chose the measure)",
+        cal.validation.trials, cal.validation.positions, cal.validation.selection_positions
     );
-    println!("uncertainty: {}", r.uncertainty.what);
+    println!("| measure | floor x, y (mm) | mean 95 % ellipse area (mm^2) | mean larger semi-axis (mm) |");
+    println!("|---|---|---:|---:|");
+    for c in &cal.candidates {
+        let chosen = c.measure == cal.measure && c.floor_mm == cal.floor_mm;
+        println!(
+            "| {}{} | {:.3}, {:.3} | {:.2} | {:.2} |",
+            c.measure,
+            if chosen { " (chosen)" } else { "" },
+            c.floor_mm[0],
+            c.floor_mm[1],
+            c.mean_area_mm2,
+            c.mean_radius_mm
+        );
+    }
+    for q in &cal.quantiles {
+        println!(
+            "k = {}: {} groups, quantiles x {:.3}, y {:.3}, point {:.3}",
+            q.k, q.groups, q.axis[0], q.axis[1], q.point
+        );
+    }
+    println!("wrote {}", args.out.display());
+    Ok(())
+}
+
+/// Arguments of `fivebar coverage`.
+#[derive(clap::Args, Debug)]
+#[command(
+    after_help = "Example:\n  fivebar coverage --model A.safetensors B.safetensors C.safetensors --calibration cal.json --data data --k 1 2 4 --out coverage\n\n\
+Re-homes every group of k trials at one start of labelled data (test draws: the same\n\
+position in each draw) and measures how often the calibrated region holds the true start\n\
+(per axis and the point), the region's size, and the verdicts: the share `unreliable`, and\n\
+of the groups whose start is more than --bad-mm off, the share `unreliable`. Writes\n\
+coverage.md and coverage.json."
+)]
+pub struct CoverageArgs {
+    #[arg(long, required = true, num_args = 1..)]
+    pub model: Vec<PathBuf>,
+    #[arg(long)]
+    pub calibration: PathBuf,
+    /// Labelled data: data-set files, labelled CSV logs, or folders of test draws.
+    #[arg(long, required = true, num_args = 1..)]
+    pub data: Vec<PathBuf>,
+    /// Trials per re-home (each a row).
+    #[arg(long, num_args = 1.., default_values_t = [1usize])]
+    pub k: Vec<usize>,
+    #[arg(long, default_value_t = rehome::DEFAULT_MAX_REGION_MM)]
+    pub max_region_mm: f64,
+    /// A start error (distance) above this is a bad answer, mm.
+    #[arg(long, default_value_t = 5.0)]
+    pub bad_mm: f64,
+    /// Treat the data as a robot's logs, which carry no simulator profile: a
+    /// profile unlike the models' is then not a reason of the verdict.
+    #[arg(long)]
+    pub as_logs: bool,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub log: super::logs::LogArgs,
+}
+
+/// One row of `fivebar coverage`.
+#[derive(Clone, Debug, Serialize)]
+pub struct CoverageRow {
+    pub k: usize,
+    pub groups: usize,
+    /// Share of groups whose region holds the true start: x, y, the point.
+    pub coverage: [f64; 3],
+    /// The same over the groups judged `ok` (`None`: none).
+    pub coverage_ok: Option<[f64; 3]>,
+    /// RMS start error x, y, mm.
+    pub rmse_mm: [f64; 2],
+    /// Mean half-widths x, y and mean larger ellipse semi-axis, mm.
+    pub mean_half_width_mm: [f64; 2],
+    pub mean_radius_mm: f64,
+    /// Groups judged `unreliable`, and how many of them for data reasons
+    /// (outside the training data) and for the region.
+    pub unreliable: usize,
+    pub unreliable_data: usize,
+    pub unreliable_region: usize,
+    /// Groups whose start error exceeds `bad_mm`, and of them `unreliable`.
+    pub bad: usize,
+    pub bad_unreliable: usize,
+}
+
+/// `coverage.json`.
+#[derive(Serialize)]
+struct CoverageFile<'a> {
+    models: Vec<String>,
+    calibration: String,
+    data: &'a [String],
+    max_region_mm: f64,
+    bad_mm: f64,
+    as_logs: bool,
+    rows: &'a [CoverageRow],
+}
+
+/// The coverage row of groups of k trials.
+pub(crate) fn coverage_row(
+    members: &[Member],
+    cal: &Calibration,
+    trials: &[LabelledStart],
+    data_profile: Option<&crate::provenance::ProfileStamp>,
+    k: usize,
+    lim: Limits,
+    bad_mm: f64,
+) -> anyhow::Result<CoverageRow> {
+    let groups = rehome::groups(trials, k);
+    if groups.is_empty() {
+        bail!("no position has {k} trials");
+    }
+    let mut row = CoverageRow {
+        k,
+        groups: groups.len(),
+        coverage: [0.0; 3],
+        coverage_ok: None,
+        rmse_mm: [0.0; 2],
+        mean_half_width_mm: [0.0; 2],
+        mean_radius_mm: 0.0,
+        unreliable: 0,
+        unreliable_data: 0,
+        unreliable_region: 0,
+        bad: 0,
+        bad_unreliable: 0,
+    };
+    let (mut ok_n, mut ok_cov) = (0usize, [0usize; 3]);
+    let mut cov = [0usize; 3];
+    for g in &groups {
+        let starts: Vec<&TrialStart> = g.iter().map(|t| &t.start).collect();
+        let r = rehome::assess(members, &starts, Some(cal), data_profile, lim)?;
+        let region = r
+            .region
+            .as_ref()
+            .context("a calibrated re-home has a region")?;
+        let truth = rehome::group_truth(g);
+        let e = [r.start_mm[0] - truth[0], r.start_mm[1] - truth[1]];
+        let inside = [
+            e[0].abs() <= region.half_width_mm[0],
+            e[1].abs() <= region.half_width_mm[1],
+            (e[0] / region.ellipse_mm[0]).hypot(e[1] / region.ellipse_mm[1]) <= 1.0,
+        ];
+        for (c, i) in cov.iter_mut().zip(inside) {
+            *c += i as usize;
+        }
+        for (c, ec) in e.iter().enumerate() {
+            row.rmse_mm[c] += ec * ec;
+            row.mean_half_width_mm[c] += region.half_width_mm[c];
+        }
+        row.mean_radius_mm += region.ellipse_mm[0].max(region.ellipse_mm[1]);
+        let unreliable = r.verdict == Verdict::Unreliable;
+        if unreliable {
+            row.unreliable += 1;
+            let data = starts.iter().any(|s| !s.warnings.is_empty());
+            row.unreliable_data += data as usize;
+            row.unreliable_region +=
+                r.reasons.iter().any(|s| s.contains("region reaches")) as usize;
+        } else {
+            ok_n += 1;
+            for (c, i) in ok_cov.iter_mut().zip(inside) {
+                *c += i as usize;
+            }
+        }
+        if e[0].hypot(e[1]) > bad_mm {
+            row.bad += 1;
+            row.bad_unreliable += unreliable as usize;
+        }
+    }
+    let n = groups.len() as f64;
+    row.coverage = cov.map(|c| c as f64 / n);
+    if ok_n > 0 {
+        row.coverage_ok = Some(ok_cov.map(|c| c as f64 / ok_n as f64));
+    }
+    for c in 0..2 {
+        row.rmse_mm[c] = (row.rmse_mm[c] / n).sqrt();
+        row.mean_half_width_mm[c] /= n;
+    }
+    row.mean_radius_mm /= n;
+    Ok(row)
+}
+
+/// The coverage table in Markdown.
+pub(crate) fn coverage_markdown(rows: &[CoverageRow]) -> String {
+    let pct = |v: f64| format!("{:.1}", 100.0 * v);
+    let mut s = String::from(
+        "| k | groups | coverage x / y / point (%) | coverage when ok (%) | RMSE x / y (mm) | mean half-width x / y (mm) | mean ellipse radius (mm) | unreliable (data, region) | error > bad: unreliable |\n|---:|---:|---|---|---|---|---:|---|---|\n",
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "| {} | {} | {} / {} / {} | {} | {:.2} / {:.2} | {:.2} / {:.2} | {:.2} | {} ({}, {}) | {} of {} |\n",
+            r.k,
+            r.groups,
+            pct(r.coverage[0]),
+            pct(r.coverage[1]),
+            pct(r.coverage[2]),
+            r.coverage_ok
+                .map(|c| format!("{} / {} / {}", pct(c[0]), pct(c[1]), pct(c[2])))
+                .unwrap_or_else(|| "-".into()),
+            r.rmse_mm[0],
+            r.rmse_mm[1],
+            r.mean_half_width_mm[0],
+            r.mean_half_width_mm[1],
+            r.mean_radius_mm,
+            r.unreliable,
+            r.unreliable_data,
+            r.unreliable_region,
+            r.bad_unreliable,
+            r.bad
+        ));
+    }
+    s
+}
+
+/// Runs `fivebar coverage`.
+pub fn run_coverage(args: CoverageArgs) -> anyhow::Result<()> {
+    let lim = limits(args.max_region_mm)?;
+    let mut members = load_members(&args.model)?;
+    let cal = Calibration::load(&args.calibration)?;
+    let cal_name = args.calibration.display().to_string();
+    cal.check_members(&members, &cal_name)?;
+    let l = labelled_starts(&mut members, &args.data, &args.log, "coverage")?;
+    let rows = args
+        .k
+        .iter()
+        .map(|&k| {
+            let profile = if args.as_logs {
+                None
+            } else {
+                l.profile.as_ref()
+            };
+            coverage_row(&members, &cal, &l.trials, profile, k, lim, args.bad_mm)
+                .with_context(|| format!("k = {k}"))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let md = format!(
+        "# Re-home coverage\n\nModels: {}. Calibration: `{}` ({} measure). Data: {}. Limit {:.2} mm; bad: start error above {:.2} mm.\n\n{}",
+        args.model
+            .iter()
+            .map(|m| format!("`{}`", m.display()))
+            .collect::<Vec<_>>()
+            .join(", "),
+        cal_name,
+        cal.measure,
+        l.files
+            .iter()
+            .map(|f| format!("`{f}`"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        lim.max_region_mm,
+        args.bad_mm,
+        coverage_markdown(&rows)
+    );
+    let json = serde_json::to_string_pretty(&CoverageFile {
+        models: args.model.iter().map(|m| m.display().to_string()).collect(),
+        calibration: cal_name,
+        data: &l.files,
+        max_region_mm: lim.max_region_mm,
+        bad_mm: args.bad_mm,
+        as_logs: args.as_logs,
+        rows: &rows,
+    })? + "\n";
+    for (name, text) in [
+        ("coverage.md", md.as_str()),
+        ("coverage.json", json.as_str()),
+    ] {
+        let path = args.out.join(name);
+        crate::fsio::write_atomic(&path, text.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    print!("{}", coverage_markdown(&rows));
+    println!("wrote {}", args.out.join("coverage.md").display());
     Ok(())
 }
