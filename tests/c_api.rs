@@ -28,9 +28,11 @@ const MODEL: &str = concat!(
     "/fixtures/reference-full/model_12.safetensors"
 );
 
-/// The C example, the logs it is run on, and `fivebar predict`'s output.
+/// The C examples, the logs they are run on, and `fivebar predict`'s output.
 struct Setup {
     exe: PathBuf,
+    /// `examples/c/rehome.c`.
+    rehome_exe: PathBuf,
     /// Three trials (one CSV with a `trial` column) and the first alone.
     log3: PathBuf,
     log1: PathBuf,
@@ -88,23 +90,26 @@ fn setup() -> Option<&'static Setup> {
             let tmp = Path::new(env!("CARGO_TARGET_TMPDIR")).join("c_api");
             std::fs::create_dir_all(&tmp).unwrap();
             let exe = tmp.join("predict_c");
+            let rehome_exe = tmp.join("rehome_c");
             let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-            run(Command::new("cc")
-                .args([
-                    "-std=c99",
-                    "-O2",
-                    "-g",
-                    "-Wall",
-                    "-Wextra",
-                    "-pedantic",
-                    "-Werror",
-                ])
-                .arg("-I")
-                .arg(root.join("src/capi/include"))
-                .arg(root.join("examples/c/predict.c"))
-                .arg(&lib)
-                .args(["-lpthread", "-ldl", "-lm", "-Wl,--gc-sections", "-o"])
-                .arg(&exe));
+            for (src, out) in [("predict.c", &exe), ("rehome.c", &rehome_exe)] {
+                run(Command::new("cc")
+                    .args([
+                        "-std=c99",
+                        "-O2",
+                        "-g",
+                        "-Wall",
+                        "-Wextra",
+                        "-pedantic",
+                        "-Werror",
+                    ])
+                    .arg("-I")
+                    .arg(root.join("src/capi/include"))
+                    .arg(root.join("examples/c").join(src))
+                    .arg(&lib)
+                    .args(["-lpthread", "-ldl", "-lm", "-Wl,--gc-sections", "-o"])
+                    .arg(out));
+            }
 
             // Test-grid points, one per corner region, seed fixed: trials that
             // move and one that may not (the paper profile's stiction).
@@ -138,6 +143,7 @@ fn setup() -> Option<&'static Setup> {
                 .collect();
             Some(Setup {
                 exe,
+                rehome_exe,
                 log3,
                 log1,
                 expected3,
@@ -236,6 +242,138 @@ fn c_example_is_clean_under_valgrind() {
                 (g[c] - e[c]).abs() <= 1.5e-4,
                 "one printed digit: {g:?} vs {e:?}"
             );
+        }
+    }
+}
+
+/// The reference ensemble and its committed calibration (`fixtures/rehome/`).
+fn ensemble() -> (PathBuf, Vec<PathBuf>) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let runs = root.join("fixtures/reference-full/runs/cnn-bigru-kinematic-12");
+    (
+        root.join("fixtures/rehome/calibration.json"),
+        (0..3)
+            .map(|k| runs.join(format!("seed-{k}/model.safetensors")))
+            .collect(),
+    )
+}
+
+/// `key: values` lines of the C example as (key, text).
+fn keyed(text: &str) -> Vec<(String, String)> {
+    text.lines()
+        .filter_map(|l| l.split_once(": "))
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect()
+}
+
+#[test]
+fn c_rehome_gives_fivebar_rehome_s_answer_and_verdict() {
+    let Some(s) = setup() else { return };
+    let (cal, models) = ensemble();
+    // Two trials at one start (the paper profile's start error aside: each
+    // trial's own draw), and the same start with a heavier payload.
+    let dir = s.log1.parent().unwrap();
+    let mut heavy = Profile::paper();
+    heavy.payload.mass_kg = 3.2;
+    for (profile, name, verdict, code) in [
+        (Profile::paper(), "rehome_ok.csv", "ok", 0),
+        (heavy, "rehome_heavy.csv", "unreliable", 3),
+    ] {
+        let ds = simulate_positions(&profile, &[(10.0, -310.0)], DatasetKind::Test, 2, 21, None)
+            .expect("simulating the log");
+        let log = dir.join(name);
+        std::fs::write(&log, trials_to_csv(&ds.trials)).unwrap();
+        let c = Command::new(&s.rehome_exe)
+            .arg(&cal)
+            .arg(&log)
+            .args(&models)
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&c.stdout).into_owned();
+        assert_eq!(
+            c.status.code(),
+            Some(code),
+            "{text}{}",
+            String::from_utf8_lossy(&c.stderr)
+        );
+        let got = keyed(&text);
+        let get = |k: &str| {
+            &got.iter()
+                .find(|(a, _)| a == k)
+                .unwrap_or_else(|| panic!("{k}: {text}"))
+                .1
+        };
+        assert_eq!(get("verdict"), verdict);
+        assert_eq!(get("trials"), "2");
+        assert_eq!(get("models"), "3");
+        // The CLI on the same two trials, as two logs.
+        let (a, b) = (dir.join(format!("a_{name}")), dir.join(format!("b_{name}")));
+        std::fs::write(&a, trials_to_csv(&ds.trials[..1])).unwrap();
+        std::fs::write(&b, trials_to_csv(&ds.trials[1..])).unwrap();
+        let cli = common::fivebar(["rehome", "--json", "--calibration"])
+            .arg(&cal)
+            .arg("--model")
+            .args(&models)
+            .arg("--input")
+            .arg(&a)
+            .arg(&b)
+            .output()
+            .unwrap();
+        assert_eq!(cli.status.code(), Some(code));
+        let j: serde_json::Value = serde_json::from_slice(&cli.stdout).unwrap();
+        assert_eq!(j["verdict"], verdict);
+        let pair = |v: &serde_json::Value, d: usize| {
+            format!(
+                "{:.d$},{:.d$}",
+                v[0].as_f64().unwrap(),
+                v[1].as_f64().unwrap()
+            )
+        };
+        assert_eq!(get("start_mm"), &pair(&j["start_mm"], 4));
+        assert_eq!(get("ellipse_mm"), &pair(&j["region"]["ellipse_mm"], 4));
+        assert_eq!(
+            get("half_width_mm"),
+            &pair(&j["region"]["half_width_mm"], 4)
+        );
+        assert_eq!(get("theta_rad"), &pair(&j["theta_rad"], 6));
+        assert_eq!(
+            get("encoder_offsets_rad"),
+            &pair(&j["encoder_offsets_rad"][0], 6)
+        );
+        let reasons = get("reasons");
+        if code == 0 {
+            assert_eq!(reasons, "0");
+            // Near the truth, inside the stated region.
+            let start: Vec<f64> = get("start_mm")
+                .split(',')
+                .map(|v| v.parse().unwrap())
+                .collect();
+            let e = [start[0] - ds.trials[0].x[0], start[1] - ds.trials[0].y[0]];
+            assert!(e[0].hypot(e[1]) < 5.0, "{e:?}");
+        } else {
+            assert!(
+                reasons.contains("force per joint acceleration"),
+                "{reasons}"
+            );
+            // The unreliable path (every output and the reasons written)
+            // reads and writes nothing invalid and leaks nothing.
+            if have("valgrind") {
+                let v = Command::new("valgrind")
+                    .args([
+                        "--error-exitcode=99",
+                        "--leak-check=full",
+                        "--errors-for-leak-kinds=definite,indirect",
+                    ])
+                    .arg(&s.rehome_exe)
+                    .arg(&cal)
+                    .arg(&log)
+                    .args(&models)
+                    .output()
+                    .unwrap();
+                let err = String::from_utf8_lossy(&v.stderr);
+                assert_eq!(v.status.code(), Some(3), "valgrind found problems:\n{err}");
+                assert!(err.contains("ERROR SUMMARY: 0 errors"), "{err}");
+            }
         }
     }
 }

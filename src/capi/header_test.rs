@@ -57,6 +57,10 @@ fn canonical(t: &str) -> String {
 fn c_type(rust: &str) -> String {
     let r = rust.trim();
     if let Some(inner) = r.strip_prefix("*const ") {
+        // A pointer to a const pointer is `T *const *` in C.
+        if inner.trim_start().starts_with('*') {
+            return canonical(&format!("{} const *", c_type(inner)));
+        }
         return canonical(&format!("const {} *", c_type(inner)));
     }
     if let Some(inner) = r.strip_prefix("*mut ") {
@@ -69,6 +73,8 @@ fn c_type(rust: &str) -> String {
         "f64" => "double",
         "usize" => "size_t",
         "fivebar_model" => "fivebar_model",
+        "fivebar_rehomer" => "fivebar_rehomer",
+        "fivebar_rehome_result" => "fivebar_rehome_result",
         "fivebar_result" => "fivebar_result",
         other => panic!("no C spelling for the Rust type `{other}`: extend c_type"),
     }
@@ -230,6 +236,8 @@ fn every_item_of_the_header_is_documented() {
     for marker in [
         "typedef enum fivebar_result",
         "typedef struct fivebar_model",
+        "typedef struct fivebar_rehomer",
+        "typedef struct fivebar_rehome_result",
         "#define FIVEBAR_SAMPLE_COLUMNS",
     ] {
         items.push((marker.to_string(), code.find(marker).expect(marker)));
@@ -256,6 +264,7 @@ fn the_checks_can_fail() {
     assert!(!documented(HEADER.find("#include <stddef.h>").unwrap()));
     assert_eq!(c_type("*mut *mut fivebar_model"), "fivebar_model **");
     assert_eq!(c_type("*const c_char"), "const char *");
+    assert_eq!(c_type("*const *const c_char"), "const char * const *");
     let f = header_functions();
     let predict = f.iter().find(|(n, _, _)| n == "fivebar_predict").unwrap();
     assert_eq!(

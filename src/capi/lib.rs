@@ -37,6 +37,7 @@ use fivebar::data::resample::ResampleError;
 use fivebar::infer::{InferError, Predictor, SAMPLE_COLUMNS};
 use fivebar::nn::weights::WeightsError;
 use fivebar::nn::Workspace;
+use fivebar::rehome::{Calibration, Limits, Member, RehomeError, Verdict};
 
 #[cfg(test)]
 mod header_test;
@@ -69,6 +70,12 @@ pub enum fivebar_result {
     /// A bug: a panic was caught at the boundary (or an earlier one left the
     /// handle unusable). The message says where; please report it.
     FIVEBAR_PANIC = 9,
+    /// A re-home was answered, but its verdict is `unreliable`: the result is
+    /// filled and the reasons are in the text (and the last error).
+    FIVEBAR_UNRELIABLE = 10,
+    /// The calibration file could not be read, is not one, or was made for
+    /// other models.
+    FIVEBAR_BAD_CALIBRATION = 11,
 }
 
 use fivebar_result::*;
@@ -137,40 +144,44 @@ impl Failure {
 
 impl From<InferError> for Failure {
     fn from(e: InferError) -> Self {
-        let code = match &e {
-            InferError::Weights(WeightsError::File(_)) => FIVEBAR_IO_ERROR,
-            InferError::Weights(_)
-            | InferError::MissingKey { .. }
-            | InferError::BadKey { .. }
-            | InferError::Format { .. }
-            | InferError::Inputs { .. }
-            | InferError::SeqLen { .. }
-            | InferError::Workspace { .. }
-            | InferError::Normalise(_) => FIVEBAR_BAD_MODEL,
-            InferError::SampleShape { .. } | InferError::TooFewSamples { .. } => FIVEBAR_BAD_LENGTH,
-            InferError::NotFinite { .. } => FIVEBAR_NOT_FINITE,
-            InferError::TimeNotIncreasing { .. } => FIVEBAR_BAD_TIME,
-            InferError::InputOutOfRange { .. } | InferError::NonFinitePrediction { .. } => {
-                FIVEBAR_OUT_OF_RANGE
-            }
-            InferError::Dataset(d) => match d {
-                DatasetError::Resample { source, .. } => match source {
-                    ResampleError::TooShort { .. } | ResampleError::LengthMismatch { .. } => {
-                        FIVEBAR_BAD_LENGTH
-                    }
-                    ResampleError::NotIncreasing { .. } => FIVEBAR_BAD_TIME,
-                    ResampleError::NotFinite { .. } => FIVEBAR_NOT_FINITE,
-                    ResampleError::BadTarget { .. } => FIVEBAR_BAD_MODEL,
-                },
-                DatasetError::Empty => FIVEBAR_BAD_LENGTH,
-                DatasetError::Normalise(_) => FIVEBAR_BAD_MODEL,
-                // Training-only errors: prediction never raises them.
-                DatasetError::BatchTooLarge { .. }
-                | DatasetError::ZeroBatch
-                | DatasetError::Unlabelled { .. } => FIVEBAR_PANIC,
+        Failure::new(infer_code(&e), fivebar::error_chain(&e))
+    }
+}
+
+/// The result code of an inference error.
+fn infer_code(e: &InferError) -> fivebar_result {
+    match e {
+        InferError::Weights(WeightsError::File(_)) => FIVEBAR_IO_ERROR,
+        InferError::Weights(_)
+        | InferError::MissingKey { .. }
+        | InferError::BadKey { .. }
+        | InferError::Format { .. }
+        | InferError::Inputs { .. }
+        | InferError::SeqLen { .. }
+        | InferError::Workspace { .. }
+        | InferError::Normalise(_) => FIVEBAR_BAD_MODEL,
+        InferError::SampleShape { .. } | InferError::TooFewSamples { .. } => FIVEBAR_BAD_LENGTH,
+        InferError::NotFinite { .. } => FIVEBAR_NOT_FINITE,
+        InferError::TimeNotIncreasing { .. } => FIVEBAR_BAD_TIME,
+        InferError::InputOutOfRange { .. } | InferError::NonFinitePrediction { .. } => {
+            FIVEBAR_OUT_OF_RANGE
+        }
+        InferError::Dataset(d) => match d {
+            DatasetError::Resample { source, .. } => match source {
+                ResampleError::TooShort { .. } | ResampleError::LengthMismatch { .. } => {
+                    FIVEBAR_BAD_LENGTH
+                }
+                ResampleError::NotIncreasing { .. } => FIVEBAR_BAD_TIME,
+                ResampleError::NotFinite { .. } => FIVEBAR_NOT_FINITE,
+                ResampleError::BadTarget { .. } => FIVEBAR_BAD_MODEL,
             },
-        };
-        Failure::new(code, fivebar::error_chain(&e))
+            DatasetError::Empty => FIVEBAR_BAD_LENGTH,
+            DatasetError::Normalise(_) => FIVEBAR_BAD_MODEL,
+            // Training-only errors: prediction never raises them.
+            DatasetError::BatchTooLarge { .. }
+            | DatasetError::ZeroBatch
+            | DatasetError::Unlabelled { .. } => FIVEBAR_PANIC,
+        },
     }
 }
 
@@ -562,21 +573,293 @@ pub unsafe extern "C" fn fivebar_check(
             let inner = m.lock()?;
             inner.predictor.timing_warnings(&trial)
         };
-        if capacity > 0 {
-            let joined = warnings.join("; ");
-            let mut end = joined.len().min(capacity - 1);
-            while !joined.is_char_boundary(end) {
-                end -= 1;
-            }
-            // SAFETY: `text` is non-NULL (checked) and points to `capacity`
-            // writable bytes (the contract); `end + 1 <= capacity`.
-            let out = unsafe { std::slice::from_raw_parts_mut(text.cast::<u8>(), end + 1) };
-            out[..end].copy_from_slice(&joined.as_bytes()[..end]);
-            out[end] = 0;
-        }
-        // SAFETY: non-NULL (checked), writable (the contract).
-        unsafe { count.write(warnings.len()) };
+        // SAFETY: the contract of `text`, `capacity` and `count` (checked
+        // non-NULL where needed above).
+        unsafe { write_lines(&warnings, text, capacity, count) };
         Ok(())
+    })
+}
+
+impl From<RehomeError> for Failure {
+    fn from(e: RehomeError) -> Self {
+        let code = match &e {
+            RehomeError::NoModels | RehomeError::NoTrials | RehomeError::NoEncoders { .. } => {
+                FIVEBAR_BAD_LENGTH
+            }
+            RehomeError::Infer { source, .. } => infer_code(source),
+            RehomeError::Model { .. } => FIVEBAR_BAD_MODEL,
+            RehomeError::NonFinite { .. } => FIVEBAR_OUT_OF_RANGE,
+            RehomeError::Calibration { .. } => FIVEBAR_BAD_CALIBRATION,
+        };
+        Failure::new(code, fivebar::error_chain(&e))
+    }
+}
+
+/// The models of a re-home and their calibration; C sees it only as
+/// `fivebar_rehomer *`. Behind a mutex like a model handle.
+#[allow(non_camel_case_types)]
+pub struct fivebar_rehomer {
+    inner: Mutex<RehomerInner>,
+}
+
+struct RehomerInner {
+    members: Vec<Member>,
+    /// The calibration and its file's name.
+    calibration: Option<(Calibration, String)>,
+}
+
+/// The answer of `fivebar_rehome` (see `fivebar.h`).
+#[allow(non_camel_case_types)]
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct fivebar_rehome_result {
+    /// Absolute start x, y, mm.
+    pub start_mm: [f64; 2],
+    /// theta1, theta4 at t = 0, rad.
+    pub theta_rad: [f64; 2],
+    /// Offsets to add to the first trial's enc1, enc2, rad.
+    pub encoder_offsets_rad: [f64; 2],
+    /// The 95 % region: start +- these per axis, mm (NaN without calibration).
+    pub half_width_mm: [f64; 2],
+    /// Semi-axes x, y of the start's 95 % ellipse, mm (NaN without).
+    pub ellipse_mm: [f64; 2],
+    /// The per-axis region mapped to theta1, theta4, rad (NaN without).
+    pub theta_half_width_rad: [f64; 2],
+    /// The models' disagreement, mm.
+    pub disagreement_mm: [f64; 2],
+    /// Models and trials pooled.
+    pub models: usize,
+    /// Trials pooled.
+    pub trials: usize,
+}
+
+/// Opens a re-homer: `n_models` model files and an optional calibration; see
+/// `fivebar.h`.
+///
+/// # Safety
+/// `model_paths` is NULL or points to `n_models` pointers, each NULL or a
+/// NUL-terminated string; `calibration_path` is NULL or a NUL-terminated
+/// string; `rehomer_out` is NULL or points to writable storage for one pointer.
+#[no_mangle]
+pub unsafe extern "C" fn fivebar_rehomer_open(
+    model_paths: *const *const c_char,
+    n_models: usize,
+    calibration_path: *const c_char,
+    rehomer_out: *mut *mut fivebar_rehomer,
+) -> fivebar_result {
+    guard(|| {
+        if rehomer_out.is_null() {
+            return Err(Failure::null("rehomer_out"));
+        }
+        // SAFETY: non-NULL (checked); the C caller owns the storage.
+        unsafe { *rehomer_out = std::ptr::null_mut() };
+        if model_paths.is_null() {
+            return Err(Failure::null("model_paths"));
+        }
+        if n_models == 0 || n_models > 1 << 16 {
+            return Err(Failure::new(
+                FIVEBAR_BAD_LENGTH,
+                format!("n_models is {n_models}: 1 to 65536 models are needed"),
+            ));
+        }
+        // SAFETY: non-NULL (checked), `n_models` readable pointers (the
+        // contract); pointers need no more than pointer alignment, which a C
+        // array of them has.
+        let paths = unsafe { std::slice::from_raw_parts(model_paths, n_models) };
+        let mut members = Vec::with_capacity(n_models);
+        for (i, &p) in paths.iter().enumerate() {
+            if p.is_null() {
+                return Err(Failure::null(&format!("model_paths[{i}]")));
+            }
+            // SAFETY: non-NULL and NUL-terminated (the contract); read now.
+            let path = path_from_bytes(unsafe { CStr::from_ptr(p) }.to_bytes())?;
+            members.push(Member::load(&path)?);
+        }
+        let calibration = if calibration_path.is_null() {
+            None
+        } else {
+            // SAFETY: non-NULL and NUL-terminated (the contract); read now.
+            let path = path_from_bytes(unsafe { CStr::from_ptr(calibration_path) }.to_bytes())?;
+            let name = path.display().to_string();
+            let c = Calibration::load(&path)?;
+            c.check_members(&members, &name)?;
+            c.fill_records(&mut members);
+            Some((c, name))
+        };
+        let handle = Box::new(fivebar_rehomer {
+            inner: Mutex::new(RehomerInner {
+                members,
+                calibration,
+            }),
+        });
+        // SAFETY: checked non-NULL above; we write it and keep no reference.
+        unsafe { *rehomer_out = Box::into_raw(handle) };
+        Ok(())
+    })
+}
+
+/// Frees a handle from `fivebar_rehomer_open`; NULL is a no-op.
+///
+/// # Safety
+/// `rehomer` is NULL or a handle not yet freed, which no other thread uses.
+#[no_mangle]
+pub unsafe extern "C" fn fivebar_rehomer_free(rehomer: *mut fivebar_rehomer) {
+    guard_value((), || {
+        if !rehomer.is_null() {
+            // SAFETY: from `Box::into_raw` in `fivebar_rehomer_open`, freed
+            // once (the contract).
+            drop(unsafe { Box::from_raw(rehomer) });
+        }
+    })
+}
+
+/// Writes `lines` joined by "; " into `text` (NUL-terminated, cut at
+/// `capacity - 1` bytes on a character boundary) and their number into
+/// `count`.
+///
+/// # Safety
+/// `text` is NULL only if `capacity` is 0, else points to `capacity` writable
+/// bytes; `count` is non-NULL and writable.
+unsafe fn write_lines(lines: &[String], text: *mut c_char, capacity: usize, count: *mut usize) {
+    if capacity > 0 {
+        let joined = lines.join("; ");
+        let mut end = joined.len().min(capacity - 1);
+        while !joined.is_char_boundary(end) {
+            end -= 1;
+        }
+        // SAFETY: `text` is non-NULL and points to `capacity` writable bytes
+        // (the contract); `end + 1 <= capacity`.
+        let out = unsafe { std::slice::from_raw_parts_mut(text.cast::<u8>(), end + 1) };
+        out[..end].copy_from_slice(&joined.as_bytes()[..end]);
+        out[end] = 0;
+    }
+    // SAFETY: non-NULL and writable (the contract).
+    unsafe { count.write(lines.len()) };
+}
+
+/// Re-homes from `n_trials` trials at one unknown start; see `fivebar.h`.
+///
+/// # Safety
+/// `rehomer` is NULL or a live handle; `samples` is NULL or points to
+/// `n_trials` pointers, the i-th NULL or pointing to `n_samples[i] *
+/// FIVEBAR_SAMPLE_COLUMNS` readable doubles; `n_samples` is NULL or points to
+/// `n_trials` readable `size_t`; `result` is NULL or writable; `text` is NULL
+/// or points to `capacity` writable bytes; `count` is NULL or writable. No
+/// other thread writes these buffers meanwhile.
+#[no_mangle]
+pub unsafe extern "C" fn fivebar_rehome(
+    rehomer: *const fivebar_rehomer,
+    samples: *const *const f64,
+    n_samples: *const usize,
+    n_trials: usize,
+    max_region_mm: f64,
+    result: *mut fivebar_rehome_result,
+    text: *mut c_char,
+    capacity: usize,
+    count: *mut usize,
+) -> fivebar_result {
+    guard(|| {
+        // SAFETY: NULL or a live handle (the contract); shared access only.
+        let r = unsafe { rehomer.as_ref() }.ok_or_else(|| Failure::null("rehomer"))?;
+        for (p, name) in [
+            (samples.is_null(), "samples"),
+            (n_samples.is_null(), "n_samples"),
+            (result.is_null(), "result"),
+            (count.is_null(), "count"),
+            (text.is_null() && capacity > 0, "text"),
+        ] {
+            if p {
+                return Err(Failure::null(name));
+            }
+        }
+        if n_trials == 0 || n_trials > 1 << 16 {
+            return Err(Failure::new(
+                FIVEBAR_BAD_LENGTH,
+                format!("n_trials is {n_trials}: 1 to 65536 trials are needed"),
+            ));
+        }
+        if !(max_region_mm.is_finite() && max_region_mm > 0.0) {
+            return Err(Failure::new(
+                FIVEBAR_OUT_OF_RANGE,
+                format!("max_region_mm is {max_region_mm}: a positive distance in mm is needed"),
+            ));
+        }
+        if !n_samples.is_aligned() || !result.is_aligned() || !count.is_aligned() {
+            return Err(Failure::new(FIVEBAR_BAD_BUFFER, "a pointer is misaligned"));
+        }
+        // SAFETY: non-NULL (checked), `n_trials` readable pointers and sizes
+        // (the contract; aligned, checked for the sizes).
+        let (ptrs, lens) = unsafe {
+            (
+                std::slice::from_raw_parts(samples, n_trials),
+                std::slice::from_raw_parts(n_samples, n_trials),
+            )
+        };
+        let mut trials = Vec::with_capacity(n_trials);
+        for (i, (&p, &n)) in ptrs.iter().zip(lens).enumerate() {
+            if p.is_null() {
+                return Err(Failure::null(&format!("samples[{i}]")));
+            }
+            if !p.is_aligned() {
+                return Err(Failure::new(
+                    FIVEBAR_BAD_BUFFER,
+                    format!("samples[{i}] is not aligned for double"),
+                ));
+            }
+            let values = sample_values(n)?;
+            // SAFETY: non-NULL, aligned (checked), `values` readable doubles
+            // (the contract; the byte size was checked <= isize::MAX).
+            let input = unsafe { std::slice::from_raw_parts(p, values) };
+            let trial = fivebar::infer::trial_from_samples(input).map_err(|e| {
+                let f = Failure::from(e);
+                Failure::new(f.code, format!("trial {i}: {}", f.message))
+            })?;
+            trials.push(trial);
+        }
+        let answer = {
+            let mut inner = r.inner.lock().map_err(|_| {
+                Failure::new(
+                    FIVEBAR_PANIC,
+                    "an earlier call on this re-homer panicked; free it and open it again",
+                )
+            })?;
+            let RehomerInner {
+                members,
+                calibration,
+            } = &mut *inner;
+            fivebar::rehome::rehome(
+                members,
+                &trials,
+                calibration.as_ref().map(|(c, n)| (c, n.as_str())),
+                None,
+                Limits { max_region_mm },
+            )?
+        };
+        let nan = [f64::NAN; 2];
+        let region = answer.region.as_ref();
+        let out = fivebar_rehome_result {
+            start_mm: answer.start_mm,
+            theta_rad: answer.theta_rad,
+            encoder_offsets_rad: answer.encoder_offsets_rad[0],
+            half_width_mm: region.map_or(nan, |g| g.half_width_mm),
+            ellipse_mm: region.map_or(nan, |g| g.ellipse_mm),
+            theta_half_width_rad: region.map_or(nan, |g| g.theta_half_width_rad),
+            disagreement_mm: answer.disagreement_mm,
+            models: answer.models,
+            trials: answer.trials,
+        };
+        // SAFETY: non-NULL, aligned (checked), writable (the contract).
+        unsafe { result.write(out) };
+        // SAFETY: the contract of `text`, `capacity` and `count` (checked
+        // non-NULL where needed above).
+        unsafe { write_lines(&answer.reasons, text, capacity, count) };
+        match answer.verdict {
+            Verdict::Ok => Ok(()),
+            Verdict::Unreliable => Err(Failure::new(
+                FIVEBAR_UNRELIABLE,
+                format!("unreliable: {}", answer.reasons.join("; ")),
+            )),
+        }
     })
 }
 
@@ -629,6 +912,14 @@ fn result_text(code: c_int) -> Option<&'static CStr> {
             c"buffers overlap or a pointer is misaligned",
         ),
         (FIVEBAR_PANIC, c"internal error (a bug: please report it)"),
+        (
+            FIVEBAR_UNRELIABLE,
+            c"the re-home was answered but its verdict is unreliable",
+        ),
+        (
+            FIVEBAR_BAD_CALIBRATION,
+            c"the calibration file could not be read or is not for these models",
+        ),
     ];
     all.iter()
         .find(|(r, _)| *r as c_int == code)
@@ -863,7 +1154,7 @@ mod tests {
 
     #[test]
     fn every_code_has_its_own_text_and_errors_are_per_thread() {
-        let texts: Vec<String> = (0..=9)
+        let texts: Vec<String> = (0..=11)
             .map(|c| {
                 // SAFETY: static strings.
                 unsafe { CStr::from_ptr(fivebar_result_text(c)) }
@@ -874,10 +1165,10 @@ mod tests {
         let mut unique = texts.clone();
         unique.sort();
         unique.dedup();
-        assert_eq!(unique.len(), 10);
+        assert_eq!(unique.len(), 12);
         assert!(!texts.iter().any(|t| t == "unknown result code"));
         // SAFETY: static string.
-        let unknown = unsafe { CStr::from_ptr(fivebar_result_text(10)) };
+        let unknown = unsafe { CStr::from_ptr(fivebar_result_text(12)) };
         assert_eq!(unknown.to_str().unwrap(), "unknown result code");
         set_last_error("main thread's");
         std::thread::spawn(|| {

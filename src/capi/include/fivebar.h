@@ -76,7 +76,13 @@ typedef enum fivebar_result {
     /** A bug in the library: an internal panic was caught (or an earlier one
      * left this handle unusable: free it and open the model again). Please
      * report it with fivebar_last_error(). */
-    FIVEBAR_PANIC = 9
+    FIVEBAR_PANIC = 9,
+    /** fivebar_rehome answered, but its verdict is unreliable: the result is
+     * filled, the reasons are in its text and in fivebar_last_error(). */
+    FIVEBAR_UNRELIABLE = 10,
+    /** The calibration file could not be read, is not one, or was made for
+     * other models. */
+    FIVEBAR_BAD_CALIBRATION = 11
 } fivebar_result;
 
 /**
@@ -207,6 +213,104 @@ fivebar_result fivebar_predict(const fivebar_model *model, const double *samples
 fivebar_result fivebar_check(const fivebar_model *model, const double *samples,
                              size_t n_samples, char *text, size_t capacity,
                              size_t *count);
+
+/**
+ * The models of a re-home (their ensemble: the mean of their start estimates)
+ * and the calibration of its 95 % region. Opaque; made by
+ * fivebar_rehomer_open, released by fivebar_rehomer_free. Like a model handle
+ * it may be used from several threads (calls run one after another).
+ */
+typedef struct fivebar_rehomer fivebar_rehomer;
+
+/**
+ * Opens a re-homer.
+ *
+ * @param model_paths       `n_models` NUL-terminated model file names.
+ * @param n_models          At least 1.
+ * @param calibration_path  The JSON file `fivebar calibrate` wrote for exactly
+ *                          these models (in any order), or NULL: then there
+ *                          is no region and every verdict is unreliable.
+ * @param rehomer_out       Receives the new handle, or NULL on failure.
+ * @return FIVEBAR_OK; FIVEBAR_NULL_PARAMETER; FIVEBAR_BAD_LENGTH (no models);
+ *         FIVEBAR_IO_ERROR; FIVEBAR_BAD_MODEL; FIVEBAR_BAD_CALIBRATION;
+ *         FIVEBAR_PANIC.
+ */
+fivebar_result fivebar_rehomer_open(const char *const *model_paths,
+                                    size_t n_models,
+                                    const char *calibration_path,
+                                    fivebar_rehomer **rehomer_out);
+
+/**
+ * Frees a handle from fivebar_rehomer_open. NULL is a no-op. The handle must
+ * not be used afterwards, nor by another thread while it is freed.
+ *
+ * @param rehomer  A handle or NULL.
+ */
+void fivebar_rehomer_free(fivebar_rehomer *rehomer);
+
+/**
+ * The answer of fivebar_rehome. The region fields are NaN without a
+ * calibration.
+ */
+typedef struct fivebar_rehome_result {
+    /** The absolute start x, y at t = 0, mm. */
+    double start_mm[2];
+    /** The absolute motor angles theta1, theta4 at t = 0, rad, in (-pi, pi]. */
+    double theta_rad[2];
+    /** Offsets to add to the first trial's enc1, enc2 to get theta1, theta4,
+     * rad; for trial i they are theta_rad minus its enc(0). */
+    double encoder_offsets_rad[2];
+    /** The 95 % region per axis: the start within +- these, mm. */
+    double half_width_mm[2];
+    /** The start point's 95 % region: the ellipse of these semi-axes (x, y)
+     * around the estimate, mm. */
+    double ellipse_mm[2];
+    /** half_width_mm mapped to theta1, theta4 through the inverse Jacobian, rad. */
+    double theta_half_width_rad[2];
+    /** The models' disagreement (sample standard deviation of their starts),
+     * mm; 0 for one model. */
+    double disagreement_mm[2];
+    /** Models pooled. */
+    size_t models;
+    /** Trials pooled. */
+    size_t trials;
+} fivebar_rehome_result;
+
+/**
+ * Restores the absolute reference from `n_trials` trials taken at the same
+ * unknown start, as `fivebar rehome` does: the start, its calibrated 95 %
+ * region, and a verdict. The verdict is unreliable, with every reason, when
+ * there is no calibration, when the start's ellipse reaches further than
+ * `max_region_mm`, when a trial lies outside the models' training data (the
+ * sentences of fivebar_check: timing, force channels, torques, force peaks,
+ * force per joint acceleration, encoder travel), or when the models describe
+ * different robots or profiles.
+ *
+ * @param rehomer        A handle.
+ * @param samples        `n_trials` pointers, each to `n_samples[i]` rows of
+ *                       FIVEBAR_SAMPLE_COLUMNS doubles (as for fivebar_predict).
+ * @param n_samples      `n_trials` row counts.
+ * @param n_trials       At least 1.
+ * @param max_region_mm  The largest semi-axis of the ellipse a controller
+ *                       accepts, mm (the CLI's default is 5).
+ * @param result         Receives the answer (also when unreliable).
+ * @param text           Receives the reasons, joined by "; ", NUL-terminated
+ *                       ("" for ok), cut to fit `capacity`; may be NULL when
+ *                       `capacity` is 0.
+ * @param capacity       The size of `text` in bytes.
+ * @param count          Receives the number of reasons.
+ * @return FIVEBAR_OK (verdict ok); FIVEBAR_UNRELIABLE (answered, verdict
+ *         unreliable); FIVEBAR_NULL_PARAMETER; FIVEBAR_BAD_LENGTH;
+ *         FIVEBAR_NOT_FINITE; FIVEBAR_BAD_TIME; FIVEBAR_OUT_OF_RANGE (also a
+ *         `max_region_mm` that is not positive); FIVEBAR_BAD_BUFFER;
+ *         FIVEBAR_PANIC. On other failures the outputs are not written.
+ */
+fivebar_result fivebar_rehome(const fivebar_rehomer *rehomer,
+                              const double *const *samples,
+                              const size_t *n_samples, size_t n_trials,
+                              double max_region_mm,
+                              fivebar_rehome_result *result, char *text,
+                              size_t capacity, size_t *count);
 
 /**
  * What exactly went wrong in this thread's last failed call (the file, the
