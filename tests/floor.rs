@@ -160,3 +160,49 @@ fn gauss_newton_reaches_the_truth_on_noise_free_data() {
         f.iterations
     );
 }
+
+/// The ripple's aliases at one position, cheaply: the nearest alias in theta1
+/// is far worse than the truth on noise-free data (so the HCR bound at its
+/// offset is the CRB), a start 1 mm off comes back, and without the ripple
+/// there are no aliases.
+#[test]
+fn the_ripples_alias_is_a_far_worse_peak_and_a_near_start_comes_back() {
+    use fivebar::floor::ambiguity::{position_ambiguity, AmbiguityOptions};
+    let opts = AmbiguityOptions {
+        aliases: vec![[1, 0]],
+        radii_mm: vec![1.0],
+        directions: 2,
+        max_iterations: 25,
+        ..AmbiguityOptions::default()
+    };
+    let p = fivebar::robot::profile::Profile::paper();
+    let model = TrialModel::new(&p);
+    let a = position_ambiguity(&model, (10.0, -310.0), &opts, 1e-2).unwrap();
+    assert_eq!(a.aliases.len(), 1);
+    let alias = &a.aliases[0];
+    // About one ripple period (2 pi / 80 of a 0.18 m link: 14 mm) away.
+    assert!((10.0..18.0).contains(&alias.offset_mm), "{alias:?}");
+    assert!(alias.gap > 1e4, "{alias:?}");
+    assert_eq!(a.hcr_mm, a.crb_mm);
+    assert!(a.p_noise_flip < 1e-12);
+    assert_eq!(a.capture[0].returned, 2, "{:?}", a.capture);
+    assert_eq!(a.capture_radius_mm, 1.0);
+    // Beyond the last tested radius everything counts as lost.
+    let p_lock: Vec<f64> = a.p_lock.iter().map(|l| l[1]).collect();
+    assert!(p_lock.windows(2).all(|w| w[0] <= w[1]), "{p_lock:?}");
+    assert!(
+        (p_lock[0] - (-2.0f64).exp()).abs() < 1e-12,
+        "sigma0 0.5 mm: exp(-1/(2 0.25))"
+    );
+
+    let mut smooth = p.clone();
+    smooth.drive.ripple_fraction = 0.0;
+    let b = position_ambiguity(&TrialModel::new(&smooth), (10.0, -310.0), &opts, 1e-2).unwrap();
+    assert!(b.aliases.is_empty());
+    assert!(
+        b.crb_mm[0] > 10.0 * a.crb_mm[0],
+        "{:?} vs {:?}",
+        b.crb_mm,
+        a.crb_mm
+    );
+}

@@ -42,6 +42,131 @@ pub struct FloorArgs {
     /// Print floor.json to stdout instead of the tables.
     #[arg(long)]
     pub json: bool,
+    /// Instead of the cross-check: the floor without the torque ripple, and
+    /// at the cross-check positions the ripple's aliases (their gaps, the
+    /// Hammersley-Chapman-Robbins bound beside them, the capture radius and
+    /// the chance of locking onto a wrong peak); writes DIR/ambiguity.json.
+    #[arg(long)]
+    pub ambiguity: bool,
+}
+
+/// `ambiguity.json`.
+#[derive(serde::Serialize)]
+struct AmbiguityFile<'a> {
+    profile: String,
+    /// The floor of the profile and of its copy without the torque ripple
+    /// (`drive.ripple_fraction = 0`): the configuration-dependent dynamics
+    /// alone, what a reader that does not use the ripple's phase can reach.
+    floor_pooled_mm: [f64; 2],
+    ripple_free_pooled_mm: [f64; 2],
+    ripple_free: &'a FloorReport,
+    positions: &'a [crate::floor::ambiguity::PositionAmbiguity],
+    seconds: f64,
+    threads: usize,
+    load_average: Option<String>,
+}
+
+/// Runs `fivebar floor --ambiguity`.
+fn run_ambiguity(args: &FloorArgs, profile: &Profile) -> anyhow::Result<()> {
+    use crate::floor::ambiguity::{position_ambiguity, AmbiguityOptions};
+    let t0 = Instant::now();
+    let opts = FloorOptions::default();
+    let report = pooled_floor(profile, &opts)?;
+    let mut smooth = profile.clone();
+    smooth.drive.ripple_fraction = 0.0;
+    let free = pooled_floor(&smooth, &opts)?;
+    let model = crate::floor::model::TrialModel::new(profile);
+    let amb = AmbiguityOptions::default();
+    let positions = CROSS_CHECK_POSITIONS_MM
+        .iter()
+        .map(|&p| position_ambiguity(&model, p, &amb, report.rel_steps[0]))
+        .collect::<Result<Vec<_>, _>>()?;
+    let seconds = t0.elapsed().as_secs_f64();
+    let file = AmbiguityFile {
+        profile: format!("{} rev {}", report.profile, report.profile_revision),
+        floor_pooled_mm: report.pooled_mm,
+        ripple_free_pooled_mm: free.pooled_mm,
+        ripple_free: &free,
+        positions: &positions,
+        seconds,
+        threads: rayon::current_num_threads(),
+        load_average: load_average(),
+    };
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let json = serde_json::to_string_pretty(&file)? + "\n";
+    let path = args.out.join("ambiguity.json");
+    crate::fsio::write_atomic(&path, json.as_bytes())?;
+    if args.json {
+        print!("{json}");
+        return Ok(());
+    }
+    let range = |r: &FloorReport, a: usize| {
+        r.positions
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(lo, hi), p| {
+                (lo.min(p.sigma_mm[a]), hi.max(p.sigma_mm[a]))
+            })
+    };
+    let (fx, fy) = (range(&free, 0), range(&free, 1));
+    println!(
+        "Floor on the start, profile {}: X {:.5} mm, Y {:.5} mm; without the torque ripple X {:.5} mm, Y {:.5} mm (per position X {:.4}-{:.4}, Y {:.4}-{:.4} mm)",
+        file.profile,
+        report.pooled_mm[0],
+        report.pooled_mm[1],
+        free.pooled_mm[0],
+        free.pooled_mm[1],
+        fx.0,
+        fx.1,
+        fy.0,
+        fy.1
+    );
+    let sigmas: Vec<String> = amb
+        .sigma0_mm
+        .iter()
+        .map(|s| format!("P(lock) s0 = {s} mm"))
+        .collect();
+    println!(
+        "| position (mm) | CRB X, Y (um) | nearest alias (mm) | smallest gap (chi2) | P(noise picks it) | HCR X, Y (um) | capture radius (mm) | {} |",
+        sigmas.join(" | ")
+    );
+    println!(
+        "|---|---|---:|---:|---:|---|---:|{}",
+        "---:|".repeat(sigmas.len())
+    );
+    for p in &positions {
+        let nearest = p
+            .aliases
+            .iter()
+            .map(|a| a.offset_mm)
+            .filter(|d| *d > amb.returned_mm)
+            .fold(f64::INFINITY, f64::min);
+        println!(
+            "| ({:.0}, {:.0}) | {:.2}, {:.2} | {:.1} | {:.3e} | {:.1e} | {:.2}, {:.2} | {:.1} | {} |",
+            p.x_mm,
+            p.y_mm,
+            1e3 * p.crb_mm[0],
+            1e3 * p.crb_mm[1],
+            nearest,
+            p.smallest_gap,
+            p.p_noise_flip,
+            1e3 * p.hcr_mm[0],
+            1e3 * p.hcr_mm[1],
+            p.capture_radius_mm,
+            p.p_lock
+                .iter()
+                .map(|l| format!("{:.1e}", l[1]))
+                .collect::<Vec<_>>()
+                .join(" | ")
+        );
+    }
+    println!(
+        "{seconds:.0} s on {} threads (load average {}); wrote {}",
+        file.threads,
+        file.load_average.as_deref().unwrap_or("?"),
+        path.display()
+    );
+    Ok(())
 }
 
 #[derive(serde::Serialize)]
@@ -72,6 +197,9 @@ pub fn run(args: FloorArgs) -> anyhow::Result<()> {
         Some(p) => Profile::from_toml_file(p).context("reading the simulator profile")?,
         None => Profile::paper(),
     };
+    if args.ambiguity {
+        return run_ambiguity(&args, &profile);
+    }
     let t0 = Instant::now();
     let report = pooled_floor(&profile, &FloorOptions::default())?;
     let t_floor = t0.elapsed().as_secs_f64();

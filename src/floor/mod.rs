@@ -14,6 +14,7 @@
 //!
 //! Method: [`crlb`] (generic), [`model`] (the trial), [`fit`] (Gauss-Newton).
 
+pub mod ambiguity;
 pub mod baseline;
 pub mod crlb;
 pub mod fit;
