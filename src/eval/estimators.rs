@@ -165,7 +165,30 @@ pub fn floor(input: &ReferenceInput<'_>) -> HookResult {
         positions_mm: positions,
         ..FloorOptions::default()
     };
-    let r = pooled_floor(input.profile, &opts)?;
+    let mut rows = vec![floor_row(
+        &pooled_floor(input.profile, &opts)?,
+        "floor",
+        "Cramér-Rao floor on the start (x0, y0)",
+        "",
+    )];
+    if input.profile.drive.ripple_fraction != 0.0 {
+        let mut smooth = input.profile.clone();
+        smooth.drive.ripple_fraction = 0.0;
+        rows.push(floor_row(
+            &pooled_floor(&smooth, &opts)?,
+            "floor-ripple-free",
+            "Cramér-Rao floor without the torque ripple",
+            "; the profile with drive.ripple_fraction = 0: the configuration-dependent dynamics alone, \
+             the floor of a reader that does not use the ripple's phase (the networks do not); the floor \
+             above is the ripple's, a local bound that pins the start modulo one ripple period \
+             (`fivebar floor --ambiguity`)",
+        ));
+    }
+    Ok(rows)
+}
+
+/// The reference row of a floor report.
+fn floor_row(r: &crate::floor::FloorReport, key: &str, label: &str, note: &str) -> ReferenceRow {
     let lo = [
         r.pooled_mm[0].min(r.pooled_alt_mm[0]),
         r.pooled_mm[1].min(r.pooled_alt_mm[1]),
@@ -175,9 +198,9 @@ pub fn floor(input: &ReferenceInput<'_>) -> HookResult {
         r.pooled_mm[1].max(r.pooled_alt_mm[1]),
     ];
     let map = r.map_cells();
-    Ok(vec![ReferenceRow {
-        key: "floor".into(),
-        label: "Cramér-Rao floor on the start (x0, y0)".into(),
+    ReferenceRow {
+        key: key.into(),
+        label: label.into(),
         values: ReferenceValues::Bound {
             rmse_mm: r.pooled_mm,
             ci95_mm: [[lo[0], hi[0]], [lo[1], hi[1]]],
@@ -187,11 +210,11 @@ pub fn floor(input: &ReferenceInput<'_>) -> HookResult {
             "sqrt(mean over the {} test positions of the bound variance) from one trial's Fx, Fy, enc1, enc2, \
              nuisances with their profile priors, no prior on the start; interval = the two difference steps \
              ({:e}, {:e}), largest disagreement of a position's variance {:.2e}; bounds the start, the path \
-             error is the start error through the kinematics",
+             error is the start error through the kinematics{note}",
             r.positions.len(),
             r.rel_steps[0],
             r.rel_steps[1],
             r.max_step_disagreement
         )],
-    }])
+    }
 }
