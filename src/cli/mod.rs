@@ -6,6 +6,7 @@ pub mod evaluate;
 pub mod flags;
 pub mod floor;
 pub mod gradcheck;
+pub mod hybrid;
 pub mod kinematics;
 pub mod logs;
 pub mod parity;
@@ -74,6 +75,8 @@ pub enum Command {
     Sweep(sweep::SweepArgs),
     /// The Cramér-Rao floor on the start position and its Gauss-Newton cross-check.
     Floor(floor::FloorArgs),
+    /// A network's start estimate refined by the physics model, against the true start and the bound.
+    Hybrid(hybrid::HybridArgs),
 }
 
 /// Parses the command line, runs the command, prints any error with its causes,
@@ -112,5 +115,6 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Gradcheck(a) => gradcheck::run(a),
         Command::Sweep(a) => sweep::run(a),
         Command::Floor(a) => floor::run(a),
+        Command::Hybrid(a) => hybrid::run(a),
     }
 }
