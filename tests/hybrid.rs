@@ -102,3 +102,49 @@ fn the_exact_model_refines_a_network_start_to_the_bound_and_a_wrong_one_does_not
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("--every 0"), "{err}");
 }
+
+/// Identification on a robot whose left distal link is 0.2 mm long and whose
+/// ripple is 30 % weaker: a few labelled trials bring both back to the truth,
+/// far inside their tolerances.
+#[test]
+fn identification_finds_a_longer_link_and_a_weaker_ripple() {
+    use fivebar::floor::identify::identify;
+    let mut truth = Profile::paper();
+    truth.geometry.l2_m += 2e-4;
+    truth.drive.ripple_fraction *= 0.7;
+    let ds = simulate_positions(
+        &truth,
+        &[
+            (100.0, -260.0),
+            (-60.0, -300.0),
+            (20.0, -360.0),
+            (-140.0, -340.0),
+        ],
+        DatasetKind::Train,
+        1,
+        17,
+        None,
+    )
+    .unwrap();
+    let base = Profile::paper();
+    let id = identify(&base, &ds.trials, Some(&truth), 12).unwrap();
+    assert_eq!(id.trials, 4);
+    assert!(
+        id.cost < 1e-3 * id.cost_start,
+        "{} -> {}",
+        id.cost_start,
+        id.cost
+    );
+    let get = |name: &str| id.params.iter().find(|p| p.name == name).unwrap().clone();
+    let l2 = get("l2_m");
+    eprintln!("{l2:?}");
+    assert!((l2.identified - truth.geometry.l2_m).abs() < 2e-5, "{l2:?}");
+    let ripple = get("ripple_fraction");
+    assert!(
+        (ripple.identified / truth.drive.ripple_fraction - 1.0).abs() < 0.02,
+        "{ripple:?}"
+    );
+    assert_eq!(id.profile.geometry.l2_m, l2.identified);
+    // Nothing to identify from: refused.
+    assert!(identify(&base, &[], None, 5).is_err());
+}

@@ -7,6 +7,7 @@ pub mod flags;
 pub mod floor;
 pub mod gradcheck;
 pub mod hybrid;
+pub mod identify;
 pub mod kinematics;
 pub mod logs;
 pub mod parity;
@@ -77,6 +78,8 @@ pub enum Command {
     Floor(floor::FloorArgs),
     /// A network's start estimate refined by the physics model, against the true start and the bound.
     Hybrid(hybrid::HybridArgs),
+    /// Fit a robot's masses, inertias, link lengths and ripple to its labelled trials.
+    Identify(identify::IdentifyArgs),
 }
 
 /// Parses the command line, runs the command, prints any error with its causes,
@@ -116,5 +119,6 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Sweep(a) => sweep::run(a),
         Command::Floor(a) => floor::run(a),
         Command::Hybrid(a) => hybrid::run(a),
+        Command::Identify(a) => identify::run(a),
     }
 }

@@ -18,6 +18,7 @@ pub mod ambiguity;
 pub mod baseline;
 pub mod crlb;
 pub mod fit;
+pub mod identify;
 pub mod model;
 
 use rayon::prelude::*;
