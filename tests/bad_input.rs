@@ -1018,6 +1018,57 @@ fn cases(f: &Files) -> Vec<Case> {
         ],
         &["cal_other.json", "made for other models"],
     ));
+    // The physics side: nothing to refine or identify from.
+    let unlabelled = f.write(
+        "unlabelled.csv",
+        unlabelled_csv(&std::fs::read_to_string(f.p("trial.csv")).unwrap()),
+    );
+    v.push(case(
+        "hybrid: --every 0",
+        &[
+            "hybrid",
+            "--model",
+            &model,
+            "--data",
+            &f.p("test.safetensors"),
+            "--every",
+            "0",
+            "--out",
+            &f.p("hy"),
+        ],
+        &["--every 0"],
+    ));
+    v.push(case(
+        "hybrid: a log without labels",
+        &[
+            "hybrid",
+            "--model",
+            &model,
+            "--data",
+            &unlabelled,
+            "--out",
+            &f.p("hy"),
+        ],
+        &["unlabelled.csv", "no labels"],
+    ));
+    v.push(case(
+        "identify: --every 0",
+        &[
+            "identify",
+            "--data",
+            &f.p("train.safetensors"),
+            "--every",
+            "0",
+            "--out",
+            &f.p("id"),
+        ],
+        &["--every 0"],
+    ));
+    v.push(case(
+        "identify: a model file as data",
+        &["identify", "--data", &model, "--out", &f.p("id")],
+        &["model.safetensors", "reading the data set"],
+    ));
     v
 }
 
@@ -1038,7 +1089,7 @@ fn every_malformed_input_is_refused_clearly() {
     let files = setup();
     let _held = fivebar::runlock::RunLock::acquire(&files.root.join(LOCKED_RUN)).unwrap();
     let cases = cases(&files);
-    assert!(cases.len() >= 25, "only {} cases", cases.len());
+    assert!(cases.len() >= 90, "only {} cases", cases.len());
     let mut failures = Vec::new();
     for c in &cases {
         let out = fivebar(&c.args);
