@@ -248,7 +248,8 @@ fn viridis(h: f64) -> RGBColor {
 
 /// Per-position RMSE over the test grid: X (left) and Y (right) panels, one
 /// square per grid point coloured on a shared scale and labelled with its value.
-/// `cell_mm` is the grid spacing (20 mm for the paper's grids).
+/// `cell_mm` is the grid spacing (20 mm for the paper's grids); positions off
+/// such a grid (seeded or listed test positions) are drawn as dots.
 pub fn error_map(
     stem: &Path,
     title: &str,
@@ -286,6 +287,14 @@ fn draw_map<DB: DrawingBackend>(
     range: (f64, f64, f64, f64, f64, f64),
 ) -> Result<(), FigureError> {
     let (x_lo, x_hi, y_lo, y_hi, vmax, half) = range;
+    // On a grid of spacing 2 half from the lowest point, or scattered.
+    let on_grid = |v: f64, lo: f64| {
+        let k = (v - lo - half) / (2.0 * half);
+        (k - k.round()).abs() < 1e-6
+    };
+    let scattered = cells
+        .iter()
+        .any(|c| !on_grid(c.grid_x_mm, x_lo) || !on_grid(c.grid_y_mm, y_lo));
     // One decimal for maps in mm; more for small values (the floor's map).
     let dec = (1.0 - vmax.log10()).ceil().clamp(1.0, 6.0) as usize;
     let (top, body) = root.split_vertically(40);
@@ -324,6 +333,17 @@ fn draw_map<DB: DrawingBackend>(
             .axis_desc_style(font(14))
             .draw()
             .map_err(draw_err(name))?;
+        if scattered {
+            // Positions off a grid (`simulate --test-positions`): a dot each,
+            // squares would overlap.
+            chart
+                .draw_series(cells.iter().map(|c| {
+                    let v = if axis == 0 { c.rmse_x_mm } else { c.rmse_y_mm };
+                    Circle::new((c.grid_x_mm, c.grid_y_mm), 5, viridis(v / vmax).filled())
+                }))
+                .map_err(draw_err(name))?;
+            continue;
+        }
         chart
             .draw_series(cells.iter().map(|c| {
                 let v = if axis == 0 { c.rmse_x_mm } else { c.rmse_y_mm };
