@@ -81,7 +81,8 @@ pub struct Identified {
     pub name: String,
     pub nominal: f64,
     pub identified: f64,
-    /// Its standard deviation from the inverse of the reduced normal matrix.
+    /// Its standard deviation from the inverse of the reduced (damped) normal
+    /// matrix of the last accepted step.
     pub sigma: f64,
     /// The true value, when known (a simulated robot).
     pub truth: Option<f64>,
@@ -227,7 +228,7 @@ fn block(
 }
 
 /// Identifies the physical parameters of `base` from labelled `trials` (their
-/// start: x[0], y[0]); `truth`: the true profile, for the table, if known.
+/// start: `x[0]`, `y[0]`); `truth`: the true profile, for the table, if known.
 pub fn identify(
     base: &Profile,
     trials: &[RawTrial],
