@@ -147,10 +147,10 @@ pub fn member_start(
     ws: &mut Workspace<f32>,
     trial: &RawTrial,
 ) -> Result<MemberStart, InferError> {
+    let (k, _) = m.robot();
     let p = &mut m.predictor;
     let seqs = Sequences::from_trials(std::slice::from_ref(trial), &p.preprocess)?;
     let xy = predict_into(&mut p.model, &p.normaliser, &p.preprocess, &seqs, ws)?;
-    let k = p.model.cfg.kinematic.unwrap_or_default();
     match p.model.cfg.head {
         HeadKind::Kinematic => {
             let c = ws.kinematic().ok_or(InferError::NonFinitePrediction {
@@ -253,10 +253,9 @@ pub fn trial_start<M: BorrowMut<Member>>(
         }
     }
     let n = starts.len() as f64;
-    let mut mean = [0.0; 2];
+    let mean = mean2(starts.iter().copied());
     let mut sd = [0.0; 2];
     for c in 0..2 {
-        mean[c] = starts.iter().map(|s| s[c]).sum::<f64>() / n;
         if starts.len() > 1 {
             let ss: f64 = starts.iter().map(|s| (s[c] - mean[c]).powi(2)).sum();
             sd[c] = (ss / (n - 1.0)).sqrt();
@@ -424,13 +423,16 @@ fn group_u(measure: Measure, floor: [f64; 2], trials: &[&TrialStart]) -> [f64; 2
     u
 }
 
+/// The mean of points (x, y); NaN for none.
+fn mean2(points: impl ExactSizeIterator<Item = [f64; 2]>) -> [f64; 2] {
+    let n = points.len() as f64;
+    let s = points.fold([0.0; 2], |a, p| [a[0] + p[0], a[1] + p[1]]);
+    [s[0] / n, s[1] / n]
+}
+
 /// The mean of the trials' starts.
 fn group_start(trials: &[&TrialStart]) -> [f64; 2] {
-    let n = trials.len() as f64;
-    [
-        trials.iter().map(|t| t.start_mm[0]).sum::<f64>() / n,
-        trials.iter().map(|t| t.start_mm[1]).sum::<f64>() / n,
-    ]
+    mean2(trials.iter().map(|t| t.start_mm))
 }
 
 /// Groups of k trials at one position: per position (in order of first
@@ -457,11 +459,7 @@ pub fn groups(trials: &[LabelledStart], k: usize) -> Vec<Vec<&LabelledStart>> {
 /// The true start of a group: the mean of its trials' (simulated trials at one
 /// grid point differ by the profile's start error, 0.05 mm in the paper's).
 pub fn group_truth(g: &[&LabelledStart]) -> [f64; 2] {
-    let n = g.len() as f64;
-    [
-        g.iter().map(|t| t.truth_mm[0]).sum::<f64>() / n,
-        g.iter().map(|t| t.truth_mm[1]).sum::<f64>() / n,
-    ]
+    mean2(g.iter().map(|t| t.truth_mm))
 }
 
 /// The scores (x, y, point) of a group: |error| / u.
@@ -830,6 +828,8 @@ pub struct Rehomed {
     pub verdict: Verdict,
     /// Why `unreliable` (empty for `ok`).
     pub reasons: Vec<String>,
+    /// Whether the region reaches beyond the limit (one of the reasons).
+    pub region_too_wide: bool,
     /// "kinematic", "direct" or "mixed".
     pub head: String,
     pub models: usize,
@@ -954,6 +954,7 @@ pub fn assess<M: Borrow<Member>>(
         }
         r
     });
+    let mut region_too_wide = false;
     match &region {
         None => reasons.push(
             "no calibration: the uncertainty of the answer is not known (make one with `fivebar calibrate`)"
@@ -962,6 +963,7 @@ pub fn assess<M: Borrow<Member>>(
         Some(r) => {
             let radius = r.ellipse_mm[0].max(r.ellipse_mm[1]);
             if radius.is_nan() || radius > limits.max_region_mm {
+                region_too_wide = true;
                 reasons.push(format!(
                     "the {:.0} % region reaches {radius:.2} mm from the estimate, beyond the limit of {:.2} mm",
                     100.0 * r.level,
@@ -992,14 +994,8 @@ pub fn assess<M: Borrow<Member>>(
     let rms = |f: &dyn Fn(&TrialStart) -> [f64; 2], c: usize| {
         (starts.iter().map(|s| f(s)[c].powi(2)).sum::<f64>() / starts.len() as f64).sqrt()
     };
-    let n = starts.len() as f64;
     let member_starts_mm = (0..members.len())
-        .map(|m| {
-            [
-                starts.iter().map(|s| s.members_mm[m][0]).sum::<f64>() / n,
-                starts.iter().map(|s| s.members_mm[m][1]).sum::<f64>() / n,
-            ]
-        })
+        .map(|m| mean2(starts.iter().map(|s| s.members_mm[m])))
         .collect();
     Ok(Rehomed {
         verdict: if reasons.is_empty() {
@@ -1008,6 +1004,7 @@ pub fn assess<M: Borrow<Member>>(
             Verdict::Unreliable
         },
         reasons,
+        region_too_wide,
         head: head.into(),
         models: members.len(),
         trials: starts.len(),

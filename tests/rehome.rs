@@ -303,8 +303,16 @@ fn an_ensembles_region_calibrated_on_validation_positions_covers_held_out_ones()
     // A region of zero size covers nothing: the check above can fail.
     let mut zero = cal.clone();
     zero.quantiles[0].point = 1e-9;
-    let r = rehome::assess(&ms, &[&test[0].start], Some(&zero), None, Limits::default()).unwrap();
-    assert!(r.region.unwrap().ellipse_mm[0] < 1e-6);
+    let covered = refs
+        .iter()
+        .filter(|t| {
+            let r = rehome::assess(&ms, &[&t.start], Some(&zero), None, Limits::default()).unwrap();
+            let g = r.region.unwrap();
+            let e = [r.start_mm[0] - t.truth_mm[0], r.start_mm[1] - t.truth_mm[1]];
+            (e[0] / g.ellipse_mm[0]).hypot(e[1] / g.ellipse_mm[1]) <= 1.0
+        })
+        .count();
+    assert_eq!(covered, 0);
 
     // A tight limit makes the same answer unreliable, with the reason.
     let r = rehome::assess(
@@ -318,6 +326,7 @@ fn an_ensembles_region_calibrated_on_validation_positions_covers_held_out_ones()
     )
     .unwrap();
     assert_eq!(r.verdict, Verdict::Unreliable);
+    assert!(r.region_too_wide);
     assert!(
         r.reasons[0].contains("beyond the limit of 0.00 mm"),
         "{:?}",

@@ -185,7 +185,8 @@ struct FloorFile<'a> {
     load_average: Option<String>,
 }
 
-fn load_average() -> Option<String> {
+/// The load averages of /proc/loadavg (1, 5, 15 min), for timings.
+pub(crate) fn load_average() -> Option<String> {
     std::fs::read_to_string("/proc/loadavg")
         .ok()
         .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))

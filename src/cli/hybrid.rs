@@ -242,9 +242,7 @@ pub fn run(args: HybridArgs) -> anyhow::Result<()> {
         every: args.every,
         summary: &s,
         threads: rayon::current_num_threads(),
-        load_average: std::fs::read_to_string("/proc/loadavg")
-            .ok()
-            .map(|l| l.split_whitespace().take(3).collect::<Vec<_>>().join(" ")),
+        load_average: super::floor::load_average(),
     };
     let md = format!(
         "# Network start, physics refinement\n\n\

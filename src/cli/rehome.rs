@@ -520,8 +520,7 @@ pub(crate) fn coverage_row(
             row.unreliable += 1;
             let data = starts.iter().any(|s| !s.warnings.is_empty());
             row.unreliable_data += data as usize;
-            row.unreliable_region +=
-                r.reasons.iter().any(|s| s.contains("region reaches")) as usize;
+            row.unreliable_region += r.region_too_wide as usize;
         } else {
             ok_n += 1;
             for (c, i) in ok_cov.iter_mut().zip(inside) {

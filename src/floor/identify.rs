@@ -143,13 +143,34 @@ fn trial_cost(model: &TrialModel, y: &[f64], var: &[f64], theta: &[f64]) -> f64 
     c
 }
 
-/// The global parameters at one iteration: the base profile, which fields, their
-/// values and difference steps.
+/// The global parameters' difference steps at one iteration and the trial
+/// models at g +- each step (built once per iteration, shared by the trials).
 struct Globals<'a> {
-    base: &'a Profile,
-    params: &'a [PhysParam],
-    g: &'a [f64],
     steps: &'a [f64],
+    plus_minus: &'a [(TrialModel, TrialModel)],
+}
+
+impl<'a> Globals<'a> {
+    /// The models at g +- steps of `params` over `base`.
+    fn models(
+        base: &Profile,
+        params: &[PhysParam],
+        g: &[f64],
+        steps: &[f64],
+    ) -> Vec<(TrialModel, TrialModel)> {
+        (0..g.len())
+            .map(|k| {
+                let mut gp = g.to_vec();
+                let mut gm = g.to_vec();
+                gp[k] += steps[k];
+                gm[k] -= steps[k];
+                (
+                    TrialModel::new(&with(base, params, &gp)),
+                    TrialModel::new(&with(base, params, &gm)),
+                )
+            })
+            .collect()
+    }
 }
 
 /// The blocks of one trial at (g, theta).
@@ -161,24 +182,18 @@ fn block(
     theta: &[f64],
 ) -> Option<Block> {
     let Globals {
-        base,
-        params,
-        g,
         steps: steps_g,
+        plus_minus,
     } = *gl;
     let sens = model.sensitivities(theta, &model.steps(1e-2)).ok()?;
     let rows = y.len().min(sens.s.nrows());
     let nn = theta.len() - FIXED;
-    let ng = g.len();
+    let ng = plus_minus.len();
     // d mu / d g by central differences.
     let mut sg = DMatrix::<f64>::zeros(rows, ng);
-    for k in 0..ng {
-        let mut gp = g.to_vec();
-        let mut gm = g.to_vec();
-        gp[k] += steps_g[k];
-        gm[k] -= steps_g[k];
-        let mp = TrialModel::new(&with(base, params, &gp)).mean(theta).ok()?;
-        let mm = TrialModel::new(&with(base, params, &gm)).mean(theta).ok()?;
+    for (k, (plus, minus)) in plus_minus.iter().enumerate() {
+        let mp = plus.mean(theta).ok()?;
+        let mm = minus.mean(theta).ok()?;
         if mp.len() < rows || mm.len() < rows {
             return None;
         }
@@ -275,18 +290,15 @@ pub fn identify(
     while iterations < max_iterations {
         iterations += 1;
         let model = TrialModel::new(&with(base, &params, &g));
+        let plus_minus = Globals::models(base, &params, &g, &steps_g);
+        let gl = Globals {
+            steps: &steps_g,
+            plus_minus: &plus_minus,
+        };
         let blocks: Vec<Option<Block>> = data
             .par_iter()
             .zip(&thetas)
-            .map(|((y, _), th)| {
-                let gl = Globals {
-                    base,
-                    params: &params,
-                    g: &g,
-                    steps: &steps_g,
-                };
-                block(&gl, &model, y, &var(y.len()), th)
-            })
+            .map(|((y, _), th)| block(&gl, &model, y, &var(y.len()), th))
             .collect();
         if blocks.iter().any(Option::is_none) {
             return Err("a trial could not be simulated at the current parameters".into());
